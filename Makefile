@@ -1,0 +1,67 @@
+# OmBURo firmware-in-the-loop: the front door.
+#   make demo    the main job (see README)
+#   make test    everything CI runs
+#   make setup   .venv with the omburo command, Debian toolchains when root
+# Further targets: firmware, flash, fuzz, bench, lint, clean (see `make help`).
+
+SHELL := /bin/bash
+.DEFAULT_GOAL := help
+PYTHON ?= python3
+VENV := .venv
+VPY := $(VENV)/bin/python
+OMBURO := $(VENV)/bin/omburo
+STAMP := $(VENV)/.installed
+# What the editable install compiles (cffi extensions): a change here rebuilds them.
+COMPILED := $(shell find firmware sim_hw host -name '*.c' -o -name '*.h' -o -name '*ffi_build.py' 2>/dev/null)
+# Debian packages: the AVR toolchain and simavr (firmware, simavr runs), clang (libFuzzer).
+DEBIAN_PACKAGES := gcc-avr avr-libc binutils-avr avrdude simavr libsimavr-dev libelf-dev \
+                   clang libclang-rt-14-dev
+OUT := out
+
+.PHONY: help setup debian test demo lint clean
+help:
+	@echo "make demo    run the main job and write its plots to $(OUT)/"
+	@echo "make test    lint, unit/property/integration tests, sanitized C, short fuzz"
+	@echo "make setup   create .venv (omburo command in .venv/bin) and install toolchains"
+	@echo "make bench   measure speed and memory figures into docs/benchmarks.md"
+	@echo "make lint    ruff"
+	@echo "make clean   remove build output (keeps .venv)"
+
+setup: $(STAMP) debian
+
+$(VPY):
+	$(PYTHON) -m venv $(VENV)
+	$(VPY) -m pip install -q --upgrade pip
+
+$(STAMP): $(VPY) pyproject.toml setup.py $(COMPILED)
+	$(VPY) -m pip install -q -e '.[test]'
+	@touch $@
+
+debian:
+	@mk/debian-packages.sh $(DEBIAN_PACKAGES)
+
+lint: $(STAMP)
+	$(VENV)/bin/ruff check host protocol sim_hw tests
+	$(VENV)/bin/ruff format --check host protocol sim_hw tests
+
+test: setup lint
+	$(VPY) -m pytest -n 2 -q
+	$(MAKE) --no-print-directory test-sanitized
+
+# The firmware's C again, built with ASan and UBSan and loaded into the tests that use it.
+ASAN_DIR := build/asan
+test-sanitized: $(STAMP)
+	$(VPY) host/ffi_build.py --sanitize $(ASAN_DIR)
+	OMBURO_FFI_SANITIZED_DIR=$(CURDIR)/$(ASAN_DIR) \
+	LD_PRELOAD="$$(gcc -print-file-name=libasan.so) $$(gcc -print-file-name=libubsan.so)" \
+	ASAN_OPTIONS=detect_leaks=0:abort_on_error=1 UBSAN_OPTIONS=halt_on_error=1:print_stacktrace=1 \
+	$(VPY) -m pytest -q -m ffi -p no:cacheprovider
+
+demo: setup
+	$(OMBURO) demo --out $(OUT)
+
+clean:
+	rm -rf build $(OUT) .pytest_cache .hypothesis
+	find . -path ./.venv -prune -o \( -name '*.so' -o -name '__pycache__' \) -print0 | xargs -0 rm -rf
+
+-include mk/*.mk

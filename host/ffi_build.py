@@ -1,0 +1,94 @@
+"""cffi (API mode) builder for the firmware's portable C: core, protocol, app, host board.
+
+The same C files that avr-gcc compiles for the ATmega2560 are compiled here for the host.
+Declarations come from the firmware's own headers, not from a copy: every header marks the
+part of itself that cffi can parse between the lines ``// @cffi-begin`` and ``// @cffi-end``
+(no preprocessor lines there; constants are enums).
+
+Two ways to build:
+- by the package build (``pip install``, through ``cffi_modules`` in setup.py) into the
+  extension ``omburo.host._firmware``;
+- sanitized, for the tests: ``python host/ffi_build.py --sanitize OUTDIR`` builds the same
+  sources with ``-fsanitize=address,undefined`` into ``OUTDIR/_firmware_asan*.so``; the loader
+  (``omburo.host.firmware``) uses it when ``OMBURO_FFI_SANITIZED_DIR`` names that folder.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import cffi
+
+ROOT = Path(__file__).resolve().parent.parent
+FIRMWARE = ROOT / "firmware"
+# Portable code plus the host board; the AVR board layer is for avr-gcc only.
+SOURCE_DIRS = ["core", "protocol", "app", "board/host"]
+WARNINGS = ["-std=c99", "-Wall", "-Wextra", "-Werror"]
+SANITIZE = ["-fsanitize=address,undefined", "-fno-sanitize-recover=all", "-fno-omit-frame-pointer"]
+
+
+def firmware_sources() -> list[Path]:
+    return sorted(p for d in SOURCE_DIRS for p in (FIRMWARE / d).glob("*.c"))
+
+
+def firmware_headers() -> list[Path]:
+    return sorted(p for d in SOURCE_DIRS for p in (FIRMWARE / d).glob("*.h"))
+
+
+def cdef_text(headers: list[Path]) -> str:
+    """The cffi-parseable regions of the given headers, in order."""
+    parts: list[str] = []
+    for header in headers:
+        inside = False
+        for line in header.read_text().splitlines():
+            stripped = line.strip()
+            if stripped == "// @cffi-begin":
+                inside = True
+            elif stripped == "// @cffi-end":
+                inside = False
+            elif inside and not stripped.startswith("#"):
+                parts.append(line)
+    return "\n".join(parts)
+
+
+def make_ffi(module_name: str, sanitize: bool) -> cffi.FFI:
+    ffi = cffi.FFI()
+    headers = firmware_headers()
+    ffi.cdef(cdef_text(headers))
+    includes = "\n".join(f'#include "{h.relative_to(FIRMWARE)}"' for h in headers)
+    flags = [*WARNINGS, "-O2"] + (SANITIZE if sanitize else [])
+    ffi.set_source(
+        module_name,
+        includes,
+        sources=[str(p.relative_to(ROOT)) for p in firmware_sources()],
+        include_dirs=[str(FIRMWARE)],
+        extra_compile_args=flags,
+        extra_link_args=SANITIZE if sanitize else [],
+    )
+    return ffi
+
+
+ffibuilder = make_ffi("omburo.host._firmware", sanitize=False)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--sanitize", metavar="OUTDIR", required=True, type=Path)
+    args = parser.parse_args(argv)
+    args.sanitize.mkdir(parents=True, exist_ok=True)
+    ffi = make_ffi("_firmware_asan", sanitize=True)
+    import os
+
+    cwd = os.getcwd()
+    os.chdir(ROOT)  # sources are given relative to the checkout
+    try:
+        ffi.compile(tmpdir=str(args.sanitize.resolve()), verbose=False)
+    finally:
+        os.chdir(cwd)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

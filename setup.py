@@ -1,0 +1,9 @@
+"""Only the compiled parts live here; everything else is in pyproject.toml."""
+
+from setuptools import setup
+
+setup(
+    cffi_modules=[
+        "host/ffi_build.py:ffibuilder",
+    ],
+)

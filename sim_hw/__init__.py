@@ -1,0 +1,1 @@
+"""omburo.sim_hw: the simulated OmBURo, its plant model and its simulated devices."""
