@@ -51,8 +51,8 @@ test: setup lint
 # The firmware's C again, built with ASan and UBSan and loaded into the tests that use it.
 ASAN_DIR := build/asan
 test-sanitized: $(STAMP)
-	$(VPY) host/ffi_build.py --sanitize $(ASAN_DIR)
-	OMBURO_FFI_SANITIZED_DIR=$(CURDIR)/$(ASAN_DIR) \
+	$(VPY) host/ffi_build.py --sanitize --outdir $(ASAN_DIR)
+	OMBURO_FFI_DIR=$(CURDIR)/$(ASAN_DIR) \
 	LD_PRELOAD="$$(gcc -print-file-name=libasan.so) $$(gcc -print-file-name=libubsan.so)" \
 	ASAN_OPTIONS=detect_leaks=0:abort_on_error=1 UBSAN_OPTIONS=halt_on_error=1:print_stacktrace=1 \
 	$(VPY) -m pytest -q -m ffi -p no:cacheprovider

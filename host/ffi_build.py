@@ -8,14 +8,16 @@ part of itself that cffi can parse between the lines ``// @cffi-begin`` and ``//
 Two ways to build:
 - by the package build (``pip install``, through ``cffi_modules`` in setup.py) into the
   extension ``omburo.host._firmware``;
-- sanitized, for the tests: ``python host/ffi_build.py --sanitize OUTDIR`` builds the same
-  sources with ``-fsanitize=address,undefined`` into ``OUTDIR/_firmware_asan*.so``; the loader
-  (``omburo.host.firmware``) uses it when ``OMBURO_FFI_SANITIZED_DIR`` names that folder.
+- out of tree: ``python host/ffi_build.py --outdir DIR [--sanitize]`` builds the same sources
+  (with ``--sanitize``: ``-fsanitize=address,undefined``) into ``DIR/_firmware_ext*.so``; the
+  loader (``omburo.host.firmware``) uses it when ``OMBURO_FFI_DIR`` names that folder. The
+  tests run that way a second time under the sanitizers (libasan preloaded, see Makefile).
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from pathlib import Path
 
@@ -29,12 +31,12 @@ WARNINGS = ["-std=c99", "-Wall", "-Wextra", "-Werror"]
 SANITIZE = ["-fsanitize=address,undefined", "-fno-sanitize-recover=all", "-fno-omit-frame-pointer"]
 
 
-def firmware_sources() -> list[Path]:
-    return sorted(p for d in SOURCE_DIRS for p in (FIRMWARE / d).glob("*.c"))
+def firmware_sources(dirs: list[str] = SOURCE_DIRS) -> list[Path]:
+    return sorted(p for d in dirs for p in (FIRMWARE / d).glob("*.c"))
 
 
-def firmware_headers() -> list[Path]:
-    return sorted(p for d in SOURCE_DIRS for p in (FIRMWARE / d).glob("*.h"))
+def firmware_headers(dirs: list[str] = SOURCE_DIRS) -> list[Path]:
+    return sorted(p for d in dirs for p in (FIRMWARE / d).glob("*.h"))
 
 
 def cdef_text(headers: list[Path]) -> str:
@@ -53,16 +55,16 @@ def cdef_text(headers: list[Path]) -> str:
     return "\n".join(parts)
 
 
-def make_ffi(module_name: str, sanitize: bool) -> cffi.FFI:
+def make_ffi(module_name: str, sanitize: bool, dirs: list[str] = SOURCE_DIRS) -> cffi.FFI:
     ffi = cffi.FFI()
-    headers = firmware_headers()
+    headers = firmware_headers(dirs)
     ffi.cdef(cdef_text(headers))
     includes = "\n".join(f'#include "{h.relative_to(FIRMWARE)}"' for h in headers)
     flags = [*WARNINGS, "-O2"] + (SANITIZE if sanitize else [])
     ffi.set_source(
         module_name,
         includes,
-        sources=[str(p.relative_to(ROOT)) for p in firmware_sources()],
+        sources=[str(p.relative_to(ROOT)) for p in firmware_sources(dirs)],
         include_dirs=[str(FIRMWARE)],
         extra_compile_args=flags,
         extra_link_args=SANITIZE if sanitize else [],
@@ -75,16 +77,19 @@ ffibuilder = make_ffi("omburo.host._firmware", sanitize=False)
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--sanitize", metavar="OUTDIR", required=True, type=Path)
+    parser.add_argument("--outdir", required=True, type=Path, help="where the module goes")
+    parser.add_argument("--sanitize", action="store_true", help="ASan + UBSan")
+    parser.add_argument(
+        "--dirs", nargs="+", default=SOURCE_DIRS, help="firmware folders to include"
+    )
     args = parser.parse_args(argv)
-    args.sanitize.mkdir(parents=True, exist_ok=True)
-    ffi = make_ffi("_firmware_asan", sanitize=True)
-    import os
-
+    outdir = args.outdir.resolve()
+    outdir.mkdir(parents=True, exist_ok=True)
+    ffi = make_ffi("_firmware_ext", sanitize=args.sanitize, dirs=args.dirs)
     cwd = os.getcwd()
     os.chdir(ROOT)  # sources are given relative to the checkout
     try:
-        ffi.compile(tmpdir=str(args.sanitize.resolve()), verbose=False)
+        ffi.compile(tmpdir=str(outdir), verbose=False)
     finally:
         os.chdir(cwd)
     return 0
