@@ -5,5 +5,6 @@ from setuptools import setup
 setup(
     cffi_modules=[
         "host/ffi_build.py:ffibuilder",
+        "sim_hw/plant_ffi_build.py:ffibuilder",
     ],
 )

@@ -74,6 +74,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except ValueError as exc:  # a model or design input was refused, with its reason
         print(f"omburo {args.command}: {exc}", file=sys.stderr)
         return 2
+    except BrokenPipeError:  # the reader went away (e.g. `| head`): not an error of ours
+        sys.stderr.close()
+        return 0
 
 
 if __name__ == "__main__":

@@ -61,3 +61,26 @@ def paper_state_space(p: PlantParams) -> tuple[np.ndarray, np.ndarray]:
     B[4, 0] = -a1 / dx
     B[5, 1] = -a4 / dy
     return A, B
+
+
+def linearize(p: PlantParams) -> tuple[np.ndarray, np.ndarray]:
+    """A (6x6) and B (6x2) at upright on flat ground, from the nonlinear model.
+
+    Exact Jacobians of the generated right-hand side (csrc/plant_generated.c, from the
+    symbolic derivation) at q = qd = 0, u = 0: there rhs = 0, so d(qdd) = M(0)^-1 d(rhs).
+    phi1 and phi2 themselves do not enter on flat ground (Section III-B), which is why the
+    paper's state keeps only their rates; tests check that their columns vanish.
+    """
+    from .plant import Plant  # the C extension; imported here to keep this module light
+
+    plant = Plant(p)
+    d_q, d_qd, d_u = plant.rhs_jacobians(np.zeros(8), (0.0, 0.0))
+    M0 = plant.mass_matrix(np.zeros(4))
+    acc_x = np.linalg.solve(M0, np.hstack([d_q[:, :2], d_qd]))  # columns: x's order
+    acc_u = np.linalg.solve(M0, d_u)
+    A = np.zeros((6, 6))
+    B = np.zeros((6, 2))
+    A[0, 2] = A[1, 3] = 1.0
+    A[2:, :] = acc_x
+    B[2:, :] = acc_u
+    return A, B

@@ -1,0 +1,240 @@
+"""The OmBURo plant: nonlinear dynamics of eq. (3) on flat or inclined ground.
+
+The equations are the generated C (csrc/plant_generated.c, from derivation.py), reached
+through cffi. The state is 8 numbers, q = [theta1, theta2, phi1, phi2] then their rates;
+the wheel's position on the ground follows from q (Appendix A: x = R psi1, y = r psi2,
+psi = theta + phi), so it is integrated alongside by construction.
+
+Conventions (docs/model.md): theta1 pitch and theta2 roll of the body relative to the ground
+normal (on a slope the IMU's pitch is theta1 - gamma for a slope along X), phi1 and phi2 the
+wheel and roller angles relative to the body, u1 and u2 the generalized forces at phi (N m).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from ._plant import ffi, lib
+from .params import PAPER, PlantParams
+
+STATE_SIZE = 8
+Q_NAMES = ("theta1", "theta2", "phi1", "phi2")
+
+
+@dataclass(frozen=True)
+class Incline:
+    """Ground inclined by gamma (rad), falling towards azimuth beta (rad) from the X axis."""
+
+    gamma: float = 0.0
+    beta: float = 0.0
+
+    def __post_init__(self) -> None:
+        for name in ("gamma", "beta"):
+            value = getattr(self, name)
+            if not isinstance(value, int | float) or not math.isfinite(value):
+                raise ValueError(f"incline {name}: must be a finite number, got {value!r}")
+        if not 0.0 <= self.gamma < math.pi / 2:
+            raise ValueError(f"incline gamma: must be in [0, 90) degrees, got {self.gamma} rad")
+
+    @classmethod
+    def degrees(cls, gamma_deg: float, beta_deg: float = 0.0) -> Incline:
+        return cls(math.radians(gamma_deg), math.radians(beta_deg))
+
+
+FLAT = Incline()
+
+
+@dataclass(frozen=True)
+class ContactReport:
+    """What the contact needed during an integration (flagged, never hidden)."""
+
+    min_normal_force_N: float
+    max_friction_ratio: float  # |tangential force| / normal force
+    lifted_off: bool  # normal force went below zero: the no-lift-off assumption broke
+    slipped: bool  # more friction needed than the coefficient allows: no-slip broke
+
+
+class Plant:
+    """Nonlinear OmBURo dynamics with a fixed-step RK4 integrator (C, deterministic).
+
+    ``friction_coefficient`` is the ground's static coefficient mu_s used only to flag
+    states where the no-slip assumption of the model would not hold (Section III-B lists the
+    assumptions); the default 0.6 makes tan(gamma) <= mu_s hold up to 31 degrees, the
+    paper's largest feasible slope (Section V-E: "presumably limited by the ground friction").
+    """
+
+    def __init__(
+        self,
+        params: PlantParams = PAPER,
+        incline: Incline = FLAT,
+        friction_coefficient: float = 0.6,
+        internal_rate_hz: float = 1000.0,
+    ) -> None:
+        if not isinstance(params, PlantParams):
+            raise ValueError(f"params: expected PlantParams, got {type(params).__name__}")
+        if not isinstance(incline, Incline):
+            raise ValueError(f"incline: expected Incline, got {type(incline).__name__}")
+        if not (math.isfinite(friction_coefficient) and friction_coefficient > 0):
+            raise ValueError(f"friction_coefficient: must be > 0, got {friction_coefficient}")
+        if not (math.isfinite(internal_rate_hz) and internal_rate_hz >= 1000.0):
+            raise ValueError(f"internal_rate_hz: must be at least 1000 Hz, got {internal_rate_hz}")
+        if math.tan(incline.gamma) > friction_coefficient:
+            raise ValueError(
+                f"incline gamma: {math.degrees(incline.gamma):.1f} degrees needs a friction "
+                f"coefficient of at least tan(gamma) = {math.tan(incline.gamma):.2f} to stand "
+                f"without slipping; the ground has {friction_coefficient}"
+            )
+        self.params = params
+        self.incline = incline
+        self.friction_coefficient = friction_coefficient
+        self.dt = 1.0 / internal_rate_hz
+        self._p = ffi.new("plant_params_t *")
+        for name, value in params.as_dict().items():
+            if hasattr(self._p, name):
+                setattr(self._p, name, value)
+        self._p.gamma = incline.gamma
+        self._p.beta = incline.beta
+        self._u = ffi.new("double[2]")
+        self._f = ffi.new("double[3]")
+        self._report = ffi.new("plant_report_t *")
+        self._scratch = ffi.new("double[8]")
+        self._q4 = ffi.new("double[4]")
+
+    # -- evaluation -----------------------------------------------------------------
+    def _load_inputs(self, u: Sequence[float], f_body: Sequence[float] | None) -> None:
+        self._u[0], self._u[1] = float(u[0]), float(u[1])
+        f = (0.0, 0.0, 0.0) if f_body is None else f_body
+        self._f[0], self._f[1], self._f[2] = float(f[0]), float(f[1]), float(f[2])
+
+    def accelerations(
+        self, state: Sequence[float], u: Sequence[float], f_body: Sequence[float] | None = None
+    ) -> np.ndarray:
+        """qdd = M(q)^-1 (W(u) + Q_push - C - F - G)."""
+        s = ffi.new("double[8]", [float(v) for v in state])
+        self._load_inputs(u, f_body)
+        out = ffi.new("double[4]")
+        if lib.plant_accelerations(self._p, s, self._u, self._f, out) != 0:
+            raise ArithmeticError("M(q) is not positive definite at this state")
+        return np.frombuffer(ffi.buffer(out), dtype=np.float64).copy()
+
+    def rhs(
+        self, state: Sequence[float], u: Sequence[float], f_body: Sequence[float] | None = None
+    ) -> np.ndarray:
+        """W(u) + Q_push - C - F - G of eq. (3) (so that M qdd = rhs)."""
+        s = ffi.new("double[8]", [float(v) for v in state])
+        self._load_inputs(u, f_body)
+        out = ffi.new("double[4]")
+        lib.plant_rhs(self._p, s, s + 4, self._u, self._f, out)
+        return np.frombuffer(ffi.buffer(out), dtype=np.float64).copy()
+
+    def mass_matrix(self, q: Sequence[float]) -> np.ndarray:
+        qq = ffi.new("double[4]", [float(v) for v in q])
+        out = ffi.new("double[16]")
+        lib.plant_mass_matrix(self._p, qq, out)
+        return np.frombuffer(ffi.buffer(out), dtype=np.float64).reshape(4, 4).copy()
+
+    def rhs_jacobians(
+        self, state: Sequence[float], u: Sequence[float], f_body: Sequence[float] | None = None
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """d rhs/d q (4x4), d rhs/d qd (4x4), d rhs/d u (4x2), exact (generated)."""
+        s = ffi.new("double[8]", [float(v) for v in state])
+        self._load_inputs(u, f_body)
+        d_q, d_qd, d_u = ffi.new("double[16]"), ffi.new("double[16]"), ffi.new("double[8]")
+        lib.plant_rhs_jacobian(self._p, s, s + 4, self._u, self._f, d_q, d_qd, d_u)
+
+        def arr(buf, shape: tuple[int, int]) -> np.ndarray:
+            return np.frombuffer(ffi.buffer(buf), dtype=np.float64).reshape(shape).copy()
+
+        return arr(d_q, (4, 4)), arr(d_qd, (4, 4)), arr(d_u, (4, 2))
+
+    def energy(self, state: Sequence[float]) -> float:
+        """K + U (J), with U measured from the contact plane."""
+        s = ffi.new("double[8]", [float(v) for v in state])
+        out = ffi.new("double *")
+        lib.plant_energy(self._p, s, s + 4, out)
+        return float(out[0])
+
+    def contact_force(
+        self, state: Sequence[float], u: Sequence[float], f_body: Sequence[float] | None = None
+    ) -> np.ndarray:
+        """Force of the ground on the robot, ground frame (N): [x, y, normal]."""
+        qdd = self.accelerations(state, u, f_body)
+        s = ffi.new("double[8]", [float(v) for v in state])
+        acc = ffi.new("double[4]", list(qdd))
+        out = ffi.new("double[3]")
+        lib.plant_contact_force(self._p, s, s + 4, acc, self._f, out)
+        return np.frombuffer(ffi.buffer(out), dtype=np.float64).copy()
+
+    def positions(self, q: Sequence[float]) -> dict[str, np.ndarray]:
+        """Ground-frame positions (m) of the roller contact frame, wheel centre, body CoM."""
+        for i in range(4):
+            self._q4[i] = float(q[i])
+        roller, wheel, body = (ffi.new("double[3]") for _ in range(3))
+        lib.plant_positions(self._p, self._q4, roller, wheel, body)
+        return {
+            name: np.frombuffer(ffi.buffer(buf), dtype=np.float64).copy()
+            for name, buf in (("roller", roller), ("wheel", wheel), ("body", body))
+        }
+
+    def wheel_xy(self, state: Sequence[float]) -> tuple[float, float]:
+        """Where the wheel touches the ground: x = R psi1, y = r psi2 (Appendix A)."""
+        p = self.params
+        return p.R * (state[0] + state[2]), p.r * (state[1] + state[3])
+
+    # -- integration ----------------------------------------------------------------
+    def advance(
+        self,
+        state: np.ndarray,
+        u: Sequence[float],
+        duration: float,
+        f_body: Sequence[float] | None = None,
+    ) -> ContactReport:
+        """Integrate ``state`` (8 floats, changed in place) over ``duration`` seconds.
+
+        u and f_body are held constant (zero-order hold). The duration is split into whole
+        internal steps of at most 1/internal_rate_hz.
+        """
+        steps = max(1, math.ceil(duration / self.dt - 1e-9))
+        self._load_inputs(u, f_body)
+        buf = ffi.from_buffer("double[]", state)
+        rc = lib.plant_rk4(self._p, buf, self._u, self._f, duration / steps, steps, self._report)
+        if rc != 0:
+            raise ArithmeticError("M(q) is not positive definite: the state left the model")
+        rep = self._report
+        return ContactReport(
+            min_normal_force_N=rep.min_normal_force,
+            max_friction_ratio=rep.max_friction_ratio,
+            lifted_off=rep.min_normal_force < 0.0,
+            slipped=rep.max_friction_ratio > self.friction_coefficient,
+        )
+
+    def simulate(
+        self,
+        state0: Sequence[float],
+        duration: float,
+        sample_dt: float,
+        u: Sequence[float] = (0.0, 0.0),
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Open-loop run with constant u; returns times and states at each sample."""
+        state = np.array(state0, dtype=np.float64)
+        if state.shape != (STATE_SIZE,):
+            raise ValueError(f"state0: expected {STATE_SIZE} numbers, got {state.shape}")
+        n = round(duration / sample_dt)
+        times = np.arange(n + 1) * sample_dt
+        states = np.empty((n + 1, STATE_SIZE))
+        states[0] = state
+        for k in range(n):
+            self.advance(state, u, sample_dt)
+            states[k + 1] = state
+        return times, states
+
+
+def initial_state(
+    theta1: float = 0.0, theta2: float = 0.0, dtheta1: float = 0.0, dtheta2: float = 0.0
+) -> np.ndarray:
+    """A state at rest on the ground (phi = 0) with the given body angles and rates."""
+    return np.array([theta1, theta2, 0.0, 0.0, dtheta1, dtheta2, 0.0, 0.0])

@@ -1,0 +1,32 @@
+"""cffi (API mode) builder for the C plant: omburo.sim_hw._plant.
+
+Sources: sim_hw/csrc/plant.c (integrator, Cholesky) and plant_generated.c (written by
+codegen.py from the symbolic derivation). Declarations: plant.h between the cffi markers.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import cffi
+
+HERE = Path(__file__).resolve().parent
+CSRC = HERE / "csrc"
+ROOT = HERE.parent
+
+
+def _cdef(header: Path) -> str:
+    text = header.read_text()
+    return text.split("// @cffi-begin", 1)[1].split("// @cffi-end", 1)[0]
+
+
+ffibuilder = cffi.FFI()
+ffibuilder.cdef(_cdef(CSRC / "plant.h"))
+ffibuilder.set_source(
+    "omburo.sim_hw._plant",
+    '#include "plant.h"',
+    sources=[str((CSRC / n).relative_to(ROOT)) for n in ("plant.c", "plant_generated.c")],
+    include_dirs=[str(CSRC.relative_to(ROOT))],
+    extra_compile_args=["-std=c99", "-O2", "-Wall", "-Wextra", "-Werror"],
+    libraries=["m"],
+)
