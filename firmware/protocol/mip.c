@@ -224,20 +224,6 @@ static uint8_t fail(mip_parser *p, uint8_t ev)
     return ev;
 }
 
-/* 1 when the fields tile the payload exactly, each of length >= 2. */
-static uint8_t fields_tile(const uint8_t *payload, uint8_t n)
-{
-    uint8_t i = 0;
-    while (i < n) {
-        uint8_t flen = payload[i];
-        if (flen < 2u || flen > (uint8_t)(n - i)) {
-            return 0;
-        }
-        i = (uint8_t)(i + flen);
-    }
-    return 1;
-}
-
 static uint8_t vec3(float *dst, const uint8_t *src)
 {
     uint8_t k;
@@ -249,47 +235,64 @@ static uint8_t vec3(float *dst, const uint8_t *src)
     return nonfinite;
 }
 
+/* The MIP_HAS_* bit of a field the board decodes (0 for others) and its documented length. */
+static uint8_t field_kind(uint8_t set, uint8_t desc, uint8_t *want)
+{
+    if (set == MIP_SET_IMU) {
+        *want = LEN_VEC3;
+        if (desc == MIP_IMU_ACCEL) {
+            return MIP_HAS_ACCEL;
+        }
+        if (desc == MIP_IMU_GYRO) {
+            return MIP_HAS_GYRO;
+        }
+        if (desc == MIP_IMU_EULER) {
+            return MIP_HAS_EULER;
+        }
+    } else if (set == MIP_SET_FILTER) {
+        *want = LEN_VEC3_VALID;
+        if (desc == MIP_FILTER_EULER) {
+            return MIP_HAS_FILTER_EULER;
+        }
+        if (desc == MIP_FILTER_RATE) {
+            return MIP_HAS_FILTER_RATE;
+        }
+    } else if (set < MIP_SET_IMU && desc == MIP_FIELD_ACK) {
+        *want = LEN_ACK;
+        return MIP_HAS_ACK;
+    }
+    return 0;
+}
+
+/* 1 when the fields tile the payload exactly, each of length >= 2, and every field the
+ * board decodes has its documented length. */
+static uint8_t fields_valid(uint8_t set, const uint8_t *payload, uint8_t n)
+{
+    uint8_t i = 0;
+    while (i < n) {
+        uint8_t flen = payload[i];
+        uint8_t want = 0;
+        if (flen < 2u || flen > (uint8_t)(n - i)) {
+            return 0;
+        }
+        if (field_kind(set, payload[i + 1u], &want) != 0u && flen != want) {
+            return 0;
+        }
+        i = (uint8_t)(i + flen);
+    }
+    return 1;
+}
+
 static void decode_field(mip_parser *p, uint8_t set, const uint8_t *f)
 {
-    uint8_t flen = f[0];
-    uint8_t desc = f[1];
     const uint8_t *d = f + 2;
     mip_packet *last = &p->last;
     mip_values *v = &p->values;
     uint8_t want = 0;
-    uint8_t bit = 0;
-
-    if (set == MIP_SET_IMU) {
-        if (desc == MIP_IMU_ACCEL) {
-            want = LEN_VEC3;
-            bit = MIP_HAS_ACCEL;
-        } else if (desc == MIP_IMU_GYRO) {
-            want = LEN_VEC3;
-            bit = MIP_HAS_GYRO;
-        } else if (desc == MIP_IMU_EULER) {
-            want = LEN_VEC3;
-            bit = MIP_HAS_EULER;
-        }
-    } else if (set == MIP_SET_FILTER) {
-        if (desc == MIP_FILTER_EULER) {
-            want = LEN_VEC3_VALID;
-            bit = MIP_HAS_FILTER_EULER;
-        } else if (desc == MIP_FILTER_RATE) {
-            want = LEN_VEC3_VALID;
-            bit = MIP_HAS_FILTER_RATE;
-        }
-    } else if (set < MIP_SET_IMU && desc == MIP_FIELD_ACK) {
-        want = LEN_ACK;
-        bit = MIP_HAS_ACK;
-    }
-    if (bit == 0u) {
-        return; /* a field this board does not use */
-    }
-    if (flen != want) {
-        p->n_bad_fields++;
-        return;
-    }
+    uint8_t bit = field_kind(set, f[1], &want);
     switch (bit) {
+    case 0:
+        return; /* a field this board does not use */
     case MIP_HAS_ACCEL:
         last->nonfinite |= vec3(v->accel_g, d);
         break;
@@ -328,7 +331,7 @@ static uint8_t accept(mip_parser *p)
     uint8_t set = p->win[OFF_SET];
     const uint8_t *payload = p->win + OFF_PAYLOAD;
     uint8_t i = 0;
-    if (!fields_tile(payload, n)) {
+    if (!fields_valid(set, payload, n)) {
         return fail(p, MIP_EV_ERR_FIELD);
     }
     p->last.descriptor_set = set;

@@ -16,10 +16,10 @@
  * The parser takes one byte at a time (or a buffer), allocates nothing, keeps at most
  * MIP_WINDOW bytes and resynchronises like dxl.h's: a bad candidate loses only its first
  * byte and the rest is scanned again; feed() returns the first event and poll() the next
- * ones until MIP_EV_NONE. A packet is good when its checksum matches and its fields tile the
- * payload exactly (every field length >= 2). Recognised fields are decoded into `values`
- * (latest of each kind) and flagged in `last.present`; a recognised descriptor with a length
- * other than its documented one is skipped and counted (n_bad_fields). Non-finite floats
+ * ones until MIP_EV_NONE. A packet is good when its checksum matches, its fields tile the
+ * payload exactly (every field length >= 2) and each field the board decodes has its
+ * documented length (else MIP_EV_ERR_FIELD, like a framing error). Those fields are decoded
+ * into `values` (latest of each kind) and flagged in `last.present`. Non-finite floats
  * are reported as parsed; `last.nonfinite` says the packet held one (a later layer refuses
  * them).
  *
@@ -105,7 +105,7 @@ enum {
     MIP_EV_PACKET = 1,
     MIP_EV_ERR_CHECKSUM = 2,
     MIP_EV_ERR_OVERFLOW = 3, /* payload length > MIP_MAX_PAYLOAD */
-    MIP_EV_ERR_FIELD = 4     /* checksum good but the fields do not tile the payload */
+    MIP_EV_ERR_FIELD = 4     /* checksum good, fields do not tile or a known one has a bad size */
 };
 
 typedef struct {
@@ -143,7 +143,6 @@ typedef struct {
     uint32_t n_checksum_errors;
     uint32_t n_overflow_errors;
     uint32_t n_field_errors;
-    uint32_t n_bad_fields; /* recognised descriptor, wrong length: skipped */
     uint32_t n_acks;       /* ACK fields with error 0 */
     uint32_t n_nacks;      /* ACK fields with an error code */
     uint32_t n_nonfinite;  /* good packets holding a NaN or an infinity */
