@@ -1,0 +1,347 @@
+/* OmBURo controller core: see controller.h for the law, fixed.h for the number formats. */
+#include "core/controller.h"
+
+#include <string.h>
+
+#include "core/fixed.h"
+#include "core/gains_generated.h"
+
+/* Half a revolution of the 12-bit position register: a step of more than this between two
+ * readings is taken as a wrap (the motor turns < 0.6 rev per 8 ms even at 78 rpm x 4). */
+#define OMB_ENC_COUNTS 4096
+#define OMB_ENC_HALF 2048
+
+/* Largest position error kept, per axis: the PI input must fit int16 after its shift. */
+#define OMB_POS_ERR_MAX_X ((int32_t)INT16_MAX * ((int32_t)1 << OMB_PI_ESHIFT_X))
+#define OMB_POS_ERR_MAX_Y ((int32_t)INT16_MAX * ((int32_t)1 << OMB_PI_ESHIFT_Y))
+
+static const int16_t k_gain_init[2][8] = OMB_GAIN_INIT;
+static const int16_t k_pi_kp_init[2] = OMB_PI_KP_INIT;
+static const int16_t k_pi_ki_init[2] = OMB_PI_KI_INIT;
+static const int16_t k_vel_max_init[2] = OMB_VEL_MAX_INIT;
+static const int16_t k_acc_step_init[2] = OMB_ACC_STEP_INIT;
+static const int8_t k_motor_dir_init[2] = OMB_MOTOR_DIR_INIT;
+
+void omb_core_init(omb_core_t *c)
+{
+    omb_config_t *g = &c->cfg;
+    memset(c, 0, sizeof(*c));
+    memcpy(g->gain, k_gain_init, sizeof(g->gain));
+    memcpy(g->pi_kp, k_pi_kp_init, sizeof(g->pi_kp));
+    memcpy(g->pi_ki, k_pi_ki_init, sizeof(g->pi_ki));
+    memcpy(g->vel_max, k_vel_max_init, sizeof(g->vel_max));
+    memcpy(g->acc_step, k_acc_step_init, sizeof(g->acc_step));
+    memcpy(g->motor_dir, k_motor_dir_init, sizeof(g->motor_dir));
+    g->corr_max = OMB_CORR_MAX;
+    g->torque_limit = OMB_TORQUE_LIMIT;
+    g->fall_limit = OMB_FALL_LIMIT;
+    g->imu_stale_limit = OMB_IMU_STALE_LIMIT;
+    g->enc_stale_limit = OMB_ENC_STALE_LIMIT;
+    g->speed_from_servo = OMB_SPEED_FROM_SERVO;
+    omb_core_reset(c);
+}
+
+static void restart_loops(omb_core_t *c)
+{
+    uint8_t i;
+    for (i = 0; i < 2; i++) {
+        c->pos_err[i] = 0;
+        c->pi_iterm[i] = 0;
+        c->theta_corr[i] = 0;
+        c->vel_cmd[i] = 0;
+        c->vel_ref[i] = 0;
+        c->psidot_ref[i] = 0;
+        c->enc_delta[i] = 0;
+        c->w[i] = 0;
+    }
+    c->enc_valid = 0; /* the next reading becomes the new baseline */
+    c->imu_age = 0;
+    c->enc_age = 0;
+}
+
+void omb_core_reset(omb_core_t *c)
+{
+    omb_config_t cfg = c->cfg;
+    memset(c, 0, sizeof(*c));
+    c->cfg = cfg;
+    restart_loops(c);
+    c->mode = OMB_MODE_DISARMED;
+    c->fault = OMB_FAULT_NONE;
+}
+
+void omb_core_arm(omb_core_t *c)
+{
+    int32_t keep[2];
+    keep[0] = c->enc_count[0];
+    keep[1] = c->enc_count[1];
+    restart_loops(c);
+    c->enc_count[0] = keep[0];
+    c->enc_count[1] = keep[1];
+    c->fault = OMB_FAULT_NONE;
+    c->mode = OMB_MODE_RUNNING;
+}
+
+void omb_core_disarm(omb_core_t *c)
+{
+    c->mode = OMB_MODE_DISARMED;
+}
+
+void omb_core_set_velocity(omb_core_t *c, int16_t vx, int16_t vy)
+{
+    c->vel_cmd[0] = omb_clamp16(vx, (int16_t)-c->cfg.vel_max[0], c->cfg.vel_max[0]);
+    c->vel_cmd[1] = omb_clamp16(vy, (int16_t)-c->cfg.vel_max[1], c->cfg.vel_max[1]);
+}
+
+int16_t omb_signmag_to_int(uint16_t word)
+{
+    int16_t mag = (int16_t)(word & 0x3FFu);
+    return (word & OMB_GOAL_CW) ? (int16_t)-mag : mag;
+}
+
+uint16_t omb_goal_torque_word(int32_t units, int16_t limit)
+{
+    int32_t lim = limit < 0 ? 0 : (limit > 1023 ? 1023 : limit);
+    if (units < 0) {
+        int32_t mag = units < -lim ? lim : -units;
+        return (uint16_t)((uint16_t)mag | (mag != 0 ? OMB_GOAL_CW : 0u));
+    }
+    return (uint16_t)(units > lim ? lim : units);
+}
+
+/* The sign convention: servo counts/speed/torque (CCW positive) <-> beta. */
+static int32_t omb_servo_to_beta(int32_t v, int8_t dir)
+{
+    return dir < 0 ? -v : v;
+}
+
+static int32_t omb_beta_to_servo(int32_t v, int8_t dir)
+{
+    return dir < 0 ? -v : v;
+}
+
+void omb_law(const omb_config_t *cfg, const int16_t x[6], const int16_t theta_corr[2],
+             const int16_t psidot_ref[2], int16_t u[2])
+{
+    int16_t v[8];
+    uint8_t i;
+    uint8_t j;
+    v[0] = omb_sub_sat16(x[0], theta_corr[0]);
+    v[1] = omb_sub_sat16(x[1], theta_corr[1]);
+    for (j = 2; j < 6; j++) {
+        v[j] = x[j];
+    }
+    v[6] = psidot_ref[0];
+    v[7] = psidot_ref[1];
+    for (i = 0; i < 2; i++) {
+        int32_t acc = 0;
+        for (j = 0; j < 8; j++) {
+            int16_t k = cfg->gain[i][j];
+            if (k != 0) { /* the decoupled axes leave half the gains at zero */
+                acc = omb_mac_sat(acc, k, v[j]);
+            }
+        }
+        u[i] = omb_shr_round_sat16(acc, OMB_GAIN_FRAC);
+    }
+}
+
+static void unwrap_encoders(omb_core_t *c, const omb_sensors_t *s)
+{
+    uint8_t i;
+    for (i = 0; i < 2; i++) {
+        uint16_t raw = (uint16_t)(s->enc_pos[i] & (OMB_ENC_COUNTS - 1));
+        int32_t d = 0;
+        if (c->enc_valid) {
+            d = (int32_t)raw - (int32_t)c->enc_raw[i];
+            if (d >= OMB_ENC_HALF) {
+                d -= OMB_ENC_COUNTS;
+            } else if (d < -OMB_ENC_HALF) {
+                d += OMB_ENC_COUNTS;
+            }
+            d = omb_servo_to_beta(d, c->cfg.motor_dir[i]);
+        }
+        c->enc_raw[i] = raw;
+        c->enc_delta[i] = d;
+        c->enc_count[i] = omb_add_sat32(c->enc_count[i], d);
+    }
+    c->enc_valid = 1;
+}
+
+static void motor_speeds(omb_core_t *c, const omb_sensors_t *s, uint8_t enc_fresh)
+{
+    uint8_t i;
+    for (i = 0; i < 2; i++) {
+        if (c->cfg.speed_from_servo) {
+            int32_t units = omb_servo_to_beta(omb_signmag_to_int(s->enc_speed[i]),
+                                              c->cfg.motor_dir[i]);
+            c->w[i] = omb_shr_round_sat16(units * OMB_SPEED_MUL, OMB_SPEED_SHIFT);
+        } else if (enc_fresh) {
+            /* |delta| <= 2048 counts: the product stays below 2^27 */
+            c->w[i] = omb_shr_round_sat16(c->enc_delta[i] * OMB_DIFF_MUL, OMB_DIFF_SHIFT);
+        }
+    }
+}
+
+static void trapezoid(omb_core_t *c)
+{
+    uint8_t i;
+    for (i = 0; i < 2; i++) {
+        int32_t d = (int32_t)c->vel_cmd[i] - (int32_t)c->vel_ref[i];
+        d = omb_clamp32(d, -(int32_t)c->cfg.acc_step[i], c->cfg.acc_step[i]);
+        c->vel_ref[i] = omb_sat16((int32_t)c->vel_ref[i] + d);
+    }
+    /* psidot_ref = J^-1 v at upright: [vx / R, vy / r] */
+    c->psidot_ref[0] = omb_shr_round_sat16(omb_mul16(c->vel_ref[0], OMB_VX_MUL), OMB_VX_SHIFT);
+    c->psidot_ref[1] = omb_shr_round_sat16(omb_mul16(c->vel_ref[1], OMB_VY_MUL), OMB_VY_SHIFT);
+}
+
+/* One axis of the PI compensator; e16 is the position error scaled to int16. The P and I
+ * parts have their own binary points (OMB_PI_P_FRAC, OMB_PI_I_FRAC): ki carries dt and is
+ * ~400 times smaller than kp, so one shared scale would leave ki a few LSB. */
+static int16_t pi_axis(omb_core_t *c, uint8_t i, int16_t e16)
+{
+    int16_t lim = c->cfg.corr_max;
+    int32_t ilim = (int32_t)lim * ((int32_t)1 << OMB_PI_I_FRAC); /* < 2^15 x 2^16 */
+    int32_t inc = omb_mul16(c->cfg.pi_ki[i], e16);
+    int16_t p = omb_shr_round_sat16(omb_mul16(c->cfg.pi_kp[i], e16), OMB_PI_P_FRAC);
+    int16_t out = omb_add_sat16(p, omb_shr_round_sat16(c->pi_iterm[i], OMB_PI_I_FRAC));
+    /* anti-windup: stop integrating while the output is saturated in the same direction */
+    if (!((out >= lim && inc > 0) || (out <= -lim && inc < 0))) {
+        c->pi_iterm[i] = omb_clamp32(omb_add_sat32(c->pi_iterm[i], inc), -ilim, ilim);
+    }
+    out = omb_add_sat16(p, omb_shr_round_sat16(c->pi_iterm[i], OMB_PI_I_FRAC));
+    return omb_clamp16(out, (int16_t)-lim, lim);
+}
+
+static void position_pi(omb_core_t *c)
+{
+    /* reference advance per period, 2^-8 phi counts: psidot (Q7.8) x dt x 4096 / 2pi */
+    int32_t ref0 = omb_shr_round32(omb_mul16(c->psidot_ref[0], OMB_REFINC_MUL), OMB_REFINC_SHIFT);
+    int32_t ref1 = omb_shr_round32(omb_mul16(c->psidot_ref[1], OMB_REFINC_MUL), OMB_REFINC_SHIFT);
+    /* measured advance (eq. 2 with phi1 = beta1, phi2 = n (beta1 + beta2)), 2^-8 counts;
+     * |delta| <= 2048 so the products stay below 2^22 */
+    int32_t meas0 = c->enc_delta[0] * 256;
+    int32_t meas1 = (c->enc_delta[0] + c->enc_delta[1]) * OMB_N_Q8;
+    int16_t e0;
+    int16_t e1;
+    c->pos_err[0] = omb_clamp32(omb_add_sat32(c->pos_err[0], ref0 - meas0), -OMB_POS_ERR_MAX_X,
+                                OMB_POS_ERR_MAX_X);
+    c->pos_err[1] = omb_clamp32(omb_add_sat32(c->pos_err[1], ref1 - meas1), -OMB_POS_ERR_MAX_Y,
+                                OMB_POS_ERR_MAX_Y);
+    e0 = omb_shr_round_sat16(c->pos_err[0], OMB_PI_ESHIFT_X);
+    e1 = omb_shr_round_sat16(c->pos_err[1], OMB_PI_ESHIFT_Y);
+    c->theta_corr[0] = pi_axis(c, 0, e0);
+    c->theta_corr[1] = pi_axis(c, 1, e1);
+}
+
+static void torque_off(omb_output_t *out)
+{
+    out->goal_torque[0] = 0;
+    out->goal_torque[1] = 0;
+    out->u[0] = 0;
+    out->u[1] = 0;
+    out->tau[0] = 0;
+    out->tau[1] = 0;
+    out->torque_on = 0;
+}
+
+static uint8_t supervise(const omb_core_t *c, const omb_sensors_t *s)
+{
+    if (omb_abs16(s->theta[0]) > (uint16_t)c->cfg.fall_limit) {
+        return OMB_FAULT_FALL_PITCH;
+    }
+    if (omb_abs16(s->theta[1]) > (uint16_t)c->cfg.fall_limit) {
+        return OMB_FAULT_FALL_ROLL;
+    }
+    if (c->imu_age > c->cfg.imu_stale_limit) {
+        return OMB_FAULT_IMU_STALE;
+    }
+    if (c->enc_age > c->cfg.enc_stale_limit) {
+        return OMB_FAULT_ENC_STALE;
+    }
+    return OMB_FAULT_NONE;
+}
+
+void omb_core_step(omb_core_t *c, const omb_sensors_t *s, omb_output_t *out)
+{
+    uint8_t imu_fresh = (uint8_t)((s->flags & OMB_IMU_FRESH) != 0);
+    uint8_t enc_fresh = (uint8_t)((s->flags & OMB_ENC_FRESH) != 0);
+    uint8_t fault;
+    int32_t tau0;
+    int32_t tau1;
+    int32_t units;
+
+    c->imu_age = imu_fresh ? 0 : (uint8_t)(c->imu_age < 255 ? c->imu_age + 1 : 255);
+    c->enc_age = enc_fresh ? 0 : (uint8_t)(c->enc_age < 255 ? c->enc_age + 1 : 255);
+    if (enc_fresh) {
+        unwrap_encoders(c, s);
+    } else {
+        c->enc_delta[0] = 0;
+        c->enc_delta[1] = 0;
+    }
+    motor_speeds(c, s, enc_fresh);
+
+    if (c->mode == OMB_MODE_RUNNING) {
+        fault = supervise(c, s);
+        if (fault != OMB_FAULT_NONE) {
+            c->fault = fault;
+            c->mode = OMB_MODE_FAULT;
+        }
+    }
+    out->fault = c->fault;
+    if (c->mode != OMB_MODE_RUNNING) {
+        torque_off(out);
+        out->mode = c->mode;
+        return;
+    }
+
+    trapezoid(c);
+    position_pi(c);
+    c->x[0] = s->theta[0];
+    c->x[1] = s->theta[1];
+    c->x[2] = s->dtheta[0];
+    c->x[3] = s->dtheta[1];
+    c->x[4] = c->w[0]; /* dphi1 = beta1-dot */
+    /* dphi2 = n (beta1-dot + beta2-dot); |sum| <= 2^16, times n_q8 < 2^15: below 2^31 */
+    c->x[5] = omb_shr_round_sat16(((int32_t)c->w[0] + (int32_t)c->w[1]) * OMB_N_Q8, 8);
+    omb_law(&c->cfg, c->x, c->theta_corr, c->psidot_ref, out->u);
+
+    /* tau = T^T u, Q5.10 N m; |n u2| < 2^15 * 2^15 / 2^8 fits */
+    tau1 = omb_shr_round32(omb_mul16(out->u[1], OMB_N_Q8), 8);
+    tau0 = (int32_t)out->u[0] + tau1;
+    {
+        int32_t t[2];
+        uint8_t i;
+        t[0] = tau0;
+        t[1] = tau1;
+        for (i = 0; i < 2; i++) {
+            int32_t lim = c->cfg.torque_limit;
+            /* |t| < 2^17, times OMB_TAU_MUL < 2^14: below 2^31 */
+            units = omb_shr_round32(t[i] * OMB_TAU_MUL, OMB_TAU_SHIFT);
+            units = omb_clamp32(units, -lim, lim);
+            out->goal_torque[i] =
+                omb_goal_torque_word(omb_beta_to_servo(units, c->cfg.motor_dir[i]),
+                                     c->cfg.torque_limit);
+            /* the torque actually commanded, back in Q5.10 N m */
+            out->tau[i] = omb_shr_round_sat16(units * OMB_GOAL_TO_TAU_MUL, OMB_GOAL_TO_TAU_SHIFT);
+        }
+    }
+    out->torque_on = 1;
+    out->mode = c->mode;
+}
+
+void omb_core_step_raw(omb_core_t *c, int16_t theta1, int16_t theta2, int16_t dtheta1,
+                       int16_t dtheta2, uint16_t pos1, uint16_t pos2, uint16_t speed1,
+                       uint16_t speed2, uint8_t flags, omb_output_t *out)
+{
+    omb_sensors_t s;
+    s.theta[0] = theta1;
+    s.theta[1] = theta2;
+    s.dtheta[0] = dtheta1;
+    s.dtheta[1] = dtheta2;
+    s.enc_pos[0] = pos1;
+    s.enc_pos[1] = pos2;
+    s.enc_speed[0] = speed1;
+    s.enc_speed[1] = speed2;
+    s.flags = flags;
+    omb_core_step(c, &s, out);
+}

@@ -1,0 +1,124 @@
+/*
+ * OmBURo balance controller core: LQR + reference feedforward + PI bias compensator
+ * (paper, Section IV, eq. 8-12), trapezoidal velocity references, torque mapping to the
+ * MX-64 goal-torque register, and a supervisor. Portable C99, fixed point (fixed.h), no
+ * float, no globals, no allocation: everything lives in one omb_core_t the caller owns.
+ *
+ * Signal formats (fixed.h, docs/fixed-point.md): theta Q2.13 rad, dtheta Q4.11 rad/s,
+ * dphi / psidot Q7.8 rad/s, v Q3.12 m/s, u / tau Q5.10 N m.
+ *
+ * Sign convention, in one place (omb_servo_to_beta / omb_beta_to_servo in controller.c):
+ * a servo turning counter-clockwise (Dynamixel: present position counts increasing, speed
+ * and goal-torque bit 10 clear) turns its motor angle beta_i positive when
+ * cfg.motor_dir[i] = +1; a mounting that turns the other way is cfg.motor_dir[i] = -1.
+ * Kinematics (eq. 1): phi1 = beta1, phi2 = n (beta1 + beta2); torques tau = T^T u with
+ * T = [[1, 0], [n, n]]: tau1 = u1 + n u2, tau2 = n u2.
+ *
+ * Step (every 8 ms, 125 Hz):
+ *   1. sensor ages; encoder unwrap (12-bit present position -> multi-turn count)
+ *   2. supervisor: fall (|theta| > fall_limit) or stale (age > limit) -> torque off, fault
+ *   3. trapezoid: v_ref moves towards v_cmd by at most acc_step per period
+ *   4. psidot_ref = [v_ref_x / R, v_ref_y / r] (J^-1 at upright)
+ *   5. position error (eq. 2, encoders): e += psidot_ref dt - dphi dt (phi counts)
+ *   6. PI: theta_corr = kp e + sum(ki e), clamped, with anti-windup
+ *   7. x = [theta - theta_corr, dtheta, dphi]; u = -K x + H psidot_ref
+ *   8. tau = T^T u -> goal torque (sign + magnitude), saturated at torque_limit
+ */
+#ifndef OMBURO_CORE_CONTROLLER_H
+#define OMBURO_CORE_CONTROLLER_H
+
+#include <stdint.h>
+
+// @cffi-begin
+enum {
+    OMB_NX = 6,         /* theta1, theta2, dtheta1, dtheta2, dphi1, dphi2 */
+    OMB_NU = 2,         /* u1, u2 */
+    OMB_NG = 8,         /* gain columns: 6 states (-K) then 2 psidot_ref (H) */
+    OMB_GOAL_CW = 0x400 /* goal torque / present speed: bit 10 = clockwise */
+};
+
+enum omb_mode { OMB_MODE_DISARMED = 0, OMB_MODE_RUNNING = 1, OMB_MODE_FAULT = 2 };
+
+enum omb_fault {
+    OMB_FAULT_NONE = 0,
+    OMB_FAULT_FALL_PITCH = 1, /* |theta1| > fall_limit */
+    OMB_FAULT_FALL_ROLL = 2,  /* |theta2| > fall_limit */
+    OMB_FAULT_IMU_STALE = 3,  /* no IMU sample for more than imu_stale_limit periods */
+    OMB_FAULT_ENC_STALE = 4   /* no encoder reading for more than enc_stale_limit periods */
+};
+
+enum omb_sensor_flags { OMB_IMU_FRESH = 1, OMB_ENC_FRESH = 2 };
+
+/* Tunable at run time; omb_core_init fills it from gains_generated.h. */
+typedef struct {
+    int16_t gain[2][8];      /* [-K | H], u LSB per x LSB, times 2^OMB_GAIN_FRAC */
+    int16_t pi_kp[2];        /* theta_corr LSB per position-error LSB, times 2^OMB_PI_P_FRAC */
+    int16_t pi_ki[2];        /* per period (dt folded in), times 2^OMB_PI_I_FRAC */
+    int16_t corr_max;        /* |theta_corr| limit, Q2.13 rad */
+    int16_t vel_max[2];      /* |v_cmd| limit, Q3.12 m/s */
+    int16_t acc_step[2];     /* trapezoid: |dv_ref| per period, Q3.12 m/s */
+    int16_t torque_limit;    /* goal-torque units (4.5 mA), <= 1023 */
+    int16_t fall_limit;      /* Q2.13 rad */
+    uint8_t imu_stale_limit; /* periods */
+    uint8_t enc_stale_limit; /* periods */
+    int8_t motor_dir[2];     /* +1: servo CCW = +beta; -1: mirrored mounting */
+    uint8_t speed_from_servo; /* 1: present speed (addr 38); 0: differenced position */
+} omb_config_t;
+
+typedef struct {
+    int16_t theta[2];     /* pitch, roll, Q2.13 rad (omb_imu_angle_from_float) */
+    int16_t dtheta[2];    /* Q4.11 rad/s (omb_imu_rate_from_float) */
+    uint16_t enc_pos[2];  /* MX-64 present position (addr 36), 0..4095 */
+    uint16_t enc_speed[2]; /* MX-64 present speed (addr 38), bit 10 = CW */
+    uint8_t flags;        /* OMB_IMU_FRESH | OMB_ENC_FRESH for samples new this period */
+} omb_sensors_t;
+
+typedef struct {
+    uint16_t goal_torque[2]; /* MX-64 goal torque words (addr 71), servo 1 and 2 */
+    int16_t u[2];            /* generalized forces, Q5.10 N m (before motor saturation) */
+    int16_t tau[2];          /* motor torques after saturation, Q5.10 N m */
+    uint8_t torque_on;       /* 0: write goal torque 0 (or torque disable) */
+    uint8_t fault;           /* enum omb_fault */
+    uint8_t mode;            /* enum omb_mode */
+} omb_output_t;
+
+typedef struct {
+    omb_config_t cfg;
+    uint8_t mode;
+    uint8_t fault;
+    uint8_t imu_age;          /* periods since the last IMU sample (saturates at 255) */
+    uint8_t enc_age;          /* periods since the last encoder reading */
+    uint8_t enc_valid;        /* 0 until the first reading after reset/arm */
+    uint16_t enc_raw[2];      /* last present position */
+    int32_t enc_count[2];     /* unwrapped beta counts (4096 per revolution) */
+    int32_t enc_delta[2];     /* beta counts moved in the last period */
+    int32_t pos_err[2];       /* phi position error (reference - measured), 2^-8 counts */
+    int32_t pi_iterm[2];      /* integral term, theta_corr LSB times 2^OMB_PI_I_FRAC */
+    int16_t theta_corr[2];    /* PI output, Q2.13 rad */
+    int16_t vel_cmd[2];       /* commanded velocity, Q3.12 m/s */
+    int16_t vel_ref[2];       /* trapezoid output, Q3.12 m/s */
+    int16_t psidot_ref[2];    /* Q7.8 rad/s */
+    int16_t w[2];             /* motor speeds beta-dot, Q7.8 rad/s */
+    int16_t x[6];             /* state used in the last law evaluation */
+} omb_core_t;
+
+void omb_core_init(omb_core_t *c);   /* defaults from gains_generated.h, then reset */
+void omb_core_reset(omb_core_t *c);  /* dynamic state to zero, mode DISARMED; cfg kept */
+void omb_core_arm(omb_core_t *c);    /* clear fault, restart PI/trapezoid, RUNNING */
+void omb_core_disarm(omb_core_t *c); /* torque off, DISARMED */
+void omb_core_set_velocity(omb_core_t *c, int16_t vx, int16_t vy); /* Q3.12, clamped */
+void omb_core_step(omb_core_t *c, const omb_sensors_t *s, omb_output_t *out);
+void omb_core_step_raw(omb_core_t *c, int16_t theta1, int16_t theta2, int16_t dtheta1,
+                       int16_t dtheta2, uint16_t pos1, uint16_t pos2, uint16_t speed1,
+                       uint16_t speed2, uint8_t flags, omb_output_t *out);
+
+/* The law alone: u = gain [theta - corr, dtheta, dphi, psidot_ref] (step 7). */
+void omb_law(const omb_config_t *cfg, const int16_t x[6], const int16_t theta_corr[2],
+             const int16_t psidot_ref[2], int16_t u[2]);
+/* Signed goal-torque units -> MX-64 word: magnitude (<= limit) | 0x400 when negative. */
+uint16_t omb_goal_torque_word(int32_t units, int16_t limit);
+/* MX-64 speed / goal-torque word -> signed units (bit 10 = CW = negative). */
+int16_t omb_signmag_to_int(uint16_t word);
+// @cffi-end
+
+#endif
