@@ -452,13 +452,20 @@ class StreamDecoder:
         self._buf.clear()
 
     def feed(self, chunk: bytes, t: float | None = None) -> list[Packet]:
+        """Append ``chunk`` (arrived at time ``t`` s, optional) and return the new packets."""
+        out: list[Packet] = []
         if t is not None:
             last, self._last_t = self._last_t, t
             if self._buf and last is not None and self.gap_s is not None and t - last > self.gap_s:
-                self._error("truncated")
-                self.skipped += len(self._buf)
-                self._buf.clear()
+                out += self._scan(final=True)  # the partial packet is dead: rescan its bytes
         self._buf += chunk
+        return out + self._scan(final=False)
+
+    def flush(self) -> list[Packet]:
+        """End of stream: a pending partial packet is truncated; rescan the bytes after it."""
+        return self._scan(final=True)
+
+    def _scan(self, final: bool) -> list[Packet]:
         out: list[Packet] = []
         buf = self._buf
         decode_one = decode_instruction if self.direction == "instruction" else decode_status
@@ -466,36 +473,35 @@ class StreamDecoder:
             start = buf.find(HEADER)
             if start < 0:
                 # keep a trailing FF: it may be the first header byte
-                keep = 1 if buf[-1:] == b"\xff" else 0
+                keep = 1 if buf[-1:] == b"\xff" and not final else 0
                 self.skipped += len(buf) - keep
                 del buf[: len(buf) - keep]
                 break
             if start:
                 self.skipped += start
                 del buf[:start]
-            if len(buf) < 4:
-                break
-            if buf[2] == 0xFF:  # FF FF FF: the header starts one byte later
+            if len(buf) >= 4 and buf[2] == 0xFF:  # FF FF FF: the header starts one byte later
                 self.skipped += 1
                 del buf[:1]
                 continue
-            length = buf[3]
-            if length < 2:
+            end = buf[3] + 4 if len(buf) >= 4 else 6
+            if len(buf) >= 4 and buf[3] < 2:
                 self._error("length")
-                self.skipped += 1
-                del buf[:1]
-                continue
-            end = length + 4
-            if len(buf) < end:
-                break
-            try:
-                packet = decode_one(bytes(buf[:end]))
-            except DynamixelError as exc:
-                self._error(exc.reason)
-                self.skipped += 1
-                del buf[:1]
-                continue
-            del buf[:end]
-            self.packets += 1
-            out.append(packet)
+            elif len(buf) < end:
+                if not final:
+                    break
+                self._error("truncated")
+            else:
+                try:
+                    packet = decode_one(bytes(buf[:end]))
+                except DynamixelError as exc:
+                    self._error(exc.reason)
+                else:
+                    del buf[:end]
+                    self.packets += 1
+                    out.append(packet)
+                    continue
+            # a bad packet: resume the scan at the byte after its first header byte
+            self.skipped += 1
+            del buf[:1]
         return out
