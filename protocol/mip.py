@@ -640,7 +640,9 @@ class StreamDecoder:
 
     ``feed(chunk)`` returns the complete, valid packets. Garbage before a sync pair is
     skipped; a corrupt packet is counted in ``errors`` (by reason) and the scan resumes at
-    the byte after its 0x75, so a good packet starting inside it is still found. Memory is
+    the byte after its 0x75, so a good packet starting inside it is still found. A false
+    sync pair with a long payload length holds later packets back until enough bytes
+    arrive or ``flush()`` is called (a reader calls it when the line goes quiet). Memory is
     bounded: at most one packet (261 bytes) is kept.
     """
 
@@ -657,32 +659,43 @@ class StreamDecoder:
         self._buf.clear()
 
     def feed(self, chunk: bytes) -> list[MipPacket]:
+        """Append ``chunk`` and return the packets completed by it."""
         self._buf += chunk
+        return self._scan(final=False)
+
+    def flush(self) -> list[MipPacket]:
+        """End of stream (or a silent line): a pending partial packet is truncated; rescan
+        the bytes after its 0x75 for packets it was holding back."""
+        return self._scan(final=True)
+
+    def _scan(self, final: bool) -> list[MipPacket]:
         buf = self._buf
         out: list[MipPacket] = []
         while True:
             start = buf.find(SYNC)
             if start < 0:
-                keep = 1 if buf[-1:] == SYNC[:1] else 0
+                keep = 1 if buf[-1:] == SYNC[:1] and not final else 0
                 self.skipped += len(buf) - keep
                 del buf[: len(buf) - keep]
                 break
             if start:
                 self.skipped += start
                 del buf[:start]
-            if len(buf) < 4:
-                break
-            end = buf[3] + 6
+            end = buf[3] + 6 if len(buf) >= 4 else 6
             if len(buf) < end:
-                break
-            try:
-                packet = decode_packet(bytes(buf[:end]))
-            except MipError as exc:
-                self._error(exc.reason)
-                self.skipped += 1
-                del buf[:1]
-                continue
-            del buf[:end]
-            self.packets += 1
-            out.append(packet)
+                if not final:
+                    break
+                self._error("truncated")
+            else:
+                try:
+                    packet = decode_packet(bytes(buf[:end]))
+                except MipError as exc:
+                    self._error(exc.reason)
+                else:
+                    del buf[:end]
+                    self.packets += 1
+                    out.append(packet)
+                    continue
+            self.skipped += 1  # resume at the byte after the bad packet's 0x75
+            del buf[:1]
         return out
