@@ -18,7 +18,12 @@ from typing import Any
 import numpy as np
 
 # Modules that contribute subcommands, each with register(subparsers) -> None.
-COMMAND_MODULES: tuple[str, ...] = ("omburo.host.cmd_plant",)
+COMMAND_MODULES: tuple[str, ...] = (
+    "omburo.host.cmd_plant",
+    "omburo.host.cmd_design",
+    "omburo.host.cmd_sil",
+    "omburo.host.cmd_demo",
+)
 
 
 class UsageError(Exception):

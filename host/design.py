@@ -380,6 +380,16 @@ def design(inputs: DesignInputs) -> Design:
             name = f"gain[{i}][{COLUMN_NAMES[j]}] (format.gain_frac = {inputs.gain_frac})"
             gain_int[i][j], gain_err[i][j] = _quant(float(G[i, j]), scale, name)
 
+    for i in range(2):
+        # every |v_j| <= 2^15, so sum_j |g_ij| <= 65535 keeps the int32 accumulator exact
+        # (65535 * 2^15 < 2^31): the only saturation is then the final one to int16
+        total = sum(abs(g) for g in gain_int[i])
+        if total > 65535:
+            raise ValueError(
+                f"gains row u{i + 1}: sum |g| = {total} LSB > 65535 at format.gain_frac = "
+                f"{inputs.gain_frac}: the int32 accumulator could saturate; lower gain_frac"
+            )
+
     # PI: position error e in 2^-8 phi counts, scaled down by 2^eshift to int16
     counts_per_rad = ENC_COUNTS / (2 * math.pi)
     lengths = (p.R, p.r)  # x = R phi1, y = r phi2 (eq. 2 with phi1 = beta1, phi2 = n(b1+b2))
