@@ -431,7 +431,9 @@ class StreamDecoder:
     reason) and the scan resumes at the byte after its first header byte, so a good packet
     hiding inside it is still found. With ``feed(chunk, t=seconds)``, a partial packet
     older than ``gap_s`` (100 ms, the e-manual's inter-byte rule) is dropped when the
-    next chunk arrives. Memory is bounded: at most one packet (259 bytes) is kept.
+    next chunk (possibly empty) arrives, and the bytes after its header are rescanned;
+    ``flush()`` does the same at the end of a stream. Memory is bounded: at most one
+    packet (259 bytes) is kept.
     """
 
     def __init__(self, direction: Direction, gap_s: float | None = INTER_BYTE_TIMEOUT_S):
