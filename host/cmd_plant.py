@@ -7,6 +7,7 @@ import math
 from typing import Any
 
 import numpy as np
+
 from omburo.sim_hw.incline import eq13_lean, static_balance
 from omburo.sim_hw.linear import INPUT_NAMES, STATE_NAMES, linearize
 from omburo.sim_hw.params import PAPER, PlantParams

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import pytest
+
 from omburo.sim_hw import codegen
 
 pytestmark = pytest.mark.slow

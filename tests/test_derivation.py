@@ -13,6 +13,7 @@ from pathlib import Path
 
 import pytest
 import sympy as sp
+
 from omburo.sim_hw.derivation import derive, linearized_state_space, paper_printed, symbols
 
 pytestmark = pytest.mark.slow

@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 
 import pytest
+
 from omburo.sim_hw.incline import eq13_lean, static_balance
 from omburo.sim_hw.params import PAPER
 from omburo.sim_hw.plant import Incline, Plant

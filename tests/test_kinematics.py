@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 from hypothesis import given
 from hypothesis import strategies as st
+
 from omburo.sim_hw import kinematics as kin
 from omburo.sim_hw.params import PAPER
 from omburo.sim_hw.plant import Plant

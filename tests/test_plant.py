@@ -7,6 +7,7 @@ import math
 import numpy as np
 import pytest
 import sympy as sp
+
 from omburo.sim_hw.derivation import INCLINE_NAMES, PARAM_NAMES, derive
 from omburo.sim_hw.linear import linearize, paper_state_space
 from omburo.sim_hw.params import PAPER, PlantParams
