@@ -18,7 +18,7 @@ DEBIAN_PACKAGES := gcc-avr avr-libc binutils-avr avrdude simavr libsimavr-dev li
                    clang libclang-rt-14-dev
 OUT := out
 
-.PHONY: help setup debian test demo lint clean
+.PHONY: help setup debian test test-sanitized demo bench lint clean
 help:
 	@echo "make demo    run the main job and write its plots to $(OUT)/"
 	@echo "make test    lint, unit/property/integration tests, sanitized C, short fuzz"
@@ -59,6 +59,10 @@ test-sanitized: $(STAMP)
 
 demo: setup
 	$(OMBURO) demo --out $(OUT)
+
+# Speed and memory figures, written to docs/benchmarks.md with the machine and the command.
+bench: setup
+	$(VPY) tests/bench/run_all.py
 
 clean:
 	rm -rf build $(OUT) .pytest_cache .hypothesis

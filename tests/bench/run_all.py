@@ -1,0 +1,56 @@
+"""Run every tests/bench/bench_*.py and write docs/benchmarks.md (what `make bench` does)."""
+
+from __future__ import annotations
+
+import datetime
+import os
+import platform
+import subprocess
+import sys
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+ROOT = HERE.parent.parent
+
+
+def machine() -> str:
+    cpu = "unknown CPU"
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    return f"{cpu}, {os.cpu_count()} cores, {platform.system()} {platform.release()}, " \
+        f"Python {platform.python_version()}"  # fmt: skip
+
+
+def main() -> int:
+    out = ROOT / "docs" / "benchmarks.md"
+    sections = []
+    failed = []
+    for script in sorted(HERE.glob("bench_*.py")):
+        print(f"bench: {script.name}", file=sys.stderr, flush=True)
+        proc = subprocess.run([sys.executable, str(script)], capture_output=True, text=True,
+                              cwd=ROOT, timeout=1800)  # fmt: skip
+        if proc.returncode != 0:
+            failed.append(script.name)
+            sections.append(f"### {script.name}\n\nFAILED (exit {proc.returncode}):\n\n"
+                            f"```\n{proc.stderr[-2000:]}\n```\n")  # fmt: skip
+        else:
+            sections.append(proc.stdout.strip() + "\n")
+    stamp = datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%d %H:%M UTC")
+    header = (
+        "# Benchmarks\n\n"
+        "Written by `make bench` (tests/bench/run_all.py); do not edit by hand.\n\n"
+        f"- machine: {machine()}\n- date: {stamp}\n- command: `make bench`\n\n"
+        "These machines are shared and noisy: compare ratios measured in the same run.\n\n"
+    )
+    out.write_text(header + "\n".join(sections))
+    print(f"wrote {out}", file=sys.stderr)
+    return 1 if failed else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
