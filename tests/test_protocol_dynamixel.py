@@ -16,6 +16,7 @@ from pathlib import Path
 import pytest
 from hypothesis import assume, given
 from hypothesis import strategies as st
+
 from omburo.protocol import dynamixel as dxl
 from omburo.protocol.errors import REASONS
 

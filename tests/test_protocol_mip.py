@@ -14,6 +14,7 @@ from typing import Any
 import pytest
 from hypothesis import assume, given
 from hypothesis import strategies as st
+
 from omburo.protocol import mip
 from omburo.protocol.errors import REASONS
 

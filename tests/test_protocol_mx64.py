@@ -7,6 +7,7 @@ import re
 from pathlib import Path
 
 import pytest
+
 from omburo.protocol import dynamixel as dxl
 from omburo.protocol import mx64
 
@@ -69,3 +70,17 @@ def test_docs_table_is_generated_from_the_data() -> None:
         "run: python -m omburo.protocol.mx64 docs/protocol.md"
     )
     assert mx64.render_markdown().count("\n") == len(mx64.CONTROL_TABLE) + 2
+
+
+@pytest.mark.ffi
+def test_firmware_addresses_match_the_table() -> None:
+    """Every DXL_ADDR_* constant of firmware/protocol/dxl.h names the table's register."""
+    from omburo.host.firmware import lib
+
+    names = [n for n in dir(lib) if n.startswith("DXL_ADDR_")]
+    assert len(names) >= 5  # the header still exports its addresses
+    for name in names:
+        stem = name.removeprefix("DXL_ADDR_").lower()
+        matches = [r for r in mx64.CONTROL_TABLE if r.key.startswith(stem)]
+        assert len(matches) == 1, f"{name}: no single register named {stem}*"
+        assert getattr(lib, name) == matches[0].address, name

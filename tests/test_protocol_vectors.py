@@ -16,6 +16,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+
 from omburo.protocol import dynamixel as dxl
 from omburo.protocol import mip
 from omburo.protocol.errors import REASONS
