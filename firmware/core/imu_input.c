@@ -7,10 +7,9 @@ uint8_t omb_fix16_from_float(float v, uint8_t frac, int16_t *out)
 {
     float scaled;
     int32_t r;
-    if (v != v) { /* NaN */
-        return OMB_FIX_REJECTED;
-    }
-    if (v > 3.0e38f || v < -3.0e38f) { /* +-infinity (FLT_MAX is 3.4e38) */
+    /* NaN and +-infinity: v - v is 0 for every finite v and NaN otherwise (IEEE-754;
+     * this code is never built with -ffast-math) */
+    if (!(v - v == 0.0f)) {
         return OMB_FIX_REJECTED;
     }
     if (frac > 14u) {
