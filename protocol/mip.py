@@ -406,6 +406,14 @@ class MipPacket:
             out.update(decode_field_data(self.descriptor_set, f.descriptor, f.data))
         return out
 
+    def field_values(self) -> list[tuple[int, dict[str, Any]]]:
+        """(descriptor, values) per field, in order: how a device reads a command packet
+        (several commands may share one packet)."""
+        return [
+            (f.descriptor, decode_field_data(self.descriptor_set, f.descriptor, f.data))
+            for f in self.fields
+        ]
+
     def field(self, descriptor: int) -> MipField | None:
         return next((f for f in self.fields if f.descriptor == descriptor), None)
 

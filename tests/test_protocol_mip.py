@@ -221,6 +221,17 @@ def test_any_single_byte_change_is_detected(p: Any, data: st.DataObject) -> None
         mip.decode_packet(bytes(wire))
 
 
+def test_device_reads_several_commands_in_one_packet() -> None:
+    """A host may put several commands in one packet; the device answers each in turn."""
+    a = mip.decode_packet(mip.stream_enable(mip.StreamDevice.IMU, False)).fields[0]
+    b = mip.decode_packet(mip.uart_baud_rate(921600)).fields[0]
+    p = mip.decode_packet(mip.build_packet(0x0C, [a, b]))
+    assert p.field_values() == [
+        (0x11, {"function": 1, "device": 1, "enable": 0}),
+        (0x40, {"function": 1, "baud": 921600}),
+    ]
+
+
 def test_builders_reject_bad_arguments() -> None:
     with pytest.raises(ValueError):
         mip.build_packet(0x80, [(4, bytes(254))])
