@@ -25,18 +25,19 @@ import cffi
 
 ROOT = Path(__file__).resolve().parent.parent
 FIRMWARE = ROOT / "firmware"
-# Portable code plus the host board; the AVR board layer is for avr-gcc only.
-SOURCE_DIRS = ["core", "protocol", "app", "board/host"]
+# Portable code plus the host board; the AVR board layer is for avr-gcc only. In dependency
+# order: a header's cffi declarations may use types of the folders before it.
+SOURCE_DIRS = ["core", "protocol", "board", "board/host", "app"]
 WARNINGS = ["-std=c99", "-Wall", "-Wextra", "-Werror"]
 SANITIZE = ["-fsanitize=address,undefined", "-fno-sanitize-recover=all", "-fno-omit-frame-pointer"]
 
 
 def firmware_sources(dirs: list[str] = SOURCE_DIRS) -> list[Path]:
-    return sorted(p for d in dirs for p in (FIRMWARE / d).glob("*.c"))
+    return [p for d in dirs for p in sorted((FIRMWARE / d).glob("*.c"))]
 
 
 def firmware_headers(dirs: list[str] = SOURCE_DIRS) -> list[Path]:
-    return sorted(p for d in dirs for p in (FIRMWARE / d).glob("*.h"))
+    return [p for d in dirs for p in sorted((FIRMWARE / d).glob("*.h"))]
 
 
 def cdef_text(headers: list[Path]) -> str:
