@@ -254,3 +254,13 @@ def test_stream_never_raises_and_stays_bounded(chunks: list[bytes]) -> None:
                 assert p.encode() in b"".join(chunks)
             # at most one partial packet is kept: 4 + LEN(255) bytes
             assert len(dec._buf) <= 259
+
+
+@given(byte, st.binary(max_size=300))
+def test_parse_command_raises_only_dynamixel_error(code: int, params: bytes) -> None:
+    try:
+        command = dxl.parse_command(code, params)
+    except dxl.DynamixelError as exc:
+        assert exc.reason in ("length", "unknown_instruction")
+    else:
+        assert dxl.command_params(command) == (code, params)

@@ -305,3 +305,13 @@ def test_stream_never_raises_and_stays_bounded(chunks: list[bytes]) -> None:
     for p in dec.flush():
         assert p.encode() in whole
     assert len(dec._buf) == 0
+
+
+@given(byte, byte, st.binary(max_size=300))
+def test_decode_field_data_raises_only_mip_error(ds: int, desc: int, data: bytes) -> None:
+    try:
+        values = mip.decode_field_data(ds, desc, data)
+    except mip.MipError as exc:
+        assert exc.reason == "length"
+    else:
+        assert isinstance(values, dict)
