@@ -15,6 +15,7 @@ from typing import Any
 import pytest
 from hypothesis import given
 from hypothesis import strategies as st
+
 from omburo.host.firmware import ffi, lib
 
 pytestmark = pytest.mark.ffi
@@ -356,14 +357,34 @@ def test_overlong_length_is_refused_at_once_and_resyncs() -> None:
     assert packets == [(3, 0, bytes(range(lib.DXL_MAX_PARAMS)))] and errors == []
 
 
-def test_drop_partial_after_a_gap() -> None:
-    p = new_parser()
-    run(GOOD[:5], p)
+def flush(p: Any) -> tuple[list[tuple[int, int, bytes]], list[int]]:
+    packets: list[tuple[int, int, bytes]] = []
+    errors: list[int] = []
+    ev = lib.dxl_parser_flush(p)
+    while ev != lib.DXL_EV_NONE:
+        (packets.append(last_packet(p)) if ev == lib.DXL_EV_PACKET else errors.append(ev))
+        ev = lib.dxl_parser_flush(p)
+    return packets, errors
+
+
+def test_flush_after_a_gap_drops_the_partial_packet() -> None:
+    """More than 100 ms between bytes ends a packet (reference sheet, Framing)."""
+    _, _, p = run(GOOD[:5])
     assert lib.dxl_parser_pending(p) == 5
-    lib.dxl_parser_drop_partial(p)
-    assert lib.dxl_parser_pending(p) == 0 and conserved(p)
+    assert flush(p) == ([], [lib.DXL_EV_ERR_TRUNCATED])
+    assert lib.dxl_parser_pending(p) == 0 and conserved(p) and p.n_truncated_errors == 1
     packets, _, _ = run(GOOD2, p)
     assert [pk[0] for pk in packets] == [2]
+
+
+def test_flush_releases_packets_held_by_a_dead_header() -> None:
+    """A header announcing 60 params holds back the good packet after it until the line
+    goes quiet; then the good packet comes out."""
+    packets, _, p = run(b"\xff\xff\x01\x3e\x00" + GOOD)  # ERR 00: bit 7 would refuse it
+    assert packets == []
+    assert flush(p) == ([last_packet(run(GOOD)[2])], [lib.DXL_EV_ERR_TRUNCATED])
+    _, _, q = run(GOOD + b"\xff")  # a lone FF at the end is no packet yet: no error
+    assert flush(q) == ([], []) and lib.dxl_parser_pending(q) == 0
 
 
 status_packet = st.builds(
@@ -407,6 +428,10 @@ def test_any_bytes_keep_the_invariants(data: bytes) -> None:
     packets, errors, p = run(data)
     assert conserved(p)
     assert lib.dxl_parser_pending(p) < lib.DXL_WINDOW
+    more, errs = flush(p)
+    packets += more
+    errors += errs
+    assert lib.dxl_parser_pending(p) == 0 and conserved(p)
     assert p.n_packets == len(packets)
     assert p.n_checksum_errors + p.n_length_errors + p.n_overflow_errors + p.n_header_errors == len(
         errors

@@ -16,6 +16,7 @@ from typing import Any
 import pytest
 from hypothesis import given
 from hypothesis import strategies as st
+
 from omburo.host.firmware import ffi, lib
 
 pytestmark = pytest.mark.ffi
@@ -310,13 +311,26 @@ def test_overlong_payload_refused_at_once() -> None:
     assert len(packets) == 1 and errors == []
 
 
-def test_drop_partial() -> None:
-    p = new_parser()
-    run(IMU[:20], p)
-    lib.mip_parser_drop_partial(p)
+def flush(p: Any) -> tuple[list[tuple[int, bytes]], list[int]]:
+    packets: list[tuple[int, bytes]] = []
+    errors: list[int] = []
+    ev = lib.mip_parser_flush(p)
+    while ev != lib.MIP_EV_NONE:
+        (packets.append(last_packet(p)) if ev == lib.MIP_EV_PACKET else errors.append(ev))
+        ev = lib.mip_parser_flush(p)
+    return packets, errors
+
+
+def test_flush_drops_the_partial_packet_and_releases_what_it_held() -> None:
+    _, _, p = run(IMU[:20])
+    assert flush(p) == ([], [lib.MIP_EV_ERR_TRUNCATED])
     assert lib.mip_parser_pending(p) == 0 and conserved(p)
     packets, _, _ = run(FILT, p)
     assert len(packets) == 1
+    # a sync pair announcing 100 payload bytes holds back the filter packet after it
+    packets, _, q = run(bytes([0x75, 0x65, 0x80, 100]) + FILT)
+    assert packets == []
+    assert flush(q) == ([(0x82, FILT[4:-2])], [lib.MIP_EV_ERR_TRUNCATED])
 
 
 # sets and descriptors the C does not decode (0xF1 in a command set is the ACK, checked)
@@ -349,5 +363,10 @@ def test_any_bytes_keep_the_invariants(data: bytes) -> None:
     packets, errors, p = run(data)
     assert conserved(p)
     assert lib.mip_parser_pending(p) < lib.MIP_WINDOW
+    more, errs = flush(p)
+    packets += more
+    errors += errs
+    assert lib.mip_parser_pending(p) == 0 and conserved(p)
     assert p.n_packets == len(packets)
-    assert p.n_checksum_errors + p.n_overflow_errors + p.n_field_errors == len(errors)
+    counted = p.n_checksum_errors + p.n_overflow_errors + p.n_field_errors + p.n_truncated_errors
+    assert counted == len(errors)

@@ -366,6 +366,9 @@ static uint8_t fail(dxl_parser *p, uint8_t ev)
     case DXL_EV_ERR_OVERFLOW:
         p->n_overflow_errors++;
         break;
+    case DXL_EV_ERR_TRUNCATED:
+        p->n_truncated_errors++;
+        break;
     default:
         p->n_header_errors++;
         break;
@@ -476,9 +479,21 @@ uint16_t dxl_parser_feed_buf(dxl_parser *p, const uint8_t *data, uint16_t n)
     return packets;
 }
 
-void dxl_parser_drop_partial(dxl_parser *p)
+uint8_t dxl_parser_flush(dxl_parser *p)
 {
-    p->n_discarded += p->len;
-    p->len = 0;
-    p->scan = 0;
+    for (;;) {
+        uint8_t ev = dxl_parser_poll(p);
+        if (ev != DXL_EV_NONE) {
+            return ev;
+        }
+        if (p->len == 0u) {
+            return DXL_EV_NONE;
+        }
+        /* After a poll the window holds one candidate: FF FF and more is a started packet,
+         * a lone FF only a possible header byte. */
+        if (p->len >= 2u) {
+            return fail(p, DXL_EV_ERR_TRUNCATED);
+        }
+        discard_first(p);
+    }
 }

@@ -89,7 +89,8 @@ enum {
     DXL_EV_ERR_CHECKSUM = 2,   /* a complete candidate whose checksum is wrong */
     DXL_EV_ERR_LENGTH = 3,     /* LEN < 2 */
     DXL_EV_ERR_OVERFLOW = 4,   /* LEN > DXL_MAX_PARAMS + 2 */
-    DXL_EV_ERR_HEADER = 5      /* ID 0xFE (a status never comes from broadcast) or ERR bit 7 */
+    DXL_EV_ERR_HEADER = 5,     /* ID 0xFE (a status never comes from broadcast) or ERR bit 7 */
+    DXL_EV_ERR_TRUNCATED = 6   /* flush: a started packet that will never be completed */
 };
 
 typedef struct {
@@ -113,6 +114,7 @@ typedef struct {
     uint32_t n_length_errors;
     uint32_t n_overflow_errors;
     uint32_t n_header_errors;
+    uint32_t n_truncated_errors;
 } dxl_parser;
 
 /* Parser. */
@@ -123,8 +125,11 @@ uint8_t dxl_parser_poll(dxl_parser *p);
 uint16_t dxl_parser_feed_buf(dxl_parser *p, const uint8_t *data, uint16_t n);
 /* Bytes held waiting for the rest of a packet (or for a poll). */
 uint8_t dxl_parser_pending(const dxl_parser *p);
-/* Drop a partial packet (the servo does after a gap of more than 100 ms between bytes). */
-void dxl_parser_drop_partial(dxl_parser *p);
+/* The input went quiet (the bus rule: a gap of more than 100 ms between bytes ends a
+ * packet) or ended: the partial packet is dead. Drops its first byte and scans the rest
+ * again, so packets it was holding back come out; returns events like poll (one
+ * DXL_EV_ERR_TRUNCATED per dead packet); call until DXL_EV_NONE, then nothing is pending. */
+uint8_t dxl_parser_flush(dxl_parser *p);
 uint8_t dxl_event_is_error(uint8_t ev);
 
 /* Builders: generic and per instruction. */

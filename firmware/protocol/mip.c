@@ -215,6 +215,9 @@ static uint8_t fail(mip_parser *p, uint8_t ev)
     case MIP_EV_ERR_OVERFLOW:
         p->n_overflow_errors++;
         break;
+    case MIP_EV_ERR_TRUNCATED:
+        p->n_truncated_errors++;
+        break;
     default:
         p->n_field_errors++;
         break;
@@ -410,9 +413,20 @@ uint16_t mip_parser_feed_buf(mip_parser *p, const uint8_t *data, uint16_t n)
     return packets;
 }
 
-void mip_parser_drop_partial(mip_parser *p)
+uint8_t mip_parser_flush(mip_parser *p)
 {
-    p->n_discarded += p->len;
-    p->len = 0;
-    p->scan = 0;
+    for (;;) {
+        uint8_t ev = mip_parser_poll(p);
+        if (ev != MIP_EV_NONE) {
+            return ev;
+        }
+        if (p->len == 0u) {
+            return MIP_EV_NONE;
+        }
+        /* 75 65 and more is a started packet; a lone 0x75 only a possible sync byte. */
+        if (p->len >= 2u) {
+            return fail(p, MIP_EV_ERR_TRUNCATED);
+        }
+        discard_first(p);
+    }
 }

@@ -105,7 +105,8 @@ enum {
     MIP_EV_PACKET = 1,
     MIP_EV_ERR_CHECKSUM = 2,
     MIP_EV_ERR_OVERFLOW = 3, /* payload length > MIP_MAX_PAYLOAD */
-    MIP_EV_ERR_FIELD = 4     /* checksum good, fields do not tile or a known one has a bad size */
+    MIP_EV_ERR_FIELD = 4,    /* checksum good, fields do not tile or a known one has a bad size */
+    MIP_EV_ERR_TRUNCATED = 5 /* flush: a started packet that will never be completed */
 };
 
 typedef struct {
@@ -143,6 +144,7 @@ typedef struct {
     uint32_t n_checksum_errors;
     uint32_t n_overflow_errors;
     uint32_t n_field_errors;
+    uint32_t n_truncated_errors;
     uint32_t n_acks;       /* ACK fields with error 0 */
     uint32_t n_nacks;      /* ACK fields with an error code */
     uint32_t n_nonfinite;  /* good packets holding a NaN or an infinity */
@@ -153,7 +155,9 @@ uint8_t mip_parser_feed(mip_parser *p, uint8_t byte);
 uint8_t mip_parser_poll(mip_parser *p);
 uint16_t mip_parser_feed_buf(mip_parser *p, const uint8_t *data, uint16_t n);
 uint8_t mip_parser_pending(const mip_parser *p);
-void mip_parser_drop_partial(mip_parser *p);
+/* The line went quiet or the input ended: like dxl_parser_flush (drop the dead partial
+ * packet's first byte, rescan the rest; call until MIP_EV_NONE). */
+uint8_t mip_parser_flush(mip_parser *p);
 uint8_t mip_event_is_error(uint8_t ev);
 
 /* Fletcher checksum of n bytes: (a << 8) | b, a sent first. */
