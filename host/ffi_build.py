@@ -17,7 +17,6 @@ Two ways to build:
 from __future__ import annotations
 
 import argparse
-import os
 import sys
 from pathlib import Path
 
@@ -56,7 +55,11 @@ def cdef_text(headers: list[Path]) -> str:
     return "\n".join(parts)
 
 
-def make_ffi(module_name: str, sanitize: bool, dirs: list[str] = SOURCE_DIRS) -> cffi.FFI:
+def make_ffi(
+    module_name: str, sanitize: bool, dirs: list[str] = SOURCE_DIRS, absolute: bool = False
+) -> cffi.FFI:
+    """The FFI; paths relative to the checkout for setuptools, absolute for out-of-tree
+    builds (cffi compiles those from inside their output folder)."""
     ffi = cffi.FFI()
     headers = firmware_headers(dirs)
     ffi.cdef(cdef_text(headers))
@@ -65,8 +68,8 @@ def make_ffi(module_name: str, sanitize: bool, dirs: list[str] = SOURCE_DIRS) ->
     ffi.set_source(
         module_name,
         includes,
-        sources=[str(p.relative_to(ROOT)) for p in firmware_sources(dirs)],
-        include_dirs=[str(FIRMWARE)],
+        sources=[str(p if absolute else p.relative_to(ROOT)) for p in firmware_sources(dirs)],
+        include_dirs=[str(FIRMWARE if absolute else FIRMWARE.relative_to(ROOT))],
         extra_compile_args=flags,
         extra_link_args=SANITIZE if sanitize else [],
     )
@@ -86,13 +89,8 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     outdir = args.outdir.resolve()
     outdir.mkdir(parents=True, exist_ok=True)
-    ffi = make_ffi("_firmware_ext", sanitize=args.sanitize, dirs=args.dirs)
-    cwd = os.getcwd()
-    os.chdir(ROOT)  # sources are given relative to the checkout
-    try:
-        ffi.compile(tmpdir=str(outdir), verbose=False)
-    finally:
-        os.chdir(cwd)
+    ffi = make_ffi("_firmware_ext", sanitize=args.sanitize, dirs=args.dirs, absolute=True)
+    ffi.compile(tmpdir=str(outdir), verbose=False)
     return 0
 
 
