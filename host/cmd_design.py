@@ -8,6 +8,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+
 from omburo.host import design as _design
 from omburo.host.cli import UsageError, emit
 

@@ -27,6 +27,7 @@ from typing import Any
 import control
 import numpy as np
 import scipy.linalg
+
 from omburo.sim_hw import linear as _linear
 from omburo.sim_hw.params import MX64, PlantParams
 

@@ -16,6 +16,7 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
+
 from omburo.host.design import GOAL_UNIT_A, Design
 from omburo.sim_hw.params import MX64
 

@@ -19,6 +19,7 @@ import numpy as np
 import pytest
 from hypothesis import given
 from hypothesis import strategies as st
+
 from omburo.host import design as gd
 from omburo.host.core import Core, goal_word_to_units
 from omburo.host.firmware import ffi, lib
