@@ -194,8 +194,13 @@ def run_sil(
     params: PlantParams = PAPER,
     motor: MotorParams = MX64,
     progress: Callable[[float], None] | None = None,
+    configure: Callable[[object], None] | None = None,
 ) -> SilResult:
-    """Run one scenario; deterministic for a given seed."""
+    """Run one scenario; deterministic for a given seed.
+
+    ``configure`` gets the C core (an ``omb_core_t *``) after init, before arming, to change
+    its run-time configuration (``core.cfg``: gains, limits) for experiments.
+    """
     rng = np.random.default_rng(seed)
     plant = Plant(params, sc.incline)
     servo = ServoModel(motor)
@@ -209,6 +214,8 @@ def run_sil(
         for axis in range(2):
             core.cfg.pi_kp[axis] = 0
             core.cfg.pi_ki[axis] = 0
+    if configure is not None:
+        configure(core)
     lib.omb_core_arm(core)
     fix = ffi.new("int16_t *")
 
