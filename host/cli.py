@@ -21,6 +21,7 @@ import numpy as np
 COMMAND_MODULES: tuple[str, ...] = (
     "omburo.host.cmd_plant",
     "omburo.host.cmd_design",
+    "omburo.host.cmd_simhw",
     "omburo.host.cmd_sil",
     "omburo.host.cmd_demo",
 )

@@ -1,0 +1,294 @@
+"""The simulated robot in one clock: plant, two MX-64 servos on a bus, a 3DM-GX4-25.
+
+``Engine.advance_to(t)`` moves simulated time to ``t`` (seconds from power-on):
+
+1. host bytes handed over with ``feed_dxl`` / ``feed_imu`` (stamped with their arrival
+   times) are given to the devices in time order, each when simulated time reaches it;
+2. the plant (sim_hw.plant.Plant, RK4) advances on a fixed 1 kHz grid with the servos'
+   torques held over each step (zero-order hold), the torques coming from each servo's
+   motor model at the start of the step;
+3. at every grid point the IMU samples (its 1000 Hz base rate) and streams what is due;
+4. device output is scheduled on its link at wire speed; ``take_dxl`` / ``take_imu`` hand
+   over the bytes that have fully arrived by the present time.
+
+Results depend only on the configuration, the seed and the stamped input, never on how
+the calls to ``advance_to`` are sliced (the grid and the byte stamps fix every event).
+
+Motors to plant (eq. 1, sim_hw.kinematics): the first ID drives the wheel, the second
+the rollers; beta = beta_from_phi(phi), u = u_from_motor_torques(tau).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+import numpy as np
+
+from omburo.protocol import mx64
+
+from .. import kinematics
+from ..params import PAPER, PlantParams
+from ..plant import FLAT, ContactReport, Incline, Plant
+from ..sensors import ImuModel, ImuSensor
+from .gx4 import Gx4, Gx4Config
+from .motor import MotorModel
+from .mx64 import ALARM_BITS, Measured, Mx64Bus, Mx64Servo
+from .wire import ByteFaults, Link
+
+DeviceFaultKind = Literal[
+    "servo_mute",  # the servo stops answering (and hearing)
+    "servo_unmute",
+    "servo_overload",  # the servo raises Overload (0x20) and holds it
+    "servo_overheat",  # the servo raises Overheating (0x04) and holds it
+    "servo_clear",  # forced alarms cleared
+    "imu_mute",  # the IMU answers nothing and streams nothing
+    "imu_unmute",
+    "imu_stop_streaming",  # commands answered, no data
+    "imu_resume_streaming",
+]
+SERVO_FAULTS = {"servo_mute", "servo_unmute", "servo_overload", "servo_overheat", "servo_clear"}
+IMU_FAULTS = {"imu_mute", "imu_unmute", "imu_stop_streaming", "imu_resume_streaming"}
+
+
+@dataclass(frozen=True)
+class DeviceFault:
+    t: float  # simulated time at which it happens (s)
+    kind: DeviceFaultKind
+    servo_id: int | None = None
+
+    def __post_init__(self) -> None:
+        if self.kind not in SERVO_FAULTS | IMU_FAULTS:
+            raise ValueError(
+                f"device fault {self.kind!r}: one of {sorted(SERVO_FAULTS | IMU_FAULTS)}"
+            )
+        if self.kind in SERVO_FAULTS and self.servo_id is None:
+            raise ValueError(f"device fault {self.kind}: needs a servo ID")
+        if not (math.isfinite(self.t) and self.t >= 0):
+            raise ValueError(f"device fault time must be >= 0, got {self.t}")
+
+    @classmethod
+    def parse(cls, text: str) -> DeviceFault:
+        """``KIND[:ID]@T``, e.g. ``servo_overload:1@2.5`` or ``imu_stop_streaming@1``."""
+        head, sep, t_text = text.partition("@")
+        kind, _, sid = head.partition(":")
+        try:
+            t = float(t_text) if sep else 0.0
+            servo_id = int(sid) if sid else None
+        except ValueError:
+            raise ValueError(f"device fault {text!r}: expected KIND[:ID]@SECONDS") from None
+        return cls(t, kind.strip(), servo_id)  # type: ignore[arg-type]
+
+
+def baud_register(bps: float) -> int:
+    """The Baud Rate (4) value for a bit rate (2,000,000 / (v + 1), or 250..252)."""
+    for v in range(0, 253):
+        if abs(mx64.baud_rate_bps(v) - bps) <= 1e-6 * bps:
+            return v
+    raise ValueError(f"dxl baud {bps}: not a rate the MX-64 offers (2,000,000/(v+1))")
+
+
+@dataclass
+class EngineConfig:
+    seed: int = 0
+    ids: tuple[int, int] = (1, 2)  # wheel servo, roller servo
+    dxl_baud: int = 1_000_000
+    imu_baud: int = 115200
+    params: PlantParams = PAPER
+    incline: Incline = FLAT
+    initial_state: tuple[float, ...] = (0.0,) * 8
+    imu: ImuModel = field(default_factory=ImuModel)
+    imu_stream_at_startup: bool = False
+    return_delay_value: int | None = None  # Return Delay Time (5) at power-on; None: table's
+    dxl_rx_faults: ByteFaults = field(default_factory=ByteFaults)
+    dxl_tx_faults: ByteFaults = field(default_factory=ByteFaults)
+    imu_rx_faults: ByteFaults = field(default_factory=ByteFaults)
+    imu_tx_faults: ByteFaults = field(default_factory=ByteFaults)
+    device_faults: tuple[DeviceFault, ...] = ()
+    fall_angle_rad: float = math.radians(80.0)  # beyond it the body lies on the ground
+
+    def __post_init__(self) -> None:
+        if len(self.ids) != 2 or len(set(self.ids)) != 2:
+            raise ValueError(f"ids: two different servo IDs (wheel, roller), got {self.ids}")
+        for i in self.ids:
+            if not 0 <= i <= 253:
+                raise ValueError(f"servo ID {i}: must be 0..253")
+        baud_register(self.dxl_baud)
+        if len(self.initial_state) != 8:
+            raise ValueError("initial_state: 8 numbers")
+
+
+class Engine:
+    """The injectable-clock simulation (no ptys): feed bytes, advance, take bytes."""
+
+    def __init__(self, config: EngineConfig | None = None) -> None:
+        self.config = cfg = config or EngineConfig()
+        root = np.random.default_rng(cfg.seed)
+        dxl_rng, imu_rng, sensor_rng = root.spawn(3)
+        self.plant = Plant(cfg.params, cfg.incline)
+        self.dt = self.plant.dt
+        self.state = np.array(cfg.initial_state, dtype=np.float64)
+        self.k = 0  # grid index: plant time = k * dt
+        self.t = 0.0
+        self.dxl_link = Link("dxl", cfg.dxl_baud, cfg.dxl_rx_faults, cfg.dxl_tx_faults, dxl_rng)
+        self.imu_link = Link("imu", cfg.imu_baud, cfg.imu_rx_faults, cfg.imu_tx_faults, imu_rng)
+        model = MotorModel()
+        breg = baud_register(cfg.dxl_baud)
+        self.servos = [Mx64Servo(i, breg, model, model.motor.battery_V) for i in cfg.ids]
+        if cfg.return_delay_value is not None:
+            for s in self.servos:
+                s.image[mx64.BY_KEY["return_delay_time"].address] = cfg.return_delay_value
+        self.bus = Mx64Bus(self.servos, self.dxl_link)
+        self.imu = Gx4(
+            self.imu_link, Gx4Config(cfg.imu_baud, stream_at_startup=cfg.imu_stream_at_startup)
+        )
+        self.sensor = ImuSensor(cfg.imu, sensor_rng, cfg.incline, cfg.params.g)
+        self.tau = np.zeros(2)
+        self.u = np.zeros(2)
+        self.contact: ContactReport | None = None
+        self.fallen = False
+        self._faults = sorted(cfg.device_faults, key=lambda f: f.t)
+        self._body: list[np.ndarray] = [self._body_position()]
+        self._accel = np.zeros(3)
+        for s in self.servos:
+            s.refresh(self._measure(s), 0.0)
+
+    # -- inputs and outputs
+    def feed_dxl(self, data: bytes, start: float | None = None, end: float | None = None):
+        self.dxl_link.receive(data, start, end)
+
+    def feed_imu(self, data: bytes, start: float | None = None, end: float | None = None):
+        self.imu_link.receive(data, start, end)
+
+    def take_dxl(self) -> bytes:
+        return self.dxl_link.take_output(self.t)[0]
+
+    def take_imu(self) -> bytes:
+        return self.imu_link.take_output(self.t)[0]
+
+    def next_event_time(self) -> float:
+        """The earliest time something will happen (a byte to release, a grid step)."""
+        return min(
+            (self.k + 1) * self.dt,
+            self.dxl_link.next_output_time(),
+            self.imu_link.next_output_time(),
+            self.dxl_link.next_input_time(),
+            self.imu_link.next_input_time(),
+        )
+
+    # -- the clock
+    def advance_to(self, t: float) -> None:
+        if not t >= self.t:
+            raise ValueError(f"advance_to({t}): time runs forward only (now {self.t})")
+        while True:
+            g_next = (self.k + 1) * self.dt
+            self._events_until(min(t, g_next))
+            if g_next > t:
+                break
+            self._step()
+        self.t = t
+
+    def _events_until(self, limit: float) -> None:
+        while self._faults and self._faults[0].t <= limit:
+            self._apply_fault(self._faults.pop(0))
+        for link, handle in ((self.dxl_link, self._dxl_byte), (self.imu_link, self._imu_byte)):
+            while (item := link.pop_input(limit)) is not None:
+                handle(*item)
+
+    def _dxl_byte(self, t: float, b: int) -> None:
+        self.bus.on_byte(t, b, self._measure)
+
+    def _imu_byte(self, t: float, b: int) -> None:
+        self.imu.on_byte(t, b)
+
+    def _apply_fault(self, f: DeviceFault) -> None:
+        if f.kind in SERVO_FAULTS:
+            for s in self.servos:
+                if s.servo_id == f.servo_id:
+                    match f.kind:
+                        case "servo_mute":
+                            s.muted = True
+                        case "servo_unmute":
+                            s.muted = False
+                        case "servo_overload":
+                            s.forced_alarm |= 0x20
+                        case "servo_overheat":
+                            s.forced_alarm |= 0x04
+                        case "servo_clear":
+                            s.forced_alarm &= ~ALARM_BITS
+            return
+        match f.kind:
+            case "imu_mute":
+                self.imu.muted = True
+            case "imu_unmute":
+                self.imu.muted = False
+            case "imu_stop_streaming":
+                self.imu.stream_stopped = True
+            case "imu_resume_streaming":
+                self.imu.stream_stopped = False
+
+    def inject(self, fault: DeviceFault) -> None:
+        """Add a device fault at run time (it applies when its time comes)."""
+        self._faults.append(fault)
+        self._faults.sort(key=lambda f: f.t)
+
+    # -- plant and motors
+    def beta(self) -> tuple[np.ndarray, np.ndarray]:
+        p = self.config.params
+        return (
+            kinematics.beta_from_phi(p, self.state[2:4]),
+            kinematics.beta_from_phi(p, self.state[6:8]),
+        )
+
+    def _measure(self, s: Mx64Servo) -> Measured:
+        i = self.servos.index(s)
+        beta, omega = self.beta()
+        return Measured(float(beta[i]), float(omega[i]))
+
+    def _body_position(self) -> np.ndarray:
+        return self.plant.positions(self.state[:4])["body"]
+
+    def _step(self) -> None:
+        dt = self.dt
+        beta, omega = self.beta()
+        for i, s in enumerate(self.servos):
+            self.tau[i] = s.step(Measured(float(beta[i]), float(omega[i])), dt)
+        self.u = kinematics.u_from_motor_torques(self.config.params, self.tau)
+        if not self.fallen:
+            try:
+                self.contact = self.plant.advance(self.state, self.u, dt)
+            except ArithmeticError:
+                self.fallen = True
+            if max(abs(self.state[0]), abs(self.state[1])) > self.config.fall_angle_rad:
+                self.fallen = True
+            if self.fallen:  # the body lies on the ground: it stops
+                self.state[4:] = 0.0
+        self.k += 1
+        t = self.k * dt
+        body = self._body_position()
+        self._body.append(body)
+        if len(self._body) > 3:
+            self._body.pop(0)
+        if len(self._body) == 3 and not self.fallen:  # central difference, 1 ms behind
+            self._accel = (self._body[2] - 2.0 * self._body[1] + self._body[0]) / dt**2
+        elif self.fallen:
+            self._accel = np.zeros(3)
+        reading = self.sensor.sample(self.state, self._accel, dt)
+        self.imu.tick(self.k, t, reading)
+
+    def snapshot(self) -> dict[str, Any]:
+        """The plant state and what drives it (for logs and the lockstep answers)."""
+        beta, omega = self.beta()
+        return {
+            "t": self.t,
+            "state": [float(x) for x in self.state],
+            "tau": [float(x) for x in self.tau],
+            "u": [float(x) for x in self.u],
+            "beta": [float(x) for x in beta],
+            "omega": [float(x) for x in omega],
+            "wheel_xy": list(self.plant.wheel_xy(self.state)),
+            "fallen": self.fallen,
+            "lifted_off": bool(self.contact.lifted_off) if self.contact else False,
+            "slipped": bool(self.contact.slipped) if self.contact else False,
+        }

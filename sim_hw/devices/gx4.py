@@ -1,0 +1,366 @@
+"""The MicroStrain 3DM-GX4-25 on its RS-232 link: MIP commands, settings, data streams.
+
+Behaviour (reference sheet /work/shared/reference/mip-gx4-25.md; codec omburo.protocol.mip):
+
+- every command field gets an ACK/NACK field 0xF1 [command, error] in the command's set,
+  then its response field; several command fields in one packet get one reply packet;
+- unknown command (or a command set the device lacks): NACK error 1; known command with
+  unusable parameters (wrong size, unknown function, unsupported data descriptor,
+  decimation 0, unknown stream selector, unsupported baud): NACK error 3;
+- a packet whose checksum fails is ignored (no NACK 2: the device cannot trust the
+  descriptor it would echo; MSCL treats a missing reply as a timeout and retries). The
+  scan resumes at the byte after the failed packet's 0x75;
+- base rates 1000 Hz (IMU, 0x80) and 500 Hz (filter, 0x82); rate = base / decimation; the
+  fields due at one base-rate tick go out in one packet, in the message format's order;
+- function selector 1 apply, 2 read, 3 save as startup, 4 load startup, 5 factory default
+  for the message formats (0C,08 / 0C,0A), stream enable (0C,11, legacy GX4 selector 0x01
+  IMU, 0x03 filter) and baud (0C,40); (0C,30) saves / loads / defaults them all;
+- Set to Idle stops the streams, Resume restarts the enabled ones; at power-up the startup
+  settings apply (whether they stream is ``Gx4Config.stream_at_startup``);
+- a baud change is acknowledged at the old rate and takes effect after the ACK.
+
+Not modelled: the other 0x80 fields (mag, delta theta, ...), filter commands (set 0x0D),
+GPS time, the real device's command processing time (``reply_delay_s`` stands in).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field, replace
+
+from omburo.protocol import mip
+from omburo.protocol.errors import MipError
+
+from ..sensors import ImuReading
+from .wire import Link
+
+IMU_BASE_RATE_HZ = 1000  # reference sheet: IMU base rate 1000 Hz
+FILTER_BASE_RATE_HZ = 500  # reference sheet: filter base rate 500 Hz
+IMU_FIELDS = (mip.ImuField.SCALED_ACCEL, mip.ImuField.SCALED_GYRO, mip.ImuField.EULER_ANGLES)
+FILTER_FIELDS = (mip.FilterField.EULER_ANGLES, mip.FilterField.COMP_ANGULAR_RATE)
+BAUD_RATES = (9600, 19200, 38400, 57600, 115200, 230400, 460800, 921600)
+SUPPORTED = tuple(
+    [(0x01, int(c)) for c in mip.BaseCommand]
+    + [(0x0C, int(c)) for c in mip.DM3Command]
+    + [(0x80, int(f)) for f in IMU_FIELDS]
+    + [(0x82, int(f)) for f in FILTER_FIELDS]
+)
+DEVICE_INFO = {
+    "firmware_version": 1106,
+    "model_name": "3DM-GX4-25",
+    "model_number": "6234-4220",  # MSCL picks the legacy stream selector from "6234"
+    "serial_number": "6234.00001",
+    "lot_number": "",
+    "device_options": "5g, 300dps",
+}
+MAX_BACKLOG_S = 0.05  # data packets beyond this much queued output are dropped (overrun)
+
+
+@dataclass(frozen=True)
+class Gx4Settings:
+    imu_format: tuple[tuple[int, int], ...] = ()
+    filter_format: tuple[tuple[int, int], ...] = ()
+    imu_stream: bool = True
+    filter_stream: bool = True
+    baud: int = 115200
+
+
+FACTORY = Gx4Settings(
+    imu_format=((0x04, 10), (0x05, 10)),  # accel and gyro at 100 Hz (assumed factory set)
+    filter_format=((0x05, 5),),  # filter Euler at 100 Hz
+)
+
+
+@dataclass
+class Gx4Config:
+    baud: int = 115200
+    stream_at_startup: bool = False  # the startup settings' stream enables
+    startup: Gx4Settings | None = None  # saved startup settings (None: factory + the above)
+    reply_delay_s: float = 0.5e-3  # command processing before the reply (assumed)
+
+
+@dataclass
+class Gx4Stats:
+    commands: int = 0
+    ignored_bad_checksum: int = 0
+    imu_packets: int = 0
+    filter_packets: int = 0
+    overruns: int = 0
+
+
+class _MipFramer:
+    def __init__(self) -> None:
+        self.buf = bytearray()
+        self.bad_checksum = 0
+
+    def feed(self, b: int) -> list[bytes]:
+        buf = self.buf
+        buf.append(b)
+        out: list[bytes] = []
+        while True:
+            i = buf.find(mip.SYNC[:1])
+            if i < 0:
+                buf.clear()
+                return out
+            if i:
+                del buf[:i]
+            if len(buf) >= 2 and buf[1] != mip.SYNC[1]:
+                del buf[:1]
+                continue
+            if len(buf) < 4 or len(buf) < buf[3] + 6:
+                return out
+            end = buf[3] + 6
+            packet = bytes(buf[:end])
+            if mip.fletcher(packet[:-2]) != packet[-2:]:
+                self.bad_checksum += 1
+                del buf[:1]  # rescan after this 0x75
+                continue
+            del buf[:end]
+            out.append(packet)
+
+
+@dataclass
+class Gx4:
+    link: Link
+    config: Gx4Config = field(default_factory=Gx4Config)
+
+    def __post_init__(self) -> None:
+        base = self.config.startup or replace(
+            FACTORY,
+            imu_stream=self.config.stream_at_startup,
+            filter_stream=self.config.stream_at_startup,
+        )
+        self.startup = replace(base, baud=self.config.baud)
+        self.current = self.startup
+        self.idle = False
+        self.muted = False  # fault: answers nothing, streams nothing
+        self.stream_stopped = False  # fault: commands answered, no data
+        self.framer = _MipFramer()
+        self.stats = Gx4Stats()
+        self.on_packet: Callable[[int, float, float], None] | None = None  # set, start, end
+        self.link.baud = float(self.current.baud)
+
+    # -- host bytes
+    def on_byte(self, t: float, b: int) -> None:
+        if self.muted:
+            return
+        for packet in self.framer.feed(b):
+            self._handle(packet, t)
+        self.stats.ignored_bad_checksum = self.framer.bad_checksum
+
+    def _handle(self, packet: bytes, t: float) -> None:
+        try:
+            decoded = mip.decode_packet(packet)
+        except MipError:
+            # framing fine, checksum fine, but a field's length does not fit: treat the
+            # fields one by one below from the raw bytes
+            decoded = None
+        dset = packet[2]
+        if dset >= 0x80:
+            return  # data sets are not commands
+        fields = decoded.fields if decoded is not None else _raw_fields(packet)
+        reply_fields: list[tuple[int, bytes]] = []
+        after: list[Callable[[], None]] = []
+        for f in fields:
+            self.stats.commands += 1
+            err, response, then = self._command(dset, f.descriptor, f.data)
+            reply_fields.append((mip.ACK_DESCRIPTOR, bytes((f.descriptor, err))))
+            if response is not None:
+                reply_fields.append(response)
+            if then is not None:
+                after.append(then)
+        if reply_fields:
+            self.link.send(mip.build_packet(dset, reply_fields), t + self.config.reply_delay_s)
+        for then in after:
+            then()
+
+    def _command(
+        self, dset: int, desc: int, data: bytes
+    ) -> tuple[int, tuple[int, bytes] | None, Callable[[], None] | None]:
+        E = mip.AckError
+        if (dset, desc) not in SUPPORTED or dset >= 0x80:
+            return E.UNKNOWN_COMMAND, None, None
+        try:
+            v = mip.decode_field_data(dset, desc, data)
+        except MipError:
+            return E.INVALID_PARAMETER, None, None
+        cur = self.current
+        if dset == 0x01:
+            match desc:
+                case mip.BaseCommand.PING:
+                    return E.OK, None, None
+                case mip.BaseCommand.SET_IDLE:
+                    self.idle = True
+                    return E.OK, None, None
+                case mip.BaseCommand.RESUME:
+                    self.idle = False
+                    return E.OK, None, None
+                case mip.BaseCommand.GET_DEVICE_INFO:
+                    body = mip.build_field_data(0x01, 0x81, {"device_info": DEVICE_INFO})
+                    return E.OK, (0x81, body), None
+                case mip.BaseCommand.GET_DEVICE_DESCRIPTORS:
+                    descs = [(s << 8) | d for s, d in SUPPORTED]
+                    body = mip.build_field_data(0x01, 0x82, {"descriptors": descs})
+                    return E.OK, (0x82, body), None
+            return E.UNKNOWN_COMMAND, None, None
+        match desc:
+            case mip.DM3Command.GET_IMU_BASE_RATE:
+                return E.OK, (0x83, IMU_BASE_RATE_HZ.to_bytes(2, "big")), None
+            case mip.DM3Command.GET_FILTER_BASE_RATE:
+                return E.OK, (0x8A, FILTER_BASE_RATE_HZ.to_bytes(2, "big")), None
+            case mip.DM3Command.IMU_MESSAGE_FORMAT | mip.DM3Command.FILTER_MESSAGE_FORMAT:
+                return self._format(desc, v)
+            case mip.DM3Command.STREAM_ENABLE:
+                return self._stream(v)
+            case mip.DM3Command.DEVICE_STARTUP_SETTINGS:
+                fn = v["function"]
+                if fn == mip.Function.SAVE:
+                    self.startup = cur
+                elif fn == mip.Function.LOAD:
+                    return E.OK, None, lambda: self._set_current(self.startup)
+                elif fn == mip.Function.DEFAULT:
+                    return E.OK, None, lambda: self._set_current(replace(FACTORY))
+                else:
+                    return E.INVALID_PARAMETER, None, None
+                return E.OK, None, None
+            case mip.DM3Command.UART_BAUD_RATE:
+                return self._baud(v)
+        return E.UNKNOWN_COMMAND, None, None
+
+    def _set_current(self, s: Gx4Settings) -> None:
+        self.current = s
+        self.link.baud = float(s.baud)
+
+    def _format(self, desc: int, v: dict) -> tuple[int, tuple[int, bytes] | None, None]:
+        E = mip.AckError
+        imu = desc == mip.DM3Command.IMU_MESSAGE_FORMAT
+        key = "imu_format" if imu else "filter_format"
+        allowed = {int(f) for f in (IMU_FIELDS if imu else FILTER_FIELDS)}
+        base = IMU_BASE_RATE_HZ if imu else FILTER_BASE_RATE_HZ
+        fn = v["function"]
+        if fn == mip.Function.APPLY:
+            fmt = tuple((int(d), int(n)) for d, n in v.get("format", []))
+            if "format" not in v or any(d not in allowed or not 1 <= n <= base for d, n in fmt):
+                return E.INVALID_PARAMETER, None, None
+            self.current = replace(self.current, **{key: fmt})
+            return E.OK, None, None
+        if fn == mip.Function.READ:
+            fmt = getattr(self.current, key)
+            reply_desc = 0x80 if imu else 0x82
+            body = mip.build_field_data(0x0C, reply_desc, {"format": [list(e) for e in fmt]})
+            return E.OK, (reply_desc, body), None
+        if fn == mip.Function.SAVE:
+            self.startup = replace(self.startup, **{key: getattr(self.current, key)})
+        elif fn == mip.Function.LOAD:
+            self.current = replace(self.current, **{key: getattr(self.startup, key)})
+        elif fn == mip.Function.DEFAULT:
+            self.current = replace(self.current, **{key: getattr(FACTORY, key)})
+        else:
+            return E.INVALID_PARAMETER, None, None
+        return E.OK, None, None
+
+    def _stream(self, v: dict) -> tuple[int, tuple[int, bytes] | None, None]:
+        E = mip.AckError
+        device, fn = v["device"], v["function"]
+        if device not in (mip.StreamDevice.IMU, mip.StreamDevice.FILTER):
+            return E.INVALID_PARAMETER, None, None
+        key = "imu_stream" if device == mip.StreamDevice.IMU else "filter_stream"
+        if fn == mip.Function.APPLY:
+            if v.get("enable") not in (0, 1):
+                return E.INVALID_PARAMETER, None, None
+            self.current = replace(self.current, **{key: bool(v["enable"])})
+        elif fn == mip.Function.READ:
+            body = bytes((device, int(getattr(self.current, key))))
+            return E.OK, (0x85, body), None
+        elif fn == mip.Function.SAVE:
+            self.startup = replace(self.startup, **{key: getattr(self.current, key)})
+        elif fn == mip.Function.LOAD:
+            self.current = replace(self.current, **{key: getattr(self.startup, key)})
+        elif fn == mip.Function.DEFAULT:
+            self.current = replace(self.current, **{key: getattr(FACTORY, key)})
+        else:
+            return E.INVALID_PARAMETER, None, None
+        return E.OK, None, None
+
+    def _baud(self, v: dict) -> tuple[int, tuple[int, bytes] | None, Callable[[], None] | None]:
+        E = mip.AckError
+        fn = v["function"]
+        if fn == mip.Function.APPLY:
+            baud = v.get("baud")
+            if baud not in BAUD_RATES:
+                return E.INVALID_PARAMETER, None, None
+            # acknowledged at the old rate: the switch happens after the ACK is queued
+            return E.OK, None, lambda: self._set_current(replace(self.current, baud=baud))
+        if fn == mip.Function.READ:
+            return E.OK, (0x87, int(self.current.baud).to_bytes(4, "big")), None
+        if fn == mip.Function.SAVE:
+            self.startup = replace(self.startup, baud=self.current.baud)
+        elif fn == mip.Function.LOAD:
+            baud = self.startup.baud
+            return E.OK, None, lambda: self._set_current(replace(self.current, baud=baud))
+        elif fn == mip.Function.DEFAULT:
+            baud = FACTORY.baud
+            return E.OK, None, lambda: self._set_current(replace(self.current, baud=baud))
+        else:
+            return E.INVALID_PARAMETER, None, None
+        return E.OK, None, None
+
+    # -- streaming, once per IMU base-rate tick
+    @property
+    def streaming(self) -> bool:
+        return not (self.idle or self.muted or self.stream_stopped)
+
+    def tick(self, k: int, t: float, reading: ImuReading) -> None:
+        """IMU base-rate tick k (at t = k / 1000 s): send the fields that are due."""
+        if not self.streaming:
+            return
+        cur = self.current
+        if cur.imu_stream and cur.imu_format:
+            due = [d for d, n in cur.imu_format if k % n == 0]
+            if due:
+                self._emit(0x80, due, reading, t)
+        per = IMU_BASE_RATE_HZ // FILTER_BASE_RATE_HZ
+        if cur.filter_stream and cur.filter_format and k % per == 0:
+            due = [d for d, n in cur.filter_format if (k // per) % n == 0]
+            if due:
+                self._emit(0x82, due, reading, t)
+
+    def _emit(self, dset: int, due: list[int], r: ImuReading, t: float) -> None:
+        if self.link.backlog(t) > MAX_BACKLOG_S:
+            self.stats.overruns += 1
+            return
+        fields = [(d, _data_field(dset, d, r)) for d in due]
+        start = max(t, self.link.tx_free)
+        end = self.link.send(mip.build_packet(dset, fields), t)
+        if dset == 0x80:
+            self.stats.imu_packets += 1
+        else:
+            self.stats.filter_packets += 1
+        if self.on_packet is not None:
+            self.on_packet(dset, start, end)
+
+
+def _data_field(dset: int, d: int, r: ImuReading) -> bytes:
+    values: dict[str, object]
+    if dset == 0x80:
+        vec = {0x04: r.accel_g, 0x05: r.gyro_rad_s, 0x0C: r.euler_rpy_rad}[d]
+        key = mip.DATA_FIELDS[(0x80, d)].name
+        values = {key: [float(x) for x in vec]}
+    else:
+        vec = {0x05: r.filter_euler_rpy_rad, 0x0E: r.filter_rate_rad_s}[d]
+        spec = mip.DATA_FIELDS[(0x82, d)]
+        values = {spec.keys[0]: [float(x) for x in vec], spec.keys[1]: 1}
+    return mip.build_field_data(dset, d, values)
+
+
+def _raw_fields(packet: bytes) -> list[mip.MipField]:
+    """Fields of a packet whose checksum passed but whose lengths may not tile the payload."""
+    out: list[mip.MipField] = []
+    i, end = 4, 4 + packet[3]
+    while i + 2 <= end:
+        flen = packet[i]
+        if flen < 2 or i + flen > end:
+            break
+        out.append(mip.MipField(packet[i + 1], packet[i + 2 : i + flen]))
+        i += flen
+    return out

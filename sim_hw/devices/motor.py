@@ -1,0 +1,114 @@
+"""The MX-64's motor as the plant sees it, and the servo sign convention (the one place).
+
+Sign convention: a servo turning counter-clockwise (CCW, seen from the horn) is positive,
++beta, and its register values use sign-magnitude with bit 10 as direction: bit 10 set =
+CW = negative (Present Speed 38, Present Load 40, Goal Torque 71 and wheel-mode Moving
+Speed 32; reference sheet "MX-64 control table"). Present Position (36) is
+``(ZERO_COUNTS + round(beta * 4096 / 2 pi)) mod 4096``: it grows CCW and wraps.
+
+Motor model (sim_hw.params.MX64 at the battery voltage, 14.4 V):
+
+- current to torque: tau = k_t I, k_t = torque per amp (7.3 N m / 5.2 A, e-manual);
+- Goal Torque (71): I = 4.5 mA x magnitude (bits 0-9), capped by Torque Limit (34) as raw
+  values ("Goal Torque cannot be bigger than Torque Limit", e-manual);
+- torque-speed line of a DC motor: while driving (tau and w of one sign)
+  |tau| <= stall (1 - |w| / w_noload); braking is limited by the stall torque;
+- Current (68) = 2048 + I / 4.5 mA with I = tau / k_t, the current that made the torque;
+- temperature: first order, heated by I^2 R_winding (R from the battery voltage and the
+  stall current), cooled towards the ambient temperature (assumed figures, below).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from ..params import MX64, MotorParams
+
+CW_BIT = 0x400  # bit 10: direction CW (negative)
+MAGNITUDE_MASK = 0x3FF  # bits 0-9
+COUNTS_PER_REV = MX64.encoder_counts_per_rev  # 4096 (e-manual: 4096 pulse/rev)
+ZERO_COUNTS = 2048  # Present Position at beta = 0 (the MX-64's centre)
+GOAL_TORQUE_UNIT_A = 4.5e-3  # Goal Torque (71) and Current (68): 4.5 mA per unit
+CURRENT_OFFSET = 2048  # Current (68): I = 4.5 mA x (v - 2048)
+SPEED_UNIT_RAD_S = 0.114 * 2.0 * math.pi / 60.0  # Present Speed (38): 0.114 rpm per unit
+LOAD_FULL_SCALE = 1000  # Present Load (40): 0.1 % of the stall torque per unit (assumed)
+TORQUE_LIMIT_FULL_SCALE = 1023  # Torque Limit (34) / Max Torque (14): 0.1 % units, 1023 max
+
+
+def to_sign_magnitude(value: float, limit: int = MAGNITUDE_MASK) -> int:
+    """A signed quantity (in register units) as bits 0-9 magnitude, bit 10 = CW (< 0)."""
+    mag = min(limit, round(abs(value)))
+    return mag | (CW_BIT if value < 0 and mag else 0)
+
+
+def from_sign_magnitude(raw: int) -> int:
+    """The signed value of a bit-10 sign-magnitude register (CW negative)."""
+    mag = raw & MAGNITUDE_MASK
+    return -mag if raw & CW_BIT else mag
+
+
+def position_counts(beta: float) -> int:
+    """Present Position (36) of a motor angle beta (rad, CCW positive)."""
+    return (ZERO_COUNTS + round(beta * COUNTS_PER_REV / (2.0 * math.pi))) % COUNTS_PER_REV
+
+
+def speed_register(omega: float) -> int:
+    """Present Speed (38) of a shaft speed (rad/s, CCW positive)."""
+    return to_sign_magnitude(omega / SPEED_UNIT_RAD_S)
+
+
+@dataclass(frozen=True)
+class ThermalModel:
+    """First-order winding temperature. Not in the e-manual: assumed, stated here.
+
+    ambient 32 deg C (the reference sheet's temperature read answers 0x20 = 32);
+    thermal resistance and time constant are guesses that make a stalled MX-64 at full
+    current overheat (80 deg C) in about a minute, as users report of stalled servos.
+    """
+
+    ambient_C: float = 32.0
+    resistance_K_per_W: float = 4.0
+    time_constant_s: float = 120.0
+
+
+@dataclass(frozen=True)
+class MotorModel:
+    motor: MotorParams = MX64
+    thermal: ThermalModel = ThermalModel()
+
+    @property
+    def stall_torque(self) -> float:
+        return self.motor.stall_torque_Nm
+
+    @property
+    def no_load_speed(self) -> float:
+        return self.motor.no_load_speed_rad_s
+
+    @property
+    def k_t(self) -> float:
+        return self.motor.torque_per_amp_Nm_per_A
+
+    @property
+    def winding_resistance(self) -> float:
+        """Battery voltage over stall current (the stall current is stall torque / k_t)."""
+        return self.motor.battery_V / (self.stall_torque / self.k_t)
+
+    def torque_for_current(self, current_A: float) -> float:
+        return self.k_t * current_A
+
+    def limit(self, tau: float, omega: float, torque_cap: float | None = None) -> float:
+        """Apply the torque-speed line (driving) or the stall torque (braking), and a cap."""
+        stall = self.stall_torque
+        if tau * omega > 0.0:
+            avail = max(0.0, stall * (1.0 - abs(omega) / self.no_load_speed))
+        else:
+            avail = stall
+        if torque_cap is not None:
+            avail = min(avail, torque_cap)
+        return max(-avail, min(avail, tau))
+
+    def heat(self, temperature: float, current_A: float, dt: float) -> float:
+        th = self.thermal
+        target = th.ambient_C + th.resistance_K_per_W * current_A**2 * self.winding_resistance
+        return temperature + (target - temperature) * (1.0 - math.exp(-dt / th.time_constant_s))

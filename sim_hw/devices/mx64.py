@@ -1,0 +1,419 @@
+"""Dynamixel MX-64 servos (Protocol 1.0) on one half-duplex RS-485 bus.
+
+Behaviour (reference sheet /work/shared/reference/dynamixel-mx64.md, from the ROBOTIS
+e-manual; the control table itself is ``omburo.protocol.mx64.CONTROL_TABLE``):
+
+- framing: ``FF FF ID LEN INST P.. CHK``; a gap of more than 100 ms drops a partial packet;
+  a packet with a bad checksum is answered by its addressee with error bit 0x10
+  (Checksum Error) and the scan continues after it; no byte of the host is echoed;
+- broadcast (0xFE) never gets a status; Status Return Level (16) 0: only PING answered,
+  1: PING and READ (and BULK_READ), 2: all; Return Delay Time (5): v x 2 us before a status;
+- unknown instruction, parameters that do not fit it, ACTION with nothing registered:
+  error bit 0x40 (Instruction Error);
+- WRITE: out-of-range value, read-only register, an address outside the table or between
+  registers, EEPROM (0..23) while torque is on or Lock (47) is set: error bit 0x08 (Range
+  Error) and nothing written (all or nothing: the e-manual does not say; chosen);
+- REG_WRITE stores a write (Registered 44 = 1), ACTION applies it; SYNC_WRITE applies each
+  servo's slice; BULK_READ: each listed servo answers in list order, each after the status
+  before it has ended (and after its own return delay); a listed servo that never answers
+  (absent, muted) leaves the servos after it waiting, so they stay silent too;
+- every status carries the alarm bits (input voltage 0x01, overheating 0x04, overload 0x20)
+  while they hold; bits set in Shutdown (18) cut the torque (Torque Enable 24 := 0);
+- Baud Rate (4) and ID (3) take effect after the status of the write that changed them.
+
+Not modelled: collisions on the bus, the position PID's real gains (a plain PD stands in),
+Punch, Goal Acceleration, multi-turn counting.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+from omburo.protocol import dynamixel as dxl
+from omburo.protocol import mx64
+from omburo.protocol.errors import DynamixelError
+
+from .motor import (
+    CURRENT_OFFSET,
+    GOAL_TORQUE_UNIT_A,
+    LOAD_FULL_SCALE,
+    SPEED_UNIT_RAD_S,
+    TORQUE_LIMIT_FULL_SCALE,
+    MotorModel,
+    from_sign_magnitude,
+    position_counts,
+    speed_register,
+    to_sign_magnitude,
+)
+from .wire import Link
+
+E = dxl.ErrorFlags
+REG = mx64.BY_KEY
+ADDR_OWNER: dict[int, mx64.Register] = {
+    a: r for r in mx64.CONTROL_TABLE for a in range(r.address, r.address + r.size)
+}
+# Alarm bits a servo can raise by itself (not per-instruction ones).
+ALARM_BITS = E.INPUT_VOLTAGE | E.OVERHEATING | E.OVERLOAD
+POSITION_KP_NM_PER_RAD = 20.0  # position mode stand-in at P gain 32 (assumed, not the PID)
+POSITION_KD_NM_S_PER_RAD = 0.5
+WHEEL_MODE_K_NM_S_PER_RAD = 2.0  # wheel mode speed loop (assumed)
+
+
+@dataclass
+class Measured:
+    """What a servo's sensors see: shaft angle and speed relative to the body."""
+
+    beta: float = 0.0  # rad, CCW positive
+    omega: float = 0.0  # rad/s
+
+
+@dataclass
+class Mx64Servo:
+    """One MX-64: its control table bytes, motor state, faults."""
+
+    servo_id: int
+    baud_value: int = 1  # Baud Rate (4): 1 = 1 Mbps
+    model: MotorModel = field(default_factory=MotorModel)
+    voltage_V: float = 14.4
+
+    def __post_init__(self) -> None:
+        self.image = mx64.initial_image()
+        self._set(REG["id"], self.servo_id)
+        self._set(REG["baud_rate"], self.baud_value)
+        self._set(REG["torque_limit"], self._get(REG["max_torque"]))
+        self._set(REG["present_voltage"], round(self.voltage_V * 10))
+        self.temperature = self.model.thermal.ambient_C
+        self._set(REG["present_temperature"], round(self.temperature))
+        self._set(REG["current"], CURRENT_OFFSET)
+        self.tau = 0.0  # output torque (N m, CCW positive)
+        self.current_A = 0.0
+        self.registered: tuple[int, bytes] | None = None
+        self.forced_alarm = 0  # fault injection: bits held high
+        self.muted = False  # fault injection: stops answering (and hearing)
+        self.goal_initialised = False
+        self.locked = False
+
+    # -- table access
+    def _get(self, reg: mx64.Register) -> int:
+        raw = self.image[reg.address : reg.address + reg.size]
+        return int.from_bytes(raw, "little", signed=reg.low is not None and reg.low < 0)
+
+    def _set(self, reg: mx64.Register, value: int) -> None:
+        signed = reg.low is not None and reg.low < 0
+        self.image[reg.address : reg.address + reg.size] = int(value).to_bytes(
+            reg.size, "little", signed=signed
+        )
+
+    def get(self, key: str) -> int:
+        return self._get(REG[key])
+
+    @property
+    def id(self) -> int:
+        return self.get("id")
+
+    @property
+    def torque_on(self) -> bool:
+        return bool(self.get("torque_enable"))
+
+    def alarm_bits(self) -> int:
+        bits = self.forced_alarm
+        if self.temperature > self.get("temperature_limit"):
+            bits |= E.OVERHEATING
+        v10 = round(self.voltage_V * 10)
+        if not self.get("min_voltage_limit") <= v10 <= self.get("max_voltage_limit"):
+            bits |= E.INPUT_VOLTAGE
+        return bits & ALARM_BITS
+
+    # -- live registers from the plant and the motor model
+    def refresh(self, m: Measured, t: float) -> None:
+        self._set(REG["present_position"], position_counts(m.beta))
+        self._set(REG["present_speed"], speed_register(m.omega))
+        load = self.tau / self.model.stall_torque * LOAD_FULL_SCALE
+        self._set(REG["present_load"], to_sign_magnitude(load))
+        current = CURRENT_OFFSET + round(self.current_A / GOAL_TORQUE_UNIT_A)
+        self._set(REG["current"], max(0, min(4095, current)))
+        self._set(REG["present_temperature"], max(0, min(255, round(self.temperature))))
+        self._set(REG["present_voltage"], round(self.voltage_V * 10))
+        self._set(REG["realtime_tick"], int(t * 1000.0) % 32768)
+        self._set(REG["registered"], int(self.registered is not None))
+        self._set(REG["moving"], int(abs(m.omega) > SPEED_UNIT_RAD_S))
+        if not self.goal_initialised:  # Goal Position's initial value: the present position
+            self._set(REG["goal_position"], position_counts(m.beta))
+            self.goal_initialised = True
+
+    def step(self, m: Measured, dt: float) -> float:
+        """Update the motor over dt with the present commands; returns the output torque."""
+        if self.alarm_bits() & self.get("shutdown"):
+            self._set(REG["torque_enable"], 0)
+        stall = self.model.stall_torque
+        cap = stall * self.get("torque_limit") / TORQUE_LIMIT_FULL_SCALE
+        tau = 0.0
+        if self.torque_on:
+            if self.get("torque_control_mode_enable"):
+                raw = self.get("goal_torque")
+                mag = min(raw & 0x3FF, self.get("torque_limit"))
+                sign = -1.0 if raw & 0x400 else 1.0
+                tau = self.model.torque_for_current(sign * mag * GOAL_TORQUE_UNIT_A)
+                cap_mode = None  # the cap is already in the goal (raw comparison)
+            elif self.get("cw_angle_limit") == 0 and self.get("ccw_angle_limit") == 0:
+                w_goal = from_sign_magnitude(self.get("moving_speed")) * SPEED_UNIT_RAD_S
+                tau = WHEEL_MODE_K_NM_S_PER_RAD * (w_goal - m.omega)
+                cap_mode = cap
+            else:
+                goal = self.get("goal_position")
+                err_counts = (goal - position_counts(m.beta) + 2048) % 4096 - 2048
+                err = err_counts * 2.0 * math.pi / 4096
+                kp = POSITION_KP_NM_PER_RAD * self.get("p_gain") / 32.0
+                tau = kp * err - POSITION_KD_NM_S_PER_RAD * m.omega
+                cap_mode = cap
+            tau = self.model.limit(tau, m.omega, cap_mode)
+        self.tau = tau
+        self.current_A = tau / self.model.k_t
+        self.temperature = self.model.heat(self.temperature, self.current_A, dt)
+        return tau
+
+    # -- instructions
+    def read(self, address: int, length: int) -> tuple[int, bytes]:
+        if address + length > mx64.TABLE_SIZE:
+            return E.RANGE, b""
+        return 0, bytes(self.image[address : address + length])
+
+    def check_write(self, address: int, data: bytes) -> int:
+        end = address + len(data)
+        if not data or end > mx64.TABLE_SIZE:
+            return E.RANGE
+        new = bytearray(self.image)
+        new[address:end] = data
+        regs = {ADDR_OWNER.get(a) for a in range(address, end)}
+        if None in regs:  # a byte between registers
+            return E.RANGE
+        for reg in regs:
+            assert reg is not None
+            if reg.access != "RW":
+                return E.RANGE
+            if reg.area == "EEPROM" and (self.torque_on or self.locked):
+                return E.RANGE
+            signed = reg.low is not None and reg.low < 0
+            raw = new[reg.address : reg.address + reg.size]
+            value = int.from_bytes(raw, "little", signed=signed)
+            if reg.low is not None and reg.high is not None and not reg.low <= value <= reg.high:
+                return E.RANGE
+            if reg.key == "lock" and self.locked and value == 0:
+                return E.RANGE  # Lock stays set until power-off
+        return 0
+
+    def write(self, address: int, data: bytes) -> int:
+        """Apply a write; returns the instruction's error bits (0 or RANGE, ANGLE_LIMIT)."""
+        err = self.check_write(address, data)
+        if err:
+            return err
+        self.image[address : address + len(data)] = data
+        self.locked = bool(self.get("lock"))
+        if REG["goal_position"].address in range(address - 1, address + len(data)):
+            self.goal_initialised = True
+            lo, hi = self.get("cw_angle_limit"), self.get("ccw_angle_limit")
+            goal = self.get("goal_position")
+            if (lo or hi) and not lo <= goal <= hi:
+                self._set(REG["goal_position"], max(lo, min(hi, goal)))
+                return E.ANGLE_LIMIT
+        return 0
+
+    def factory_reset(self) -> None:
+        sid_keep = self.servo_id
+        self.__post_init__()
+        self.servo_id = sid_keep
+        self._set(REG["id"], 1)  # e-manual: factory reset restores ID 1 and baud 57600
+        self._set(REG["baud_rate"], mx64.BY_KEY["baud_rate"].initial or 34)
+
+
+# -- the bus
+
+
+class _Framer:
+    """Instruction packets out of stamped bytes, as a servo's receiver finds them."""
+
+    def __init__(self) -> None:
+        self.buf = bytearray()
+        self.last_t = -math.inf
+
+    def feed(self, t: float, b: int) -> bytes | None:
+        buf = self.buf
+        if buf and t - self.last_t > dxl.INTER_BYTE_TIMEOUT_S:
+            buf.clear()  # e-manual: a gap over 100 ms drops the partial packet
+        self.last_t = t
+        buf.append(b)
+        n = len(buf)
+        if n <= 2:
+            if b != 0xFF:
+                buf.clear()
+            return None
+        if n == 3 and b == 0xFF:  # FF FF FF: still in the header
+            del buf[0]
+            return None
+        if n == 4 and b < 2:  # LEN < 2 cannot be a packet
+            buf.clear()
+            return None
+        if n >= 4 and n == buf[3] + 4:
+            packet = bytes(buf)
+            buf.clear()
+            return packet
+        return None
+
+
+@dataclass
+class BusStats:
+    packets: int = 0
+    checksum_errors: int = 0
+    instruction_errors: int = 0
+    statuses: int = 0
+
+
+class Mx64Bus:
+    """Servos sharing one link; host bytes go to all of them, statuses queue on the link."""
+
+    def __init__(self, servos: list[Mx64Servo], link: Link) -> None:
+        ids = [s.servo_id for s in servos]
+        if len(set(ids)) != len(ids):
+            raise ValueError(f"servo IDs must differ, got {ids}")
+        self.servos = servos
+        self.link = link
+        self.framer = _Framer()
+        self.stats = BusStats()
+        self.on_sent: Callable[[int, float, float], None] | None = None  # id, start, end
+
+    def by_id(self, sid: int) -> Mx64Servo | None:
+        for s in self.servos:
+            if s.id == sid and not s.muted and self._hears(s):
+                return s
+        return None
+
+    def _hears(self, s: Mx64Servo) -> bool:
+        """A servo at another baud than the line sees garbage: it does not take part."""
+        bps = mx64.baud_rate_bps(s.get("baud_rate"))
+        return abs(bps - self.link.baud) <= 0.03 * self.link.baud
+
+    def on_byte(self, t: float, b: int, measure: Callable[[Mx64Servo], Measured]) -> None:
+        packet = self.framer.feed(t, b)
+        if packet is not None:
+            self._handle(packet, t, measure)
+
+    def _status(self, s: Mx64Servo, t_req: float, error: int, params: bytes = b"") -> float:
+        delay = s.get("return_delay_time") * 2e-6
+        frame = dxl.build_status(s.id, (error | s.alarm_bits()) & 0x7F, params)
+        start = max(t_req + delay, self.link.tx_free)
+        end = self.link.send(frame, start)
+        self.stats.statuses += 1
+        if self.on_sent is not None:
+            self.on_sent(s.id, start, end)
+        return end
+
+    def _answers(self, s: Mx64Servo, code: int) -> bool:
+        level = s.get("status_return_level")
+        if code == dxl.Instruction.PING:
+            return True
+        if code in (dxl.Instruction.READ, dxl.Instruction.BULK_READ):
+            return level >= 1
+        return level >= 2
+
+    def _handle(self, packet: bytes, t: float, measure: Callable[[Mx64Servo], Measured]) -> None:
+        self.stats.packets += 1
+        sid, code = packet[2], packet[4] if len(packet) > 4 else 0
+        target = self.by_id(sid) if sid != dxl.BROADCAST_ID else None
+        try:
+            ip = dxl.decode_instruction(packet)
+        except DynamixelError as exc:
+            if exc.reason == "checksum":
+                self.stats.checksum_errors += 1
+                err = E.CHECKSUM
+            else:
+                self.stats.instruction_errors += 1
+                err = E.INSTRUCTION
+            if target is not None and self._answers(target, code):
+                self._status(target, t, err)
+            return
+        cmd = ip.command
+        if isinstance(cmd, dxl.SyncWrite):
+            for entry_id, chunk in cmd.data:
+                s = self.by_id(entry_id)
+                if s is not None:
+                    s.refresh(measure(s), t)
+                    s.write(cmd.address, chunk)
+            return
+        if isinstance(cmd, dxl.BulkRead):
+            for req in cmd.requests:
+                s = self.by_id(req.id)
+                if s is None or not self._answers(s, code):
+                    break  # the servos after it wait for a status that never comes
+                s.refresh(measure(s), t)
+                err, data = s.read(req.address, req.length)
+                # starts after its return delay and after the status before it (tx_free)
+                self._status(s, t, err, data)
+            return
+        targets = self.servos if ip.is_broadcast else ([target] if target else [])
+        for s in targets:
+            if s.muted or not self._hears(s):
+                continue
+            s.refresh(measure(s), t)
+            err, params, after = self._execute(s, cmd)
+            if not ip.is_broadcast and self._answers(s, code):
+                self._status(s, t, err, params)
+            if after is not None:
+                after()
+
+    def _execute(
+        self, s: Mx64Servo, cmd: dxl.Command
+    ) -> tuple[int, bytes, Callable[[], None] | None]:
+        """(error bits, status parameters, what takes effect after the status)."""
+        match cmd:
+            case dxl.Ping():
+                return 0, b"", None
+            case dxl.Read(address, length):
+                err, data = s.read(address, length)
+                return err, data, None
+            case dxl.Write(address, data):
+                return self._write(s, address, data)
+            case dxl.RegWrite(address, data):
+                err = s.check_write(address, data)
+                if not err:
+                    s.registered = (address, data)
+                return err, b"", None
+            case dxl.Action():
+                if s.registered is None:
+                    return E.INSTRUCTION, b"", None
+                address, data = s.registered
+                s.registered = None
+                return self._write(s, address, data)
+            case dxl.FactoryReset():
+
+                def reset() -> None:
+                    s.factory_reset()
+                    self.link.baud = mx64.baud_rate_bps(s.get("baud_rate"))
+
+                return 0, b"", reset
+        return E.INSTRUCTION, b"", None
+
+    def _write(
+        self, s: Mx64Servo, address: int, data: bytes
+    ) -> tuple[int, bytes, Callable[[], None] | None]:
+        """A write whose ID/baud part takes effect after the status (the old ID answers)."""
+        id_reg, baud_reg = REG["id"].address, REG["baud_rate"].address
+        touches = set(range(address, address + len(data)))
+        if not touches & {id_reg, baud_reg}:
+            return s.write(address, data), b"", None
+        old_id, old_baud = s.get("id"), s.get("baud_rate")
+        err = s.write(address, data)
+        if err & E.RANGE:
+            return err, b"", None
+        new_id, new_baud = s.get("id"), s.get("baud_rate")
+        s._set(REG["id"], old_id)
+        s._set(REG["baud_rate"], old_baud)
+
+        def apply() -> None:
+            s._set(REG["id"], new_id)
+            s._set(REG["baud_rate"], new_baud)
+            if new_baud != old_baud:  # the host follows the servo it reconfigured
+                self.link.baud = mx64.baud_rate_bps(new_baud)
+
+        return err, b"", apply

@@ -1,0 +1,195 @@
+"""A serial link in simulated time: baud pacing, arrival stamps, seeded byte faults.
+
+A byte takes 10 bit times on the wire (8N1: start, 8 data, stop). Times are the moment a
+byte has fully arrived (its stop bit ended). Output bytes queue behind each other: a packet
+handed over at time t starts at max(t, end of the previous byte) and its k-th byte
+(k = 0, 1, ..) ends at start + (k + 1) * 10 / baud.
+
+Faults (``ByteFaults``) act on one direction of one link, each from its own seeded numpy
+Generator: a byte is corrupted (one random bit flipped), dropped, preceded by an inserted
+random byte, or delayed (a gap of ``delay_s`` before it; later bytes keep their order, as
+on a real line) at the given per-byte rates.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass, fields
+
+import numpy as np
+
+BITS_PER_BYTE = 10  # 8N1
+
+
+def byte_time(baud: float) -> float:
+    """Seconds one 8N1 byte occupies the wire."""
+    return BITS_PER_BYTE / baud
+
+
+@dataclass(frozen=True)
+class ByteFaults:
+    """Per-byte fault rates (probabilities in [0, 1]) of one direction of a link."""
+
+    corrupt: float = 0.0
+    drop: float = 0.0
+    insert: float = 0.0
+    delay: float = 0.0
+    delay_s: float = 0.002
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            v = getattr(self, f.name)
+            if not isinstance(v, int | float) or not math.isfinite(v) or v < 0:
+                raise ValueError(f"fault {f.name}: must be a finite number >= 0, got {v!r}")
+            if f.name != "delay_s" and v > 1:
+                raise ValueError(f"fault {f.name}: a rate is at most 1, got {v}")
+
+    @property
+    def active(self) -> bool:
+        return any((self.corrupt, self.drop, self.insert, self.delay))
+
+    @classmethod
+    def parse(cls, text: str) -> ByteFaults:
+        """``corrupt=0.01,drop=0.001,insert=0,delay=0.01,delay_s=0.002`` (any subset)."""
+        values: dict[str, float] = {}
+        known = {f.name for f in fields(cls)}
+        for item in filter(None, (s.strip() for s in text.split(","))):
+            name, sep, value = item.partition("=")
+            if not sep or name.strip() not in known:
+                raise ValueError(f"fault {item!r}: expected one of {sorted(known)} as NAME=VALUE")
+            try:
+                values[name.strip()] = float(value)
+            except ValueError:
+                raise ValueError(f"fault {name}: {value!r} is not a number") from None
+        return cls(**values)
+
+
+class FaultInjector:
+    """Applies ``ByteFaults`` to a stamped byte sequence; counts what it did."""
+
+    def __init__(self, faults: ByteFaults, rng: np.random.Generator) -> None:
+        self.faults = faults
+        self.rng = rng
+        self.counts = {"corrupt": 0, "drop": 0, "insert": 0, "delay": 0}
+
+    def apply(self, data: bytes) -> list[tuple[int, float]]:
+        """(byte, extra gap before it in s) for each byte that goes on (after drops)."""
+        f = self.faults
+        if not f.active:
+            return [(b, 0.0) for b in data]
+        out: list[tuple[int, float]] = []
+        for b in data:
+            r = self.rng.random(4)
+            gap = 0.0
+            if r[3] < f.delay:
+                gap = f.delay_s
+                self.counts["delay"] += 1
+            if r[2] < f.insert:
+                out.append((int(self.rng.integers(0, 256)), gap))
+                gap = 0.0
+                self.counts["insert"] += 1
+            if r[1] < f.drop:
+                self.counts["drop"] += 1
+                continue
+            if r[0] < f.corrupt:
+                b ^= 1 << int(self.rng.integers(0, 8))
+                self.counts["corrupt"] += 1
+            out.append((b, gap))
+        return out
+
+
+class Link:
+    """One serial link between a host and a device, in simulated time (seconds).
+
+    ``receive`` stamps the host's bytes (device input); ``send`` schedules device output;
+    ``take_output(t)`` hands over the output bytes that have fully arrived by ``t``.
+    """
+
+    def __init__(
+        self,
+        name: str,
+        baud: float,
+        rx_faults: ByteFaults | None = None,
+        tx_faults: ByteFaults | None = None,
+        rng: np.random.Generator | None = None,
+    ) -> None:
+        if not (math.isfinite(baud) and baud > 0):
+            raise ValueError(f"{name} baud: must be > 0, got {baud}")
+        self.name = name
+        self.baud = float(baud)
+        rng = rng if rng is not None else np.random.default_rng(0)
+        rx_rng, tx_rng = rng.spawn(2)
+        self.rx_faults = FaultInjector(rx_faults or ByteFaults(), rx_rng)
+        self.tx_faults = FaultInjector(tx_faults or ByteFaults(), tx_rng)
+        self._in: deque[tuple[float, int]] = deque()
+        self._in_end = -math.inf  # arrival time of the last received byte
+        self._out: deque[tuple[float, int]] = deque()
+        self.tx_free = 0.0  # when the device's transmitter is free again
+        self.bytes_in = 0
+        self.bytes_out = 0
+
+    @property
+    def byte_time(self) -> float:
+        return byte_time(self.baud)
+
+    # -- host -> device
+    def receive(self, data: bytes, start: float | None = None, end: float | None = None) -> None:
+        """Stamp host bytes: a chunk whose first byte started at ``start`` (each byte then
+        takes its wire time after the previous one), or whose last byte arrived at ``end``
+        (the earlier bytes one byte time apart before it). Never earlier than the last
+        byte already received."""
+        if not data:
+            return
+        bt = self.byte_time
+        items = self.rx_faults.apply(bytes(data))
+        n = len(items)
+        if start is None:
+            if end is None:
+                raise ValueError("receive needs start or end")
+            start = end - n * bt
+        t = max(start, self._in_end)
+        for b, gap in items:
+            t += gap + bt
+            self._in.append((t, b))
+        if items:
+            self._in_end = t
+        self.bytes_in += len(data)
+
+    def next_input_time(self) -> float:
+        return self._in[0][0] if self._in else math.inf
+
+    def pop_input(self, until: float) -> tuple[float, int] | None:
+        if self._in and self._in[0][0] <= until:
+            return self._in.popleft()
+        return None
+
+    # -- device -> host
+    def send(self, data: bytes, earliest: float) -> float:
+        """Queue ``data`` to start no earlier than ``earliest``; returns its end time."""
+        bt = self.byte_time
+        t = max(earliest, self.tx_free)
+        for b, gap in self.tx_faults.apply(bytes(data)):
+            t += gap + bt
+            self._out.append((t, b))
+        # the transmitter is busy for the bytes it meant to send (drops are line losses)
+        self.tx_free = max(t, max(earliest, self.tx_free) + len(data) * bt)
+        self.bytes_out += len(data)
+        return self.tx_free
+
+    def backlog(self, now: float) -> float:
+        """Seconds of output still to go out after ``now``."""
+        return max(0.0, self.tx_free - now)
+
+    def next_output_time(self) -> float:
+        return self._out[0][0] if self._out else math.inf
+
+    def take_output(self, until: float) -> tuple[bytes, list[float]]:
+        """The output bytes that have fully arrived by ``until``, and their arrival times."""
+        data = bytearray()
+        times: list[float] = []
+        while self._out and self._out[0][0] <= until:
+            t, b = self._out.popleft()
+            data.append(b)
+            times.append(t)
+        return bytes(data), times

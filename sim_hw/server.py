@@ -1,0 +1,587 @@
+"""The simulated-hardware process: the devices on pseudo-terminals, driven by the plant.
+
+``python -m omburo.sim_hw.server [options]`` (or ``omburo sim-hw``) opens two ptys, one
+for the MX-64 bus and one for the IMU, prints one JSON line
+
+    {"dynamixel": PATH, "imu": PATH, "control": PATH or null, "mode": ..., "pid": ...}
+
+on stdout and runs until SIGINT or SIGTERM (then it closes the ptys and the socket).
+
+Clocks (the engine is omburo.sim_hw.devices.engine.Engine, the same in both):
+
+- real time (default): a loop on time.monotonic() reads what the host wrote (each chunk
+  stamped with its last byte arriving at the read time), calls ``advance_to(now)`` and
+  writes the bytes whose wire time has come;
+- lockstep (``--lockstep``): time moves only when a client says so over the Unix socket
+  printed as "control". One JSON object per line each way:
+
+    -> {"op": "advance", "t": T, "dxl": N or [[t_start, n], ..], "imu": ..., "times": false}
+    <- {"ok": true, "t": T, "dxl": n_written, "imu": n_written, "state": {...}}
+
+  The sim first reads exactly the announced bytes from each pty (pty writes reach the
+  other side asynchronously: the counts make it deterministic), stamps them (a chunk
+  [t_start, n]: its first byte starts at t_start, the rest follow at wire speed; a bare N:
+  the bytes started at the previous command's time), advances to T, writes every output
+  byte that has fully arrived by T, and answers with the counts written (with
+  "times": true, also "dxl_times" / "imu_times", each byte's arrival time). Other ops:
+  {"op": "state"}, {"op": "fault", "kind": K, "id": ID, "t": T}, {"op": "stop"}.
+
+The device end of each pty is put in raw mode with ``tty.setraw(fd, termios.TCSANOW)``
+(plain setraw would flush input) and the slave is kept open, so reads on the master never
+give EIO when a client closes its end.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import errno
+import json
+import math
+import os
+import select
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import termios
+import time
+import tty
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any, TextIO
+
+from .devices.engine import DeviceFault, Engine, EngineConfig
+from .devices.wire import ByteFaults
+from .plant import Incline
+from .sensors import ImuModel
+
+MAX_PENDING = 1 << 16  # bytes kept for a host that does not read (then dropped)
+LOCKSTEP_READ_TIMEOUT_S = 5.0
+
+
+@dataclass
+class PtyEnd:
+    master: int
+    slave: int
+    path: str
+
+    @classmethod
+    def open(cls) -> PtyEnd:
+        master, slave = os.openpty()
+        for fd in (master, slave):
+            tty.setraw(fd, termios.TCSANOW)
+        os.set_blocking(master, False)
+        return cls(master, slave, os.ttyname(slave))
+
+    def close(self) -> None:
+        for fd in (self.master, self.slave):
+            with contextlib.suppress(OSError):
+                os.close(fd)
+
+    def read_available(self) -> bytes:
+        try:
+            return os.read(self.master, 65536)
+        except BlockingIOError:
+            return b""
+        except OSError as exc:  # EIO: no slave open (cannot happen while we hold it)
+            if exc.errno == errno.EIO:
+                return b""
+            raise
+
+    def read_exactly(self, n: int, timeout: float) -> bytes:
+        buf = bytearray()
+        deadline = time.monotonic() + timeout
+        while len(buf) < n:
+            left = deadline - time.monotonic()
+            if left <= 0:
+                raise TimeoutError(f"{self.path}: {len(buf)} of {n} announced bytes arrived")
+            r, _, _ = select.select([self.master], [], [], left)
+            if r:
+                try:
+                    buf += os.read(self.master, n - len(buf))
+                except BlockingIOError:
+                    pass
+        return bytes(buf)
+
+    def write_all(self, data: bytes, timeout: float) -> None:
+        view = memoryview(data)
+        deadline = time.monotonic() + timeout
+        while view:
+            try:
+                k = os.write(self.master, view)
+                view = view[k:]
+            except BlockingIOError:
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    raise TimeoutError(f"{self.path}: the host does not read") from None
+                select.select([], [self.master], [], left)
+
+    def write_some(self, data: bytes) -> int:
+        """Write without blocking; a full pty (nobody reading) loses what it cannot take,
+        and its stale input is flushed, as a line nobody listens to keeps nothing."""
+        try:
+            return os.write(self.master, data)
+        except BlockingIOError:
+            termios.tcflush(self.slave, termios.TCIFLUSH)
+            return 0
+
+
+class SimHwServer:
+    def __init__(
+        self,
+        config: EngineConfig,
+        lockstep: bool = False,
+        control: str | None = None,
+        trace: TextIO | None = None,
+    ) -> None:
+        self.engine = Engine(config)
+        self.trace = trace
+        self.lockstep = lockstep
+        self.dxl = PtyEnd.open()
+        self.imu = PtyEnd.open()
+        self.control_path: str | None = None
+        self._sock: socket.socket | None = None
+        if lockstep:
+            self.control_path = control or os.path.join(
+                tempfile.gettempdir(), f"omburo-simhw-{os.getpid()}.sock"
+            )
+            with contextlib.suppress(FileNotFoundError):
+                os.unlink(self.control_path)
+            self._sock = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+            self._sock.bind(self.control_path)
+            self._sock.listen(1)
+        self._stop_r, self._stop_w = os.pipe()
+        os.set_blocking(self._stop_w, False)
+        self.dropped = {"dxl": 0, "imu": 0}
+
+    def info(self) -> dict[str, Any]:
+        return {
+            "dynamixel": self.dxl.path,
+            "imu": self.imu.path,
+            "control": self.control_path,
+            "mode": "lockstep" if self.lockstep else "realtime",
+            "pid": os.getpid(),
+            "seed": self.engine.config.seed,
+            "ids": list(self.engine.config.ids),
+        }
+
+    def _trace(self, t: float, what: str, data: bytes) -> None:
+        if self.trace is not None and data:
+            self.trace.write(f"{t:10.6f} {what} {data.hex(' ')}\n")
+            self.trace.flush()
+
+    def stop(self) -> None:
+        with contextlib.suppress(OSError):
+            os.write(self._stop_w, b"x")
+
+    def close(self) -> None:
+        self.dxl.close()
+        self.imu.close()
+        if self._sock is not None:
+            self._sock.close()
+            with contextlib.suppress(OSError):
+                os.unlink(self.control_path or "")
+        for fd in (self._stop_r, self._stop_w):
+            with contextlib.suppress(OSError):
+                os.close(fd)
+
+    # -- real time
+    def run_realtime(self) -> None:
+        eng = self.engine
+        t0 = time.monotonic()
+        pending = {"dxl": bytearray(), "imu": bytearray()}
+        ends = {"dxl": self.dxl, "imu": self.imu}
+        while True:
+            now = time.monotonic() - t0
+            wait = max(0.0, min(eng.next_event_time(), now + 0.001) - now)
+            want_w = [ends[k].master for k in ends if pending[k]]
+            r, _, _ = select.select(
+                [self.dxl.master, self.imu.master, self._stop_r], want_w, [], wait
+            )
+            if self._stop_r in r:
+                return
+            now = time.monotonic() - t0
+            if self.dxl.master in r:
+                data = self.dxl.read_available()
+                self._trace(now, "dxl <-", data)
+                eng.feed_dxl(data, end=now)
+            if self.imu.master in r:
+                data = self.imu.read_available()
+                self._trace(now, "imu <-", data)
+                eng.feed_imu(data, end=now)
+            eng.advance_to(max(now, eng.t))
+            for k, take in (("dxl", eng.take_dxl), ("imu", eng.take_imu)):
+                data = take()
+                pending[k] += data
+                if k == "dxl":
+                    self._trace(now, "dxl ->", data)
+            for k, end in ends.items():
+                buf = pending[k]
+                if buf:
+                    n = end.write_some(bytes(buf))
+                    if n == 0:  # nobody reads: the bytes are lost on the line
+                        self.dropped[k] += len(buf)
+                        buf.clear()
+                    else:
+                        del buf[:n]
+                if len(buf) > MAX_PENDING:
+                    self.dropped[k] += len(buf) - MAX_PENDING
+                    del buf[: len(buf) - MAX_PENDING]
+
+    # -- lockstep
+    def run_lockstep(self) -> None:
+        assert self._sock is not None
+        while True:
+            r, _, _ = select.select([self._sock, self._stop_r], [], [])
+            if self._stop_r in r:
+                return
+            conn, _ = self._sock.accept()
+            with conn:
+                if self._serve_client(conn):
+                    return
+
+    def _serve_client(self, conn: socket.socket) -> bool:
+        """Answer one client's requests; True when told to stop."""
+        buf = b""
+        while True:
+            r, _, _ = select.select([conn, self._stop_r], [], [])
+            if self._stop_r in r:
+                return True
+            chunk = conn.recv(65536)
+            if not chunk:
+                return False
+            buf += chunk
+            while b"\n" in buf:
+                line, buf = buf.split(b"\n", 1)
+                try:
+                    req = json.loads(line)
+                    reply = self._request(req)
+                except (ValueError, TypeError, KeyError, TimeoutError) as exc:
+                    reply = {"ok": False, "error": f"{type(exc).__name__}: {exc}"}
+                    req = {}
+                conn.sendall((json.dumps(reply) + "\n").encode())
+                if req.get("op") == "stop":
+                    return True
+
+    def _request(self, req: dict[str, Any]) -> dict[str, Any]:
+        eng = self.engine
+        op = req.get("op")
+        if op == "state":
+            return {"ok": True, "t": eng.t, "state": eng.snapshot(), **self._stats()}
+        if op == "stop":
+            return {"ok": True}
+        if op == "fault":
+            kind, sid = req["kind"], req.get("id")
+            eng.inject(DeviceFault(float(req.get("t", eng.t)), kind, sid))
+            return {"ok": True}
+        if op != "advance":
+            raise ValueError(f"unknown op {op!r}")
+        t = float(req["t"])
+        if not (math.isfinite(t) and t >= eng.t):
+            raise ValueError(f"t = {t}: must be >= the present time {eng.t}")
+        for key, end, feed in (
+            ("dxl", self.dxl, eng.feed_dxl),
+            ("imu", self.imu, eng.feed_imu),
+        ):
+            spec = req.get(key, 0)
+            chunks = [(eng.t, int(spec))] if isinstance(spec, int) else spec
+            for start, n in chunks:
+                if int(n) > 0:
+                    feed(end.read_exactly(int(n), LOCKSTEP_READ_TIMEOUT_S), start=float(start))
+        eng.advance_to(t)
+        reply: dict[str, Any] = {"ok": True, "t": t}
+        for key, end, link in (
+            ("dxl", self.dxl, eng.dxl_link),
+            ("imu", self.imu, eng.imu_link),
+        ):
+            data, times = link.take_output(t)
+            end.write_all(data, LOCKSTEP_READ_TIMEOUT_S)
+            reply[key] = len(data)
+            if req.get("times"):
+                reply[f"{key}_times"] = times
+        reply["state"] = eng.snapshot()
+        return reply
+
+    def _stats(self) -> dict[str, Any]:
+        eng = self.engine
+        return {
+            "dxl_bus": vars(eng.bus.stats),
+            "imu_stats": vars(eng.imu.stats),
+            "faults": {
+                "dxl_rx": eng.dxl_link.rx_faults.counts,
+                "dxl_tx": eng.dxl_link.tx_faults.counts,
+                "imu_rx": eng.imu_link.rx_faults.counts,
+                "imu_tx": eng.imu_link.tx_faults.counts,
+            },
+        }
+
+
+# -- command line
+
+
+def _pair(text: str, name: str) -> tuple[float, float]:
+    parts = [p for p in text.split(",") if p.strip()]
+    try:
+        values = tuple(float(p) for p in parts)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{name}: {text!r} is not R,P numbers") from None
+    if len(values) != 2:
+        raise argparse.ArgumentTypeError(f"{name}: expected two numbers R,P, got {text!r}")
+    return values[0], values[1]
+
+
+def _faults(text: str) -> ByteFaults:
+    try:
+        return ByteFaults.parse(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
+def _device_fault(text: str) -> DeviceFault:
+    try:
+        return DeviceFault.parse(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
+def _ids(text: str) -> tuple[int, int]:
+    try:
+        ids = tuple(int(p) for p in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--ids: {text!r} is not two integers") from None
+    if len(ids) != 2:
+        raise argparse.ArgumentTypeError(f"--ids: two IDs (wheel, roller), got {text!r}")
+    return ids[0], ids[1]
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    """The options of the device process (shared by ``omburo sim-hw``)."""
+    p.add_argument("--dxl-baud", type=int, default=1_000_000, help="servo bus bit rate")
+    p.add_argument("--imu-baud", type=int, default=115200, help="IMU link bit rate")
+    p.add_argument("--seed", type=int, default=0, help="seed of every random choice")
+    p.add_argument("--ids", type=_ids, default=(1, 2), help="wheel,roller servo IDs")
+    p.add_argument(
+        "--return-delay",
+        type=int,
+        default=None,
+        metavar="V",
+        help="Return Delay Time (5) at power-on, x 2 us (default: 250)",
+    )
+    p.add_argument(
+        "--imu-bias-deg",
+        type=lambda s: _pair(s, "--imu-bias-deg"),
+        default=(0.0, 0.0),
+        metavar="R,P",
+        help="attitude bias, roll,pitch (deg)",
+    )
+    p.add_argument(
+        "--gyro-bias-dps",
+        type=float,
+        nargs=3,
+        default=(0.0, 0.0, 0.0),
+        metavar=("X", "Y", "Z"),
+        help="gyro bias (deg/s)",
+    )
+    p.add_argument(
+        "--imu-noise", type=float, default=1.0, help="scale of the default IMU noise (0: none)"
+    )
+    p.add_argument(
+        "--filter-lag-ms",
+        type=float,
+        default=5.0,
+        help="first-order lag of the filter outputs (0x82)",
+    )
+    p.add_argument(
+        "--imu-stream-at-startup",
+        action="store_true",
+        help="the IMU's startup settings stream (default: idle until enabled)",
+    )
+    p.add_argument("--incline-deg", type=float, default=0.0, help="ground slope gamma (deg)")
+    p.add_argument(
+        "--incline-azimuth-deg",
+        type=float,
+        default=0.0,
+        help="direction the slope falls towards, from the X axis (deg)",
+    )
+    p.add_argument(
+        "--theta0-deg",
+        type=lambda s: _pair(s, "--theta0-deg"),
+        default=(0.0, 0.0),
+        metavar="T1,T2",
+        help="initial body pitch,roll from the ground normal",
+    )
+    for link in ("dxl", "imu"):
+        for direction, what in (("rx", "host to device"), ("tx", "device to host")):
+            p.add_argument(
+                f"--{link}-{direction}-faults",
+                type=_faults,
+                default=ByteFaults(),
+                metavar="SPEC",
+                help=f"{link} byte faults, {what}: corrupt=R,drop=R,insert=R,delay=R,delay_s=S",
+            )
+    p.add_argument(
+        "--fault",
+        type=_device_fault,
+        action="append",
+        default=[],
+        metavar="KIND[:ID]@T",
+        help="device fault at simulated time T, e.g. "
+        "servo_overload:1@2, servo_mute:2@0, imu_stop_streaming@1 (repeatable)",
+    )
+    p.add_argument(
+        "--lockstep",
+        action="store_true",
+        help="time moves only on the control socket's advance commands",
+    )
+    p.add_argument("--control", default=None, help="control socket path (lockstep)")
+    p.add_argument("--trace", action="store_true",
+                   help="print the host's bytes (and the servos' replies) on stderr")  # fmt: skip
+
+
+def config_from_args(args: argparse.Namespace) -> EngineConfig:
+    d = ImuModel()
+    imu = ImuModel(
+        angle_bias_rad=(math.radians(args.imu_bias_deg[0]), math.radians(args.imu_bias_deg[1])),
+        gyro_bias_rad_s=tuple(math.radians(v) for v in args.gyro_bias_dps),  # type: ignore[arg-type]
+        gyro_noise_rad_s=d.gyro_noise_rad_s * args.imu_noise,
+        accel_noise_g=d.accel_noise_g * args.imu_noise,
+        euler_noise_rad=d.euler_noise_rad * args.imu_noise,
+        filter_lag_s=args.filter_lag_ms / 1000.0,
+    )
+    t1, t2 = (math.radians(v) for v in args.theta0_deg)
+    return EngineConfig(
+        seed=args.seed,
+        ids=args.ids,
+        dxl_baud=args.dxl_baud,
+        imu_baud=args.imu_baud,
+        incline=Incline.degrees(args.incline_deg, args.incline_azimuth_deg),
+        initial_state=(t1, t2, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0),
+        imu=imu,
+        imu_stream_at_startup=args.imu_stream_at_startup,
+        return_delay_value=args.return_delay,
+        dxl_rx_faults=args.dxl_rx_faults,
+        dxl_tx_faults=args.dxl_tx_faults,
+        imu_rx_faults=args.imu_rx_faults,
+        imu_tx_faults=args.imu_tx_faults,
+        device_faults=tuple(args.fault),
+    )
+
+
+def serve(config: EngineConfig, lockstep: bool = False, control: str | None = None,
+          out: TextIO | None = None, trace: bool = False) -> int:  # fmt: skip
+    """Open the ptys, print the JSON line, run until SIGINT/SIGTERM (or "stop")."""
+    out = out or sys.stdout
+    server = SimHwServer(config, lockstep, control, sys.stderr if trace else None)
+    previous = {}
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        previous[sig] = signal.signal(sig, lambda *_: server.stop())
+    try:
+        out.write(json.dumps(server.info()) + "\n")
+        out.flush()
+        if lockstep:
+            server.run_lockstep()
+        else:
+            server.run_realtime()
+    finally:
+        server.close()
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+    return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m omburo.sim_hw.server", description=__doc__)
+    add_arguments(parser)
+    args = parser.parse_args(argv)
+    try:
+        config = config_from_args(args)
+    except ValueError as exc:
+        print(f"sim-hw: {exc}", file=sys.stderr)
+        return 2
+    return serve(config, args.lockstep, args.control, trace=args.trace)
+
+
+# -- for clients (tests, runners): the device process as a context manager
+
+
+class SimHwProcess:
+    """``python -m omburo.sim_hw.server ARGS`` in a child process; ``.info`` is its line."""
+
+    def __init__(self, args: Sequence[str] = (), timeout: float = 20.0) -> None:
+        self._stderr = tempfile.TemporaryFile()
+        self.proc = subprocess.Popen(
+            [sys.executable, "-m", "omburo.sim_hw.server", *args],
+            stdout=subprocess.PIPE,
+            stderr=self._stderr,
+        )
+        assert self.proc.stdout is not None
+        r, _, _ = select.select([self.proc.stdout], [], [], timeout)
+        line = self.proc.stdout.readline() if r else b""
+        if not line:
+            self.close()
+            raise RuntimeError(f"sim-hw did not start: {self.stderr()}")
+        self.info: dict[str, Any] = json.loads(line)
+
+    def stderr(self) -> str:
+        self._stderr.seek(0)
+        return self._stderr.read().decode(errors="replace")
+
+    def close(self, timeout: float = 5.0) -> int | None:
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGTERM)
+            try:
+                self.proc.wait(timeout)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait(timeout)
+        if self.proc.stdout is not None:
+            self.proc.stdout.close()
+        self._stderr.close()
+        return self.proc.returncode
+
+    def __enter__(self) -> SimHwProcess:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+class LockstepClient:
+    """The control channel of a ``--lockstep`` device process."""
+
+    def __init__(self, path: str, timeout: float = 10.0) -> None:
+        self.sock = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+        self.sock.settimeout(timeout)
+        self.sock.connect(path)
+        self._buf = b""
+
+    def request(self, **req: Any) -> dict[str, Any]:
+        self.sock.sendall((json.dumps(req) + "\n").encode())
+        while b"\n" not in self._buf:
+            chunk = self.sock.recv(65536)
+            if not chunk:
+                raise ConnectionError("sim-hw closed the control channel")
+            self._buf += chunk
+        line, self._buf = self._buf.split(b"\n", 1)
+        reply = json.loads(line)
+        if not reply.get("ok"):
+            raise RuntimeError(f"sim-hw: {reply.get('error')}")
+        return reply
+
+    def advance(self, t: float, dxl: Any = 0, imu: Any = 0, times: bool = False):
+        return self.request(op="advance", t=t, dxl=dxl, imu=imu, times=times)
+
+    def close(self) -> None:
+        self.sock.close()
+
+    def __enter__(self) -> LockstepClient:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
