@@ -413,10 +413,12 @@ def test_chunking_does_not_matter(parts: list[tuple[bytes, bytes]], data: st.Dat
 
 @given(st.lists(st.tuples(noise, status_packet), max_size=8))
 def test_packets_between_noise_are_all_found(parts: list[tuple[bytes, bytes]]) -> None:
-    """Noise never ends in a partial header here (it is followed by a full packet), but
-    noise bytes can form headers; each inserted packet must still come out, in order."""
+    """Noise bytes can form headers, even ones that announce a long packet and hold the
+    next ones back until the line goes quiet: after a flush, each inserted packet must
+    have come out, in order."""
     stream = b"".join(a + b for a, b in parts)
-    packets, _, _ = run(stream)
+    packets, _, p = run(stream)
+    packets += flush(p)[0]
     wanted = [(pk[2], pk[4], pk[5:-1]) for _, pk in parts]
     # every inserted packet appears, as a subsequence, in order
     it = iter(packets)
@@ -433,8 +435,13 @@ def test_any_bytes_keep_the_invariants(data: bytes) -> None:
     errors += errs
     assert lib.dxl_parser_pending(p) == 0 and conserved(p)
     assert p.n_packets == len(packets)
-    assert p.n_checksum_errors + p.n_length_errors + p.n_overflow_errors + p.n_header_errors == len(
-        errors
+    counted = (
+        p.n_checksum_errors
+        + p.n_length_errors
+        + p.n_overflow_errors
+        + p.n_header_errors
+        + p.n_truncated_errors
     )
+    assert counted == len(errors)
     for id_, err, params in packets:
         assert id_ <= 253 and err < 0x80 and len(params) <= lib.DXL_MAX_PARAMS

@@ -353,7 +353,9 @@ def test_chunking_does_not_matter(parts: list[tuple[bytes, bytes]], data: st.Dat
     assert got == len(packets)
     size = ffi.sizeof("mip_parser")
     assert ffi.buffer(q, size)[:] == ffi.buffer(p, size)[:]
-    # every inserted packet (fields unknown to the C: always good) comes out, in order
+    # every inserted packet (fields unknown to the C: always good) comes out, in order,
+    # once a flush has released those that noise announcing a long packet held back
+    packets += flush(p)[0]
     it = iter(packets)
     assert all(any((pk[2], pk[4:-2]) == g for g in it) for _, pk in parts)
 
