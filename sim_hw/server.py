@@ -474,9 +474,9 @@ def serve(config: EngineConfig, lockstep: bool = False, control: str | None = No
     """Open the ptys, print the JSON line, run until SIGINT/SIGTERM (or "stop")."""
     out = out or sys.stdout
     server = SimHwServer(config, lockstep, control, sys.stderr if trace else None)
-    previous = {}
+    # the handlers stay after the return: a SIGTERM during shutdown is then harmless
     for sig in (signal.SIGINT, signal.SIGTERM):
-        previous[sig] = signal.signal(sig, lambda *_: server.stop())
+        signal.signal(sig, lambda *_: server.stop())
     try:
         out.write(json.dumps(server.info()) + "\n")
         out.flush()
@@ -486,8 +486,6 @@ def serve(config: EngineConfig, lockstep: bool = False, control: str | None = No
             server.run_realtime()
     finally:
         server.close()
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
     return 0
 
 

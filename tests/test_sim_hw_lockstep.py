@@ -1,0 +1,100 @@
+"""Lockstep: the device process driven over its control socket, deterministic by seed."""
+
+from __future__ import annotations
+
+import os
+import select
+import termios
+import tty
+
+import pytest
+
+from omburo.protocol import dynamixel as dxl
+from omburo.protocol import mip
+from omburo.sim_hw.devices.engine import Engine, EngineConfig
+from omburo.sim_hw.server import LockstepClient, SimHwProcess
+
+
+def open_raw(path: str) -> int:
+    fd = os.open(path, os.O_RDWR | os.O_NOCTTY)
+    tty.setraw(fd, termios.TCSANOW)
+    return fd
+
+
+def read_n(fd: int, n: int, timeout: float = 5.0) -> bytes:
+    buf = b""
+    while len(buf) < n:
+        r, _, _ = select.select([fd], [], [], timeout)
+        assert r, f"only {len(buf)} of {n} bytes"
+        buf += os.read(fd, n - len(buf))
+    return buf
+
+
+def run_script(args: list[str]) -> tuple[bytes, bytes, list[float]]:
+    """A fixed exchange over 0.3 s of simulated time: every byte the host receives."""
+    got_dxl, got_imu = bytearray(), bytearray()
+    with SimHwProcess(["--lockstep", *args]) as p:
+        fd_d, fd_i = open_raw(p.info["dynamixel"]), open_raw(p.info["imu"])
+        with LockstepClient(p.info["control"]) as client:
+            setup = [
+                mip.filter_message_format([(0x05, 1), (0x0E, 1)]),
+                mip.stream_enable(mip.StreamDevice.FILTER),
+                mip.resume(),
+            ]
+            t = 0.0
+            for k in range(300):  # 1 ms steps
+                t_next = round((k + 1) * 1e-3, 9)
+                req_d = b""
+                if k % 8 == 0:  # a 125 Hz loop: read both servos, set a torque
+                    req_d = dxl.bulk_read([(1, 36, 8), (2, 36, 8)])
+                    req_d += dxl.sync_write(71, 2, {1: bytes([k % 200, 0]), 2: b"\x10\x04"})
+                req_i = setup[k] if k < len(setup) else b""
+                os.write(fd_d, req_d)
+                os.write(fd_i, req_i)
+                rep = client.advance(t_next, dxl=[[t, len(req_d)]], imu=len(req_i))
+                got_dxl += read_n(fd_d, rep["dxl"])
+                got_imu += read_n(fd_i, rep["imu"])
+                t = t_next
+            state = rep["state"]["state"]
+            client.request(op="stop")
+        os.close(fd_d)
+        os.close(fd_i)
+    assert p.proc.returncode == 0
+    return bytes(got_dxl), bytes(got_imu), state
+
+
+@pytest.mark.slow
+def test_lockstep_is_deterministic_by_seed() -> None:
+    args = ["--seed", "11", "--theta0-deg", "1,0.5"]
+    a = run_script(args)
+    b = run_script(args)
+    assert a == b  # the same bytes, to the last one, and the same plant state
+    d_bytes, i_bytes, _ = a
+    # the bus answered every bulk read (38 polls x 2 servos x 14 bytes, the last poll's
+    # replies may still be on the wire at the end)
+    st = dxl.StreamDecoder("status", gap_s=None).feed(d_bytes)
+    assert len(st) >= 2 * 37 and all(s.error == 0 for s in st)
+    packets = mip.StreamDecoder().feed(i_bytes)
+    # 500 Hz of 38-byte filter packets needs 190 kbit/s: at 115200 baud the link carries
+    # 115200 / 10 / 38 = 303 packets/s, so ~90 in 0.3 s; the rest are overruns
+    n = sum(p.descriptor_set == 0x82 for p in packets)
+    assert 80 <= n <= 92
+    c = run_script(["--seed", "12", "--theta0-deg", "1,0.5"])
+    assert c[1] != i_bytes  # another seed, other noise
+
+
+def test_lockstep_matches_the_in_process_engine() -> None:
+    """The pty and socket layer adds nothing: the same stamped input, the same output."""
+    req = dxl.read(1, 36, 2) + dxl.ping(2)
+    with SimHwProcess(["--lockstep", "--seed", "3"]) as p:
+        fd = open_raw(p.info["dynamixel"])
+        with LockstepClient(p.info["control"]) as client:
+            os.write(fd, req)
+            rep = client.advance(0.004, dxl=[[0.001, len(req)]], times=True)
+            got = read_n(fd, rep["dxl"])
+        os.close(fd)
+    e = Engine(EngineConfig(seed=3))
+    e.feed_dxl(req, start=0.001)
+    e.advance_to(0.004)
+    data, times = e.dxl_link.take_output(0.004)
+    assert got == data and rep["dxl_times"] == pytest.approx(times, abs=1e-12)
