@@ -9,7 +9,11 @@ Inputs come from one TOML file (``host/gains.toml``). The design:
    model at the control rate) with its sampled-loop equivalent of eq. (11): the steady
    state of ``x+ = (A_d - B_d K_d) x + B_d H_d r`` is ``x = (I - A_d + B_d K_d)^-1 B_d H_d r``,
    so ``H_d = (C (I - A_d + B_d K_d)^-1 B_d)^-1``;
-3. checks the augmented sampled loop with the PI compensator (state x, phi, integrator);
+3. designs the PI compensator: by default (``pi.method = "lqr"``) with the same discrete LQR
+   on the plant augmented with the encoder position error and its integral, which gives
+   the six-state K, kp and ki jointly (the paper tuned its PI by hand; a hand-tuned PI on
+   top of the plain LQR leaves a lightly damped 2.4 s mode here); ``pi.method = "manual"``
+   takes kp, ki from the file. Either way the augmented sampled loop is checked;
 4. quantizes every gain and conversion constant into the Q formats of ``firmware/core/fixed.h``
    and renders the C header.
 
@@ -73,6 +77,9 @@ class DesignInputs:
     pi_i_frac: int
     kp: tuple[float, float]
     ki: tuple[float, float]
+    pi_method: str
+    q_position: tuple[float, float]
+    q_integral: tuple[float, float]
     corr_max_rad: float
     pos_err_max_m: tuple[float, float]
     vel_max: tuple[float, float]
@@ -126,6 +133,21 @@ def inputs_from_dict(data: dict[str, Any]) -> DesignInputs:
         method = str(d.get("method", "discrete"))
         if method not in ("discrete", "continuous"):
             raise ValueError(f"design.method: 'discrete' or 'continuous', got {method!r}")
+        pi_method = str(pi.get("method", "lqr"))
+        if pi_method not in ("lqr", "manual"):
+            raise ValueError(f"pi.method: 'lqr' or 'manual', got {pi_method!r}")
+        if pi_method == "lqr" and method != "discrete":
+            raise ValueError(
+                "pi.method = 'lqr' designs on the sampled model: it needs "
+                "design.method = 'discrete' (or use pi.method = 'manual')"
+            )
+        q_position = q_integral = (0.0, 0.0)
+        if pi_method == "lqr":
+            q_position = _pair(pi, "q_position", "pi")
+            q_integral = _pair(pi, "q_integral", "pi")
+            for v in (*q_position, *q_integral):
+                if v < 0:
+                    raise ValueError("pi.q_position, pi.q_integral: weights must be >= 0")
         vel_max = _pair(tr, "vel_max", "trapezoid")
         acc_max = _pair(tr, "acc_max", "trapezoid")
         pos_err = _pair(pi, "pos_err_max_m", "pi")
@@ -157,8 +179,11 @@ def inputs_from_dict(data: dict[str, Any]) -> DesignInputs:
             gain_frac=fracs["gain_frac"],
             pi_p_frac=fracs["pi_p_frac"],
             pi_i_frac=fracs["pi_i_frac"],
-            kp=_pair(pi, "kp", "pi"),
-            ki=_pair(pi, "ki", "pi"),
+            kp=_pair(pi, "kp", "pi") if pi_method == "manual" else (0.0, 0.0),
+            ki=_pair(pi, "ki", "pi") if pi_method == "manual" else (0.0, 0.0),
+            pi_method=pi_method,
+            q_position=q_position,
+            q_integral=q_integral,
             corr_max_rad=math.radians(_positive(float(pi["corr_max_deg"]), "pi.corr_max_deg")),
             pos_err_max_m=pos_err,
             vel_max=vel_max,
@@ -262,6 +287,7 @@ class Design:
     gain_error: list[list[float]]
     pi_int: dict[str, list[int]]
     pi_error: dict[str, list[float]]
+    pi_gains: dict[str, list[float]]  # kp (rad/m), ki (rad/(m s)) before quantization
     consts: dict[str, int]
     const_error: dict[str, float]
     peak_torque_Nm: list[float]
@@ -298,7 +324,13 @@ def zoh(A: np.ndarray, B: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray
     return E[:n, :n], E[:n, n:]
 
 
-def _pi_loop(inputs: DesignInputs, A: np.ndarray, B: np.ndarray, Kd: np.ndarray) -> np.ndarray:
+def _pi_loop(
+    inputs: DesignInputs,
+    A: np.ndarray,
+    B: np.ndarray,
+    Kd: np.ndarray,
+    kp_ki: tuple[np.ndarray, np.ndarray] | None = None,
+) -> np.ndarray:
     """Eigenvalues of the sampled loop with LQR and PI: state [x (6), phi (2), I (2)].
 
     Per period: e = -phi (zero reference), I+ = I + ki dt L e, corr = kp L e + I+,
@@ -309,7 +341,8 @@ def _pi_loop(inputs: DesignInputs, A: np.ndarray, B: np.ndarray, Kd: np.ndarray)
     Aa[6, 4] = Aa[7, 5] = 1.0  # phi-dot = dphi
     Ad, Bd = zoh(Aa, Ba, inputs.dt)
     L = np.array([inputs.plant.R, inputs.plant.r])
-    kp, ki, dt = np.array(inputs.kp), np.array(inputs.ki), inputs.dt
+    kp, ki = kp_ki if kp_ki is not None else (np.array(inputs.kp), np.array(inputs.ki))
+    dt = inputs.dt
     M = np.zeros((10, 10))
     c_phi = np.diag(-(kp + ki * dt) * L)  # corr = c_phi phi + I_prev
     Ux = np.zeros((2, 10))
@@ -321,6 +354,57 @@ def _pi_loop(inputs: DesignInputs, A: np.ndarray, B: np.ndarray, Kd: np.ndarray)
     M[8:10, 6:8] = np.diag(-ki * dt * L)
     M[8:10, 8:10] = np.eye(2)
     return np.linalg.eigvals(M)
+
+
+def augmented(inputs: DesignInputs, A: np.ndarray, B: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Sampled plant with the PI's states: z = [x (6), phi1, phi2, I1, I2].
+
+    phi is the encoder position (phi-dot = dphi), I the integral of the position error
+    e = L (phi_ref - phi) in m s, updated as the core does: I+ = I + dt L e (zero reference).
+    """
+    Aa = np.zeros((8, 8))
+    Ba = np.zeros((8, 2))
+    Aa[:6, :6], Ba[:6] = A, B
+    Aa[6, 4] = Aa[7, 5] = 1.0
+    Ad8, Bd8 = zoh(Aa, Ba, inputs.dt)
+    L = np.array([inputs.plant.R, inputs.plant.r])
+    Az = np.zeros((10, 10))
+    Bz = np.zeros((10, 2))
+    Az[:8, :8], Bz[:8] = Ad8, Bd8
+    Az[8, 6], Az[9, 7] = -inputs.dt * L[0], -inputs.dt * L[1]
+    Az[8, 8] = Az[9, 9] = 1.0
+    return Az, Bz
+
+
+def pi_by_lqr(
+    inputs: DesignInputs, A: np.ndarray, B: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """K (2x6), kp, ki (rad/m, rad/(m s)) and the loop's eigenvalues from one dlqr.
+
+    The augmented law u = -K x - K_phi phi - K_I I is what the core computes as
+    u = -K (x - corr e_theta) with corr = kp L e + I_core (controller.c): matching the
+    terms per axis (the gains are decoupled, eq. 4-7) gives
+    ki = -K_I / K_theta and kp = K_phi / (K_theta L) - ki dt, K_theta = K[axis, axis].
+    """
+    Az, Bz = augmented(inputs, A, B)
+    L = np.array([inputs.plant.R, inputs.plant.r])
+    q = np.concatenate(
+        [np.diag(inputs.Q), np.array(inputs.q_position) * L**2, np.array(inputs.q_integral)]
+    )
+    if not np.allclose(inputs.Q, np.diag(np.diag(inputs.Q))):
+        raise ValueError("pi.method = 'lqr' takes a diagonal lqr.q")
+    try:
+        Kz, _, eig = control.dlqr(Az, Bz, np.diag(q), inputs.R)
+    except (ValueError, np.linalg.LinAlgError, control.ControlArgument) as exc:
+        raise ValueError(f"pi: the augmented LQR has no stabilizing solution: {exc}") from None
+    Kz = np.asarray(Kz)
+    K6 = Kz[:, :6]
+    k_theta = np.array([K6[0, 0], K6[1, 1]])
+    if np.any(k_theta == 0):
+        raise ValueError("pi: the LQR puts no gain on theta; no angle correction can act")
+    ki = -np.diag(Kz[:, 8:10]) / k_theta
+    kp = np.diag(Kz[:, 6:8]) / (k_theta * L) - ki * inputs.dt
+    return K6, kp, ki, np.asarray(eig)
 
 
 def _peak_torque(Ad: np.ndarray, Bd: np.ndarray, Kd: np.ndarray, n: float) -> list[float]:
@@ -353,6 +437,11 @@ def design(inputs: DesignInputs) -> Design:
             f"lqr: no stabilizing solution for these Q, R (is (A, Q) detectable?): {exc}"
         ) from None
     K, Kd = np.asarray(K), np.asarray(Kd)
+    kp, ki = np.array(inputs.kp), np.array(inputs.ki)
+    if inputs.pi_method == "lqr":
+        # The six-state gains of the joint design replace the plain dlqr's: K, kp and ki
+        # are optimal together (the plain K_d is the design without the PI's states).
+        Kd, kp, ki, _ = pi_by_lqr(inputs, A, B)
     H = np.linalg.inv(C_OUT @ np.linalg.solve(B @ K - A, B))  # eq. (11)
     Hd = np.linalg.inv(C_OUT @ np.linalg.solve(np.eye(6) - Ad + Bd @ Kd, Bd))
     K_used, H_used = (Kd, Hd) if inputs.method == "discrete" else (K, H)
@@ -363,11 +452,11 @@ def design(inputs: DesignInputs) -> Design:
             f"{inputs.rate_hz} Hz (spectral radius {np.max(np.abs(eig_cl_d)):.4f}): "
             "use method = 'discrete' or slower weights"
         )
-    eig_pi = _pi_loop(inputs, A, B, K_used)
+    eig_pi = _pi_loop(inputs, A, B, K_used, (kp, ki))
     rho = float(np.max(np.abs(eig_pi)))
     if rho >= 1.0:
         raise ValueError(
-            f"pi: kp = {list(inputs.kp)}, ki = {list(inputs.ki)} destabilize the sampled loop "
+            f"pi: kp = {list(kp)}, ki = {list(ki)} destabilize the sampled loop "
             f"(spectral radius {rho:.5f} >= 1): check their sign and size"
         )
 
@@ -406,8 +495,8 @@ def design(inputs: DesignInputs) -> Design:
         eshift.append(s)
         lsb_e_m = lengths[ax] / counts_per_rad / 256 * 2**s
         for key, gain, frac, per in (
-            ("kp", inputs.kp[ax], inputs.pi_p_frac, 1.0),
-            ("ki", inputs.ki[ax], inputs.pi_i_frac, dt),
+            ("kp", float(kp[ax]), inputs.pi_p_frac, 1.0),
+            ("ki", float(ki[ax]), inputs.pi_i_frac, dt),
         ):
             scale = gain * per * lsb_e_m / ANGLE_LSB * 2**frac
             q = round(scale)
@@ -484,6 +573,7 @@ def design(inputs: DesignInputs) -> Design:
         gain_error=gain_err,
         pi_int=pi_int,
         pi_error=pi_err,
+        pi_gains={"kp": [float(v) for v in kp], "ki": [float(v) for v in ki]},
         consts=consts,
         const_error=const_err,
         peak_torque_Nm=_peak_torque(Ad, Bd, K_used, n),
@@ -513,6 +603,8 @@ def render_header(d: Design) -> str:
         f" * Gains used: {i.method} LQR at {i.rate_hz:g} Hz.",
         " *   K = " + np.array2string(d.K_used, precision=6, separator=", ").replace("\n", " "),
         " *   H = " + np.array2string(d.H_used, precision=6, separator=", ").replace("\n", " "),
+        f" *   PI ({i.pi_method}): kp = {np.round(d.pi_gains['kp'], 6).tolist()} rad/m, "
+        f"ki = {np.round(d.pi_gains['ki'], 6).tolist()} rad/(m s)",
         " *   closed-loop |eig| max (sampled, LQR) = "
         f"{float(np.max(np.abs(d.eig_discrete))):.6f}, with PI = "
         f"{float(np.max(np.abs(d.eig_pi_discrete))):.6f}",
@@ -582,6 +674,9 @@ def to_json(d: Design) -> dict[str, Any]:
         "gain_int": d.gain_int,
         "gain_quantization_error": d.gain_error,
         "gain_columns": list(COLUMN_NAMES),
+        "pi_method": d.inputs.pi_method,
+        "pi_kp_rad_per_m": d.pi_gains["kp"],
+        "pi_ki_rad_per_m_s": d.pi_gains["ki"],
         "pi_int": d.pi_int,
         "pi_quantization_error": d.pi_error,
         "constants": d.consts,

@@ -171,20 +171,22 @@ class SilResult:
         """
         out: list[float | None] = []
         tilt = np.degrees(np.max(np.abs(self.state[:, :2]), axis=1))
-        for push in self.pushes:
-            k0 = int(np.searchsorted(self.t, push.t_s))
-            if k0 >= len(self.t):
+        starts = [int(np.searchsorted(self.t, push.t_s)) for push in self.pushes]
+        for i, push in enumerate(self.pushes):
+            k0 = starts[i]
+            # judged until the next push (or the end): what comes after is another story
+            k1 = starts[i + 1] if i + 1 < len(starts) else len(self.t)
+            if k0 >= k1:
                 out.append(None)
                 continue
-            dist = np.hypot(*(self.xy - self.xy[k0]).T)
-            bad = (tilt > 1.0) | (dist > 0.02)
-            bad[:k0] = True
-            after = np.nonzero(bad)[0]
-            last_bad = after[-1]
-            if last_bad == len(self.t) - 1:
-                out.append(None)
+            dist = np.hypot(*(self.xy[k0:k1] - self.xy[k0]).T)
+            bad = np.nonzero((tilt[k0:k1] > 1.0) | (dist > 0.02))[0]
+            if len(bad) == 0:
+                out.append(0.0)
+            elif bad[-1] == k1 - k0 - 1:
+                out.append(None)  # not recovered before the window ended
             else:
-                out.append(float(self.t[last_bad + 1] - push.t_s))
+                out.append(float(self.t[k0 + bad[-1] + 1] - push.t_s))
         return out
 
 

@@ -67,11 +67,12 @@ def test_fixed_law_within_q_format_bound(x: list[int], corr: list[int], psi: lis
 
 
 def test_bound_is_not_vacuous() -> None:
-    # at 1 rad / 1 rad/s the bound is ~3e-3 N m, three orders below the ~1..20 N m outputs:
-    # the comparison above would catch a wrong gain, sign or shift
+    # at 1 rad / 1 rad/s the bound is ~5.6e-3 N m (format.gain_frac = 11), three orders
+    # below the ~1..30 N m outputs: the comparison above would catch a wrong gain, sign or
+    # shift
     v = np.array([8192, 8192, 2048, 2048, 256, 256, 256, 256], dtype=float)
     bound = np.sum(v) * U_LSB / 2 ** (G + 1) + U_LSB / 2
-    assert bound < 4e-3
+    assert bound < 6e-3
     assert np.max(np.abs(DESIGN.K_used)) > 1.0
 
 

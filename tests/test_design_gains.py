@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import copy
 import json
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -24,6 +25,12 @@ def changed(section: str, key: str, value: object) -> dict:
     return d
 
 
+def manual_pi(kp: list[float], ki: list[float]) -> dict:
+    d = changed("pi", "method", "manual")
+    d["pi"]["kp"], d["pi"]["ki"] = kp, ki
+    return d
+
+
 def test_committed_header_matches_the_design() -> None:
     # gains_generated.h is generated: it must be exactly what the design produces now
     assert gd.HEADER_PATH.read_text() == gd.render_header(DESIGN), "run `omburo design --write`"
@@ -35,7 +42,7 @@ def test_cli_check_and_write(tmp_path: Path, capsys: pytest.CaptureFixture[str])
     assert main(["design", "--header", str(target), "--write"]) == 0
     assert target.read_text() == gd.render_header(DESIGN)
     assert main(["design", "--header", str(target), "--check"]) == 0
-    target.write_text(target.read_text().replace("OMB_GAIN_FRAC 12", "OMB_GAIN_FRAC 11"))
+    target.write_text(re.sub(r"OMB_GAIN_FRAC \d+", "OMB_GAIN_FRAC 99", target.read_text()))
     assert main(["design", "--header", str(target), "--check"]) == 1
     capsys.readouterr()
 
@@ -67,13 +74,24 @@ def test_lqr_gains_are_optimal_and_stabilizing() -> None:
     # continuous: A - B K Hurwitz; discrete: A_d - B_d K_d inside the unit circle
     assert np.max(np.linalg.eigvals(A - B @ DESIGN.K).real) < 0
     assert np.max(np.abs(np.linalg.eigvals(DESIGN.Ad - DESIGN.Bd @ DESIGN.K_discrete))) < 1
-    # the discrete K satisfies the DARE's optimality condition K = (R + B'PB)^-1 B'PA
+    # pi.method = "lqr": the gains satisfy the DARE's optimality condition
+    # K = (R + B'PB)^-1 B'PA of the plant augmented with the PI's states (position error
+    # and its integral), and kp, ki are the exact image of that law in the core's terms:
+    # the core's sampled loop has the augmented LQR's closed-loop eigenvalues.
     import scipy.linalg
 
-    P = scipy.linalg.solve_discrete_are(DESIGN.Ad, DESIGN.Bd, Q, R)
-    Bd, Ad = DESIGN.Bd, DESIGN.Ad
-    K = np.linalg.solve(R + Bd.T @ P @ Bd, Bd.T @ P @ Ad)
-    assert np.allclose(K, DESIGN.K_discrete, rtol=1e-6, atol=1e-9)
+    assert DESIGN.inputs.pi_method == "lqr"
+    Az, Bz = gd.augmented(DESIGN.inputs, A, B)
+    L = np.array([DESIGN.inputs.plant.R, DESIGN.inputs.plant.r])
+    Qz = np.diag(
+        [*np.diag(Q), *(np.array(DESIGN.inputs.q_position) * L**2), *DESIGN.inputs.q_integral]
+    )
+    P = scipy.linalg.solve_discrete_are(Az, Bz, Qz, R)
+    Kz = np.linalg.solve(R + Bz.T @ P @ Bz, Bz.T @ P @ Az)
+    assert np.allclose(Kz[:, :6], DESIGN.K_discrete, rtol=1e-6, atol=1e-9)
+    want = np.sort_complex(np.linalg.eigvals(Az - Bz @ Kz))
+    got = np.sort_complex(DESIGN.eig_pi_discrete)
+    assert np.allclose(got, want, atol=1e-9)
 
 
 def test_h_gives_unit_steady_state_tracking() -> None:
@@ -96,7 +114,8 @@ def test_peak_torque_within_the_mx64() -> None:
 
 def test_quantized_gains_close_to_design() -> None:
     G = np.hstack([-DESIGN.K_used, DESIGN.H_used])
-    assert np.allclose(DESIGN.gain_si(), G, rtol=2e-3, atol=0)  # int16 at 2^12: < 0.1 %
+    # int16 at 2^11 per column LSB: the smallest gain used is ~600 LSB, so < 0.1 % each
+    assert np.allclose(DESIGN.gain_si(), G, rtol=2e-3, atol=0)
 
 
 @pytest.mark.parametrize(
@@ -107,7 +126,10 @@ def test_quantized_gains_close_to_design() -> None:
         (changed("lqr", "r", [[1.0, 0.5], [0.2, 1.0]]), "symmetric"),
         (changed("format", "gain_frac", 16), "does not fit int16"),
         (changed("format", "pi_i_frac", 8), "quantizes to zero"),
-        (changed("pi", "kp", [-1.0, 1.0]), "destabilize"),
+        (manual_pi([-1.0, 1.0], [0.3, 0.3]), "destabilize"),
+        (manual_pi([3.0, 1.0], [0.3, 0.3]), "destabilize"),
+        (changed("pi", "method", "pole-placement"), "pi.method"),
+        (changed("design", "method", "continuous"), "needs design.method = 'discrete'"),
         (changed("motor", "torque_limit_units", 2000), "1..1023"),
         (changed("design", "method", "magic"), "discrete"),
         (changed("motor", "dir", [1, 0]), "+1 or -1"),

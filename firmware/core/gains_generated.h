@@ -8,9 +8,12 @@
  *   design.method = 'discrete'
  *   lqr.q = [400.0, 400.0, 4.0, 4.0, 0.04, 0.01]
  *   lqr.r = [0.1111111111, 4.0]
- *   format.gain_frac = 12
+ *   format.gain_frac = 11
  *   format.pi_p_frac = 16
  *   format.pi_i_frac = 21
+ *   pi.method = 'lqr'
+ *   pi.q_position = [1000.0, 1000.0]
+ *   pi.q_integral = [100.0, 100.0]
  *   pi.kp = [1.0, 1.0]
  *   pi.ki = [0.3, 0.3]
  *   pi.corr_max_deg = 5.0
@@ -24,9 +27,10 @@
  *   motor.dir = [1, 1]
  *   motor.speed_from_servo = True
  * Gains used: discrete LQR at 125 Hz.
- *   K = [[-19.330622,   0.      ,  -2.124588,   0.      ,  -0.072617,   0.      ],  [  0.      , -10.623639,   0.      ,  -1.677732,   0.      ,  -0.057361]]
- *   H = [[-0.602637, -0.      ],  [-0.      , -0.181716]]
- *   closed-loop |eig| max (sampled, LQR) = 0.985586, with PI = 0.997616
+ *   K = [[-33.160416,   0.      ,  -6.161415,   0.      ,  -1.405456,   0.      ],  [  0.      , -13.124441,   0.      ,  -2.277437,   0.      ,  -0.078519]]
+ *   H = [[-2.382638, -0.      ],  [-0.      , -0.254511]]
+ *   PI (lqr): kp = [1.03369, 1.295973] rad/m, ki = [0.263719, 0.295768] rad/(m s)
+ *   closed-loop |eig| max (sampled, LQR) = 0.968315, with PI = 0.997468
  */
 #ifndef OMBURO_CORE_GAINS_GENERATED_H
 #define OMBURO_CORE_GAINS_GENERATED_H
@@ -34,13 +38,13 @@
 #define OMB_CONTROL_PERIOD_US 8000
 /* [-K | H]: u (Q5.10 N m) per column LSB, times 2^OMB_GAIN_FRAC; columns theta1,
  * theta2 (Q2.13), dtheta1, dtheta2 (Q4.11), dphi1, dphi2, psidot1, psidot2 (Q7.8) */
-#define OMB_GAIN_FRAC 12
-#define OMB_GAIN_INIT {{9897, 0, 4351, 0, 1190, 0, -9874, 0}, {0, 5439, 0, 3436, 0, 940, 0, -2977}}
+#define OMB_GAIN_FRAC 11
+#define OMB_GAIN_INIT {{8489, 0, 6309, 0, 11513, 0, -19519, 0}, {0, 3360, 0, 2332, 0, 643, 0, -2085}}
 /* PI: theta_corr (Q2.13) per position-error LSB (2^-8 phi counts x 2^ESHIFT) */
 #define OMB_PI_P_FRAC 16
 #define OMB_PI_I_FRAC 21
-#define OMB_PI_KP_INIT {5199, 2924}
-#define OMB_PI_KI_INIT {399, 225}
+#define OMB_PI_KP_INIT {5374, 3789}
+#define OMB_PI_KI_INIT {351, 221}
 #define OMB_PI_ESHIFT_X 4
 #define OMB_PI_ESHIFT_Y 6
 #define OMB_CORR_MAX 715
