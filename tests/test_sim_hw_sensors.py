@@ -1,0 +1,90 @@
+"""The IMU's sensor model (sim_hw/sensors.py) against independent derivations."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from omburo.sim_hw.incline import static_balance
+from omburo.sim_hw.params import PAPER
+from omburo.sim_hw.plant import FLAT, Incline
+from omburo.sim_hw.sensors import (
+    G0,
+    ImuModel,
+    ImuSensor,
+    body_in_ground,
+    body_rates,
+    specific_force_g,
+    true_euler,
+)
+
+angle = st.floats(-0.6, 0.6)
+
+
+def state(t1: float = 0.0, t2: float = 0.0, d1: float = 0.0, d2: float = 0.0) -> np.ndarray:
+    return np.array([t1, t2, 0.0, 0.0, d1, d2, 0.0, 0.0])
+
+
+@given(angle)
+def test_single_axis_tilts_read_as_roll_or_pitch(a: float) -> None:
+    # on flat ground the mounting gives roll = theta2 and pitch = theta1 (exact per axis)
+    assert true_euler(state(t1=a))[:2] == pytest.approx((0.0, a), abs=1e-12)
+    assert true_euler(state(t2=a))[:2] == pytest.approx((a, 0.0), abs=1e-12)
+
+
+def test_incline_pitch_matches_the_static_balance() -> None:
+    inc = Incline.degrees(10.0)
+    sb = static_balance(PAPER, inc)
+    roll, pitch, _ = true_euler(state(sb.theta1, sb.theta2), inc)
+    # incline.py computes the pitch from the gravity vertical its own way
+    assert pitch == pytest.approx(sb.pitch_from_vertical, abs=1e-9)
+    assert roll == pytest.approx(0.0, abs=1e-9)
+
+
+@given(angle, angle, st.floats(-3, 3), st.floats(-3, 3))
+def test_body_rates_are_the_rotation_rate(t1: float, t2: float, d1: float, d2: float) -> None:
+    h = 1e-6
+    R0 = body_in_ground(t1, t2)
+    R1 = body_in_ground(t1 + d1 * h, t2 + d2 * h)
+    W = R0.T @ (R1 - R0) / h  # skew matrix of the body rate, to O(h)
+    w = np.array([W[2, 1], W[0, 2], W[1, 0]])
+    # forward difference: error O(h * rate^2) ~ 1e-5
+    assert body_rates(state(t1, t2, d1, d2)) == pytest.approx(w, abs=1e-4)
+
+
+@given(angle, angle)
+def test_accelerometer_at_rest_reads_gravity_up(t1: float, t2: float) -> None:
+    f = specific_force_g(state(t1, t2), np.zeros(3), FLAT, g=G0)
+    assert np.linalg.norm(f) == pytest.approx(1.0, abs=1e-12)
+    assert f == pytest.approx(body_in_ground(t1, t2).T @ [0, 0, 1], abs=1e-12)
+
+
+def test_noise_is_seeded_and_bias_and_lag_act() -> None:
+    model = ImuModel(angle_bias_rad=(0.01, 0.02), gyro_bias_rad_s=(0.1, 0.0, 0.0))
+    a = ImuSensor(model, np.random.default_rng(4)).sample(state(), np.zeros(3), 1e-3)
+    b = ImuSensor(model, np.random.default_rng(4)).sample(state(), np.zeros(3), 1e-3)
+    c = ImuSensor(model, np.random.default_rng(5)).sample(state(), np.zeros(3), 1e-3)
+    assert np.array_equal(a.gyro_rad_s, b.gyro_rad_s) and not np.array_equal(
+        a.gyro_rad_s, c.gyro_rad_s
+    )
+    ideal = ImuModel.ideal()
+    lagged = ImuSensor(
+        ImuModel(**{**ideal.__dict__, "filter_lag_s": 0.01}), np.random.default_rng(0)
+    )
+    lagged.sample(state(), np.zeros(3), 1e-3)
+    out = None
+    for _ in range(10):  # a 0.1 rad step in pitch, 10 ms = one time constant
+        out = lagged.sample(state(t1=0.1), np.zeros(3), 1e-3)
+    assert out is not None
+    assert out.filter_euler_rpy_rad[1] == pytest.approx(0.1 * (1 - math.exp(-1)), rel=1e-9)
+    assert out.euler_rpy_rad[1] == pytest.approx(0.1, abs=1e-12)  # 0x80 Euler: no lag
+    biased = ImuSensor(ImuModel(**{**ideal.__dict__, "angle_bias_rad": (0.01, 0.02),
+                                   "gyro_bias_rad_s": (0.1, 0.0, 0.0)}),
+                       np.random.default_rng(0)).sample(state(), np.zeros(3), 1e-3)  # fmt: skip
+    assert biased.euler_rpy_rad[:2] == pytest.approx([0.01, 0.02], abs=1e-15)
+    assert biased.gyro_rad_s == pytest.approx([0.1, 0, 0], abs=1e-15)
+    assert biased.filter_rate_rad_s == pytest.approx([0, 0, 0], abs=1e-15)  # bias-compensated
