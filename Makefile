@@ -24,6 +24,7 @@ help:
 	@echo "make test    lint, unit/property/integration tests, sanitized C, short fuzz"
 	@echo "make setup   create .venv (omburo command in .venv/bin) and install toolchains"
 	@echo "make bench   measure speed and memory figures into docs/benchmarks.md"
+	@echo "make fuzz    coverage-guided fuzzers on the protocol parsers [FUZZ_SECONDS=60]"
 	@echo "make lint    ruff"
 	@echo "make clean   remove build output (keeps .venv)"
 
@@ -47,6 +48,7 @@ lint: $(STAMP)
 test: setup lint
 	$(VPY) -m pytest -n 2 -q
 	$(MAKE) --no-print-directory test-sanitized
+	$(MAKE) --no-print-directory fuzz-short
 
 # The firmware's C again, built with ASan and UBSan and loaded into the tests that use it.
 ASAN_DIR := build/asan
@@ -69,3 +71,6 @@ clean:
 	find . -path ./.venv -prune -o \( -name '*.so' -o -name '__pycache__' \) -print0 | xargs -0 rm -rf
 
 -include mk/*.mk
+
+# The fuzzers need clang (Debian), the fuzz corpus the venv.
+fuzz-build: debian
