@@ -1,0 +1,30 @@
+/* The firmware's entry point on the ATmega2560: the board, then the application, then the
+ * endless loop. app_poll never blocks; the watchdog (pins.h: AVR_WATCHDOG_TIMEOUT, 15
+ * control periods) resets the chip if one pass of the loop ever takes that long.
+ *
+ * Built with -DOMB_AVR_MARKERS, each pass brackets app_poll with GPIOR0 markers 1 and 2
+ * for the simavr harness (sim_hw/simavr), which measures the cycles of every pass.
+ */
+#include <avr/interrupt.h>
+
+#include "app/app.h"
+#include "board/avr/hal_avr.h"
+#include "board/hal.h"
+
+static app_t app;
+
+int main(void) {
+    hal_init();
+    app_init(&app);
+    sei();
+    for (;;) {
+#ifdef OMB_AVR_MARKERS
+        avr_marker(1);
+#endif
+        app_poll(&app);
+#ifdef OMB_AVR_MARKERS
+        avr_marker(2);
+#endif
+        hal_watchdog_kick();
+    }
+}

@@ -1,0 +1,107 @@
+# The ATmega2560 firmware (docs/avr.md).
+#   make firmware [FLOAT_LAW=1]         build/avr/omburo.elf and .hex, flash and RAM use
+#   make flash PORT=/dev/ttyACM0        upload like the Arduino IDE (avrdude, wiring, 115200)
+#   make firmware-selftest              the board layer's self-test programs (no application)
+#   make firmware-markers               build/avr/omburo-markers.elf: GPIOR0 markers around app_poll
+# Sources: firmware/core, protocol, app and board/avr (never board/host). FLOAT_LAW=1 passes
+# -DOMB_FLOAT_LAW through to every file (the float build of the law is firmware/core's).
+
+AVR_BUILD := build/avr
+AVR_MCU := atmega2560
+AVR_FLASH_BYTES := 262144
+AVR_RAM_BYTES := 8192
+AVR_CC := avr-gcc
+AVR_TOOLS := avr-gcc avr-objcopy avr-size
+AVR_DEBIAN := gcc-avr avr-libc binutils-avr
+AVR_CFLAGS := -mmcu=$(AVR_MCU) -DF_CPU=16000000UL -std=c99 -Wall -Wextra -Werror -Os -g \
+              -ffunction-sections -fdata-sections -Ifirmware
+ifeq ($(FLOAT_LAW),1)
+AVR_CFLAGS += -DOMB_FLOAT_LAW
+endif
+AVR_LDFLAGS := -mmcu=$(AVR_MCU) -Wl,--gc-sections
+# avrdude as the Arduino IDE runs it for the Mega 2560 (boards.txt: upload.protocol=wiring,
+# upload.speed=115200; platform.txt: -D, -Uflash:w:FILE:i); 7.1 spins forever on a port
+# that does not exist, so it always runs under timeout.
+AVRDUDE := avrdude
+AVRDUDE_FLAGS := -c wiring -p m2560 -b 115200 -D
+FLASH_TIMEOUT ?= 90
+FLASH_HEX ?= $(AVR_BUILD)/omburo.hex
+
+AVR_LIB_SOURCES := $(wildcard firmware/core/*.c firmware/protocol/*.c) firmware/board/avr/hal_avr.c
+AVR_APP_SOURCES := $(wildcard firmware/app/*.c)
+AVR_SELFTESTS := echo baud tick
+AVR_BOARD_HEADERS := firmware/board/hal.h $(wildcard firmware/board/avr/*.h)
+
+.PHONY: firmware firmware-selftest firmware-markers flash avr-toolchain FORCE
+FORCE:
+
+avr-toolchain:
+	@for t in $(AVR_TOOLS); do command -v $$t >/dev/null || { \
+	  mk/debian-packages.sh $(AVR_DEBIAN) || exit 1; break; }; done
+
+# The flags go into a file that changes only when they do, so FLOAT_LAW=1 rebuilds everything.
+$(AVR_BUILD)/cflags: FORCE
+	@mkdir -p $(@D)
+	@echo '$(AVR_CFLAGS)' | cmp -s - $@ || echo '$(AVR_CFLAGS)' > $@
+
+# One object per source, with its header dependencies (-MMD).
+$(AVR_BUILD)/obj/%.o: %.c $(AVR_BUILD)/cflags | avr-toolchain
+	@mkdir -p $(@D)
+	$(AVR_CC) $(AVR_CFLAGS) -MMD -MP -c $< -o $@
+$(AVR_BUILD)/obj-markers/%.o: %.c $(AVR_BUILD)/cflags | avr-toolchain
+	@mkdir -p $(@D)
+	$(AVR_CC) $(AVR_CFLAGS) -DOMB_AVR_MARKERS -MMD -MP -c $< -o $@
+-include $(shell find $(AVR_BUILD) -name '*.d' 2>/dev/null)
+
+avr_objs = $(patsubst %.c,$(AVR_BUILD)/$(2)/%.o,$(1))
+AVR_FW_OBJS := $(call avr_objs,$(AVR_LIB_SOURCES) $(AVR_APP_SOURCES) firmware/board/avr/main.c,obj)
+AVR_MK_OBJS := $(call avr_objs,$(AVR_LIB_SOURCES) $(AVR_APP_SOURCES) firmware/board/avr/main.c,obj-markers)
+
+$(AVR_BUILD)/omburo.elf: $(AVR_FW_OBJS)
+	$(AVR_CC) $(AVR_LDFLAGS) $^ -o $@
+$(AVR_BUILD)/omburo-markers.elf: $(AVR_MK_OBJS)
+	$(AVR_CC) $(AVR_LDFLAGS) $^ -o $@
+$(AVR_BUILD)/selftest_%.elf: $(AVR_BUILD)/obj/firmware/board/avr/selftest_%.o \
+                             $(call avr_objs,firmware/board/avr/hal_avr.c,obj)
+	$(AVR_CC) $(AVR_LDFLAGS) $^ -o $@
+$(AVR_BUILD)/%.hex: $(AVR_BUILD)/%.elf
+	avr-objcopy -O ihex -R .eeprom -R .fuse -R .lock -R .signature $< $@
+
+# Flash = .text + .data (the initialisers); RAM = .data + .bss + .noinit (the stack gets
+# the rest). avr-size -A lists the sections in bytes. Fails if the ELF does not fit.
+AVR_SIZE_AWK := $$1==".text"||$$1==".data" {flash+=$$2} \
+  $$1==".data"||$$1==".bss"||$$1==".noinit" {ram+=$$2} \
+  END {printf "%s: flash %d of %d bytes (%.1f %%), RAM %d of %d bytes (%.1f %%; the stack has the rest)\n", \
+       elf, flash, f, 100*flash/f, ram, r, 100*ram/r; if (flash > f || ram >= r) {print "does not fit"; exit 1}}
+avr_report = for e in $(1); do avr-size -A $$e | \
+  awk -v f=$(AVR_FLASH_BYTES) -v r=$(AVR_RAM_BYTES) -v elf=$$e '$(AVR_SIZE_AWK)' || exit 1; done
+
+firmware: avr-toolchain
+	@if [ -z "$(AVR_APP_SOURCES)" ]; then \
+	  echo "make firmware: firmware/app/ has no .c files yet (the application); the board" >&2; \
+	  echo "layer alone builds with 'make firmware-selftest'" >&2; exit 1; fi
+	@$(MAKE) --no-print-directory $(AVR_BUILD)/omburo.elf $(AVR_BUILD)/omburo.hex
+	@$(call avr_report,$(AVR_BUILD)/omburo.elf)
+
+firmware-markers: avr-toolchain
+	@$(MAKE) --no-print-directory $(AVR_BUILD)/omburo-markers.elf
+	@$(call avr_report,$(AVR_BUILD)/omburo-markers.elf)
+
+firmware-selftest: avr-toolchain
+	@$(MAKE) --no-print-directory $(foreach t,$(AVR_SELFTESTS),$(AVR_BUILD)/selftest_$(t).elf $(AVR_BUILD)/selftest_$(t).hex)
+	@$(call avr_report,$(foreach t,$(AVR_SELFTESTS),$(AVR_BUILD)/selftest_$(t).elf))
+
+# make flash PORT=/dev/ttyACM0 [FLASH_HEX=file.hex]: FLASH_HEX defaults to the firmware
+# (built first); another HEX is uploaded as it is.
+flash:
+	@if [ -z "$(PORT)" ]; then \
+	  echo "make flash: say which serial port the Mega is on, e.g. make flash PORT=/dev/ttyACM0" >&2; \
+	  echo "(Linux: ls /dev/ttyACM* /dev/ttyUSB*)" >&2; exit 2; fi
+	@if [ ! -e "$(PORT)" ]; then \
+	  echo "make flash: PORT=$(PORT) does not exist (is the Mega plugged in? ls /dev/ttyACM* /dev/ttyUSB*)" >&2; \
+	  exit 2; fi
+	@command -v $(AVRDUDE) >/dev/null || mk/debian-packages.sh avrdude
+	@if [ "$(FLASH_HEX)" = "$(AVR_BUILD)/omburo.hex" ]; then $(MAKE) --no-print-directory firmware; fi
+	@test -f "$(FLASH_HEX)" || { echo "make flash: $(FLASH_HEX) does not exist" >&2; exit 2; }
+	timeout $(FLASH_TIMEOUT) $(AVRDUDE) $(AVRDUDE_FLAGS) -P $(PORT) -U flash:w:$(FLASH_HEX):i \
+	  || { rc=$$?; [ $$rc -eq 124 ] && echo "make flash: avrdude gave no answer within $(FLASH_TIMEOUT) s" >&2; exit $$rc; }
