@@ -1,0 +1,215 @@
+"""The ATmega2560 firmware in libsimavr, cycle by cycle: the Python side of sim_hw/simavr.
+
+``AvrTarget(elf_path)`` loads an ELF (or an Intel HEX: a bootloader) into a simulated
+ATmega2560 at 16 MHz and runs it deterministically, single-threaded, as fast as the host
+allows. USARTs 0..3 are bridged byte by byte with cycle stamps, GPIOR0 writes are
+markers, port pins can be watched, and the stack's deepest point is measured by painting.
+
+The compiled part is ``omburo.sim_hw._simavr`` (sim_hw/simavr_ffi_build.py). When it is not
+installed, :func:`load_ffi` builds it once into ``build/simavr`` of the checkout (or into
+``OMBURO_SIMAVR_DIR``) and imports it from there. This module never imports omburo.host.
+"""
+
+from __future__ import annotations
+
+import importlib.machinery
+import importlib.util
+import os
+import sys
+from pathlib import Path
+from types import ModuleType
+from typing import Any
+
+F_CPU = 16_000_000
+CYCLES_PER_TICK = F_CPU // 125  # the firmware's 125 Hz control period: 128,000 cycles
+CPU_STATES = {
+    0: "limbo",
+    1: "stopped",
+    2: "running",
+    3: "sleeping",
+    4: "step",
+    5: "step-done",
+    6: "done",
+    7: "crashed",
+}
+
+_HERE = Path(__file__).resolve().parent
+_module: ModuleType | None = None
+
+
+def _build_dir() -> Path:
+    env = os.environ.get("OMBURO_SIMAVR_DIR")
+    if env:
+        return Path(env)
+    return _HERE.parent / "build" / "simavr"
+
+
+def load_ffi() -> ModuleType:
+    """The compiled harness: installed, or built out of tree on first use."""
+    global _module
+    if _module is not None:
+        return _module
+    try:
+        from omburo.sim_hw import _simavr  # type: ignore[attr-defined]
+
+        _module = _simavr
+        return _module
+    except ImportError:
+        pass
+    outdir = _build_dir()
+    sources = [
+        _HERE / "simavr" / "harness.c",
+        _HERE / "simavr" / "harness.h",
+        _HERE / "simavr_ffi_build.py",
+    ]
+    found = sorted(outdir.glob("omburo/sim_hw/_simavr*.so"))
+    newest = max(p.stat().st_mtime for p in sources)
+    if not found or found[0].stat().st_mtime < newest:
+        spec = importlib.util.spec_from_file_location(
+            "_omb_simavr_ffi_build", _HERE / "simavr_ffi_build.py"
+        )
+        assert spec is not None and spec.loader is not None
+        builder = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(builder)
+        outdir.mkdir(parents=True, exist_ok=True)
+        builder.make_builder(absolute=True).compile(tmpdir=str(outdir))
+        found = sorted(outdir.glob("omburo/sim_hw/_simavr*.so"))
+    name = "omburo.sim_hw._simavr"
+    loader = importlib.machinery.ExtensionFileLoader(name, str(found[0]))
+    spec2 = importlib.util.spec_from_file_location(name, found[0], loader=loader)
+    assert spec2 is not None
+    module = importlib.util.module_from_spec(spec2)
+    loader.exec_module(module)
+    sys.modules[name] = module
+    _module = module
+    return module
+
+
+class AvrError(RuntimeError):
+    """The harness could not load or run the firmware."""
+
+
+class AvrTarget:
+    """One simulated ATmega2560 running one firmware image."""
+
+    def __init__(self, elf_path: str | os.PathLike[str], frequency: int = F_CPU) -> None:
+        mod = load_ffi()
+        self._ffi: Any = mod.ffi
+        self._lib: Any = mod.lib
+        err = self._ffi.new("char[]", 512)
+        h = self._lib.omb_avr_new(os.fsencode(elf_path), frequency, err, 512)
+        if h == self._ffi.NULL:
+            raise AvrError(self._ffi.string(err).decode(errors="replace"))
+        self._h = self._ffi.gc(h, self._lib.omb_avr_free)
+        self.frequency = frequency
+        self._pins: dict[tuple[str, int], int] = {}
+
+    # -- time ---------------------------------------------------------------------------
+    @property
+    def cycle(self) -> int:
+        return int(self._lib.omb_avr_cycle(self._h))
+
+    @property
+    def state(self) -> str:
+        return CPU_STATES.get(int(self._lib.omb_avr_state(self._h)), "unknown")
+
+    def run_until(self, cycles: int) -> str:
+        """Run until the cycle counter reaches ``cycles`` (a few cycles past: instructions
+        are not divisible); returns the CPU state. Raises if the firmware crashed."""
+        state = CPU_STATES.get(int(self._lib.omb_avr_run_until(self._h, cycles)), "unknown")
+        if state in ("crashed", "done"):
+            raise AvrError(f"firmware stopped ({state}) at cycle {self.cycle}")
+        return state
+
+    def run_for(self, cycles: int) -> str:
+        return self.run_until(self.cycle + cycles)
+
+    def seconds(self, cycle: int | None = None) -> float:
+        """Simulated seconds at ``cycle`` (default: now)."""
+        return (self.cycle if cycle is None else cycle) / self.frequency
+
+    # -- UARTs --------------------------------------------------------------------------
+    def uart_send(self, n: int, data: bytes, at_cycle: int | None = None) -> None:
+        """Bytes for USART ``n`` to receive: the first starts on the wire at ``at_cycle``
+        (default: now), the rest back to back at simavr's byte time for that USART. A byte
+        becomes readable one byte time after it starts (its stop bit has arrived)."""
+        at = self.cycle if at_cycle is None else at_cycle
+        if self._lib.omb_avr_uart_send(self._h, n, data, len(data), at) != 0:
+            raise AvrError(f"cannot queue bytes for USART{n}")
+
+    def uart_queued(self, n: int) -> int:
+        return int(self._lib.omb_avr_uart_queued(self._h, n))
+
+    def uart_cycles_per_byte(self, n: int) -> int:
+        """simavr's byte time of USART ``n`` as the firmware configured it: 11 bit times
+        for 8N1 (simavr always counts a parity bit), the real chip sends 10."""
+        return int(self._lib.omb_avr_uart_cycles_per_byte(self._h, n))
+
+    def uart_received(self, n: int, start: int = 0) -> list[tuple[int, int]]:
+        """Bytes the firmware transmitted on USART ``n`` as (cycle of the UDRn write, byte)."""
+        count = int(self._lib.omb_avr_uart_count(self._h, n))
+        return self._copy(count - start, lambda c, v, m: self._lib.omb_avr_uart_copy(
+            self._h, n, start, c, v, m))  # fmt: skip
+
+    def uart_bytes(self, n: int) -> bytes:
+        return bytes(b for _, b in self.uart_received(n))
+
+    # -- markers, pins, memory ----------------------------------------------------------
+    def markers(self, start: int = 0) -> list[tuple[int, int]]:
+        """GPIOR0 writes as (cycle, value)."""
+        count = int(self._lib.omb_avr_marker_count(self._h))
+        return self._copy(count - start, lambda c, v, m: self._lib.omb_avr_marker_copy(
+            self._h, start, c, v, m))  # fmt: skip
+
+    def watch_pin(self, port: str, bit: int) -> None:
+        """Record level changes of pin P<port><bit> (e.g. "A", 0 for PA0) from now on."""
+        idx = int(self._lib.omb_avr_watch_pin(self._h, port.upper().encode(), bit))
+        if idx < 0:
+            raise AvrError(f"cannot watch pin P{port}{bit}")
+        self._pins[(port.upper(), bit)] = idx
+
+    def pin_changes(self, port: str, bit: int) -> list[tuple[int, int]]:
+        """(cycle, level) for a watched pin: its level when the watch began, then changes."""
+        idx = self._pins[(port.upper(), bit)]
+        count = int(self._lib.omb_avr_pin_count(self._h, idx))
+        lib = self._lib
+        return self._copy(count, lambda c, v, m: lib.omb_avr_pin_copy(self._h, idx, 0, c, v, m))
+
+    def symbol(self, name: str) -> int:
+        """Address of an ELF symbol (data space for RAM symbols, byte address for code)."""
+        addr = int(self._lib.omb_avr_symbol(self._h, name.encode()))
+        if addr < 0:
+            raise KeyError(name)
+        return addr
+
+    def read_data(self, addr: int, n: int) -> bytes:
+        buf = self._ffi.new("uint8_t[]", n)
+        got = int(self._lib.omb_avr_read_data(self._h, addr, buf, n))
+        return bytes(self._ffi.buffer(buf, got))
+
+    def read_symbol(self, name: str, n: int) -> bytes:
+        return self.read_data(self.symbol(name), n)
+
+    def read_flash(self, addr: int, n: int) -> bytes:
+        buf = self._ffi.new("uint8_t[]", n)
+        got = int(self._lib.omb_avr_read_flash(self._h, addr, buf, n))
+        return bytes(self._ffi.buffer(buf, got))
+
+    def stack_high_water(self) -> int:
+        """Deepest stack use so far in bytes (painted RAM between __heap_start and RAMEND)."""
+        value = int(self._lib.omb_avr_stack_high_water(self._h))
+        if value < 0:
+            raise AvrError("the image has no __heap_start symbol (not an avr-libc ELF)")
+        return value
+
+    @property
+    def ramend(self) -> int:
+        return int(self._lib.omb_avr_ramend(self._h))
+
+    def _copy(self, count: int, fill: Any) -> list[tuple[int, int]]:
+        if count <= 0:
+            return []
+        cycles = self._ffi.new("uint64_t[]", count)
+        values = self._ffi.new("uint8_t[]", count)
+        got = int(fill(cycles, values, count))
+        return [(int(cycles[i]), int(values[i])) for i in range(got)]

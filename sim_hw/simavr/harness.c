@@ -1,0 +1,487 @@
+/* The libsimavr harness (see harness.h). Host C: it may allocate; the firmware may not. */
+#define _GNU_SOURCE
+#include "harness.h"
+
+#include <fcntl.h>
+#include <gelf.h>
+#include <libelf.h>
+#include <stdarg.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <unistd.h>
+
+#include <avr_ioport.h>
+#include <avr_uart.h>
+#include <sim_avr.h>
+#include <sim_cycle_timers.h>
+#include <sim_elf.h>
+#include <sim_hex.h>
+#include <sim_io.h>
+#include <sim_irq.h>
+
+enum { GPIOR0_DATA_ADDR = 0x3E, SRAM_OFFSET = 0x800000 };
+
+typedef struct {
+    uint64_t *cycles;
+    uint8_t *values;
+    size_t count, cap;
+} log_t;
+
+typedef struct {
+    uint64_t not_before;
+    uint8_t byte;
+} pending_t;
+
+struct omb_avr;
+
+typedef struct {
+    struct omb_avr *h;
+    int index;
+    avr_uart_t *uart; /* simavr's UART module, for its byte time */
+    avr_irq_t *irq_base;
+    log_t out;
+    pending_t *queue; /* ring of bytes to receive */
+    size_t q_head, q_count, q_cap;
+    uint64_t next_free; /* earliest cycle the next byte may be fed (back-to-back spacing) */
+    int xoff;
+    int timer_armed;
+} uart_t;
+
+typedef struct {
+    struct omb_avr *h;
+    avr_irq_t *irq;
+    log_t log;
+    int level;
+} pin_t;
+
+typedef struct {
+    char *name;
+    uint32_t value;
+} symbol_t;
+
+struct omb_avr {
+    avr_t *avr;
+    uart_t uart[OMB_AVR_UARTS];
+    log_t markers;
+    pin_t pins[OMB_AVR_MAX_PINS];
+    int npins;
+    symbol_t *symbols;
+    size_t nsymbols;
+    int64_t heap_start;
+};
+
+static int log_push(log_t *l, uint64_t cycle, uint8_t value) {
+    if (l->count == l->cap) {
+        size_t cap = l->cap ? l->cap * 2 : 1024;
+        uint64_t *c = realloc(l->cycles, cap * sizeof *c);
+        if (!c) return -1;
+        l->cycles = c;
+        uint8_t *v = realloc(l->values, cap);
+        if (!v) return -1;
+        l->values = v;
+        l->cap = cap;
+    }
+    l->cycles[l->count] = cycle;
+    l->values[l->count] = value;
+    l->count++;
+    return 0;
+}
+
+static size_t log_copy(const log_t *l, size_t start, uint64_t *cycles, uint8_t *values,
+                       size_t max) {
+    if (start >= l->count) return 0;
+    size_t n = l->count - start < max ? l->count - start : max;
+    memcpy(cycles, l->cycles + start, n * sizeof *cycles);
+    memcpy(values, l->values + start, n);
+    return n;
+}
+
+static void log_free(log_t *l) {
+    free(l->cycles);
+    free(l->values);
+    memset(l, 0, sizeof *l);
+}
+
+/* simavr logs configuration traces and errors through one global logger: keep errors on
+ * stderr (an RX overrun, a bad opcode), drop the rest. */
+static void quiet_logger(avr_t *avr, const int level, const char *format, va_list ap) {
+    (void)avr;
+    if (level <= LOG_ERROR && level != LOG_OUTPUT) vfprintf(stderr, format, ap);
+}
+
+static void never_sleep(avr_t *avr, avr_cycle_count_t how_long) {
+    (void)avr;
+    (void)how_long;
+}
+
+/* ---- UART bridging ------------------------------------------------------------------ */
+
+static void on_uart_output(avr_irq_t *irq, uint32_t value, void *param) {
+    (void)irq;
+    uart_t *u = param;
+    (void)log_push(&u->out, u->h->avr->cycle, (uint8_t)value);
+}
+
+static avr_cycle_count_t feed_uart(avr_t *avr, avr_cycle_count_t when, void *param) {
+    uart_t *u = param;
+    (void)when;
+    while (u->q_count > 0 && !u->xoff) {
+        pending_t *p = &u->queue[u->q_head];
+        uint64_t due = p->not_before > u->next_free ? p->not_before : u->next_free;
+        if (due > avr->cycle) return due;
+        uint8_t byte = p->byte;
+        u->q_head = (u->q_head + 1) % u->q_cap;
+        u->q_count--;
+        u->next_free = due + u->uart->cycles_per_byte;
+        avr_raise_irq(u->irq_base + UART_IRQ_INPUT, byte); /* may call on_xoff */
+    }
+    u->timer_armed = 0;
+    return 0;
+}
+
+static void arm_feed(uart_t *u) {
+    if (u->q_count == 0 || u->xoff) return;
+    avr_t *avr = u->h->avr;
+    pending_t *p = &u->queue[u->q_head];
+    uint64_t due = p->not_before > u->next_free ? p->not_before : u->next_free;
+    uint64_t delay = due > avr->cycle ? due - avr->cycle : 1;
+    avr_cycle_timer_cancel(avr, feed_uart, u);
+    avr_cycle_timer_register(avr, delay, feed_uart, u);
+    u->timer_armed = 1;
+}
+
+static void on_xon(avr_irq_t *irq, uint32_t value, void *param) {
+    (void)irq;
+    (void)value;
+    uart_t *u = param;
+    if (u->xoff) {
+        u->xoff = 0;
+        arm_feed(u);
+    } else if (!u->timer_armed) {
+        arm_feed(u);
+    }
+}
+
+static void on_xoff(avr_irq_t *irq, uint32_t value, void *param) {
+    (void)irq;
+    uart_t *u = param;
+    u->xoff = value != 0;
+    if (!u->xoff) arm_feed(u);
+}
+
+/* ---- markers and pins --------------------------------------------------------------- */
+
+static void on_gpior0(avr_t *avr, avr_io_addr_t addr, uint8_t v, void *param) {
+    omb_avr_t *h = param;
+    avr->data[addr] = v;
+    (void)log_push(&h->markers, avr->cycle, v);
+}
+
+static void on_pin(avr_irq_t *irq, uint32_t value, void *param) {
+    (void)irq;
+    pin_t *p = param;
+    int level = value != 0;
+    if (level == p->level) return;
+    p->level = level;
+    (void)log_push(&p->log, p->h->avr->cycle, (uint8_t)level);
+}
+
+/* ---- ELF symbols (libelf) ----------------------------------------------------------- */
+
+static int read_symbols(omb_avr_t *h, const char *path, char *err, size_t err_len) {
+    if (elf_version(EV_CURRENT) == EV_NONE) {
+        snprintf(err, err_len, "libelf: %s", elf_errmsg(-1));
+        return -1;
+    }
+    int fd = open(path, O_RDONLY);
+    if (fd < 0) {
+        snprintf(err, err_len, "cannot open %s", path);
+        return -1;
+    }
+    Elf *elf = elf_begin(fd, ELF_C_READ, NULL);
+    if (!elf) {
+        close(fd);
+        snprintf(err, err_len, "%s: not an ELF file", path);
+        return -1;
+    }
+    Elf_Scn *scn = NULL;
+    while ((scn = elf_nextscn(elf, scn)) != NULL) {
+        GElf_Shdr shdr;
+        if (!gelf_getshdr(scn, &shdr) || shdr.sh_type != SHT_SYMTAB) continue;
+        Elf_Data *data = elf_getdata(scn, NULL);
+        size_t n = shdr.sh_entsize ? shdr.sh_size / shdr.sh_entsize : 0;
+        h->symbols = calloc(n ? n : 1, sizeof *h->symbols);
+        if (!h->symbols) break;
+        for (size_t i = 0; i < n; ++i) {
+            GElf_Sym sym;
+            if (!gelf_getsym(data, (int)i, &sym)) continue;
+            const char *name = elf_strptr(elf, shdr.sh_link, sym.st_name);
+            if (!name || !*name) continue;
+            h->symbols[h->nsymbols].name = strdup(name);
+            h->symbols[h->nsymbols].value = (uint32_t)sym.st_value;
+            h->nsymbols++;
+        }
+        break;
+    }
+    elf_end(elf);
+    close(fd);
+    return 0;
+}
+
+int64_t omb_avr_symbol(omb_avr_t *h, const char *name) {
+    for (size_t i = 0; i < h->nsymbols; ++i) {
+        if (strcmp(h->symbols[i].name, name) == 0) {
+            uint32_t v = h->symbols[i].value;
+            return v >= SRAM_OFFSET && v < SRAM_OFFSET + 0x10000 ? v - SRAM_OFFSET : v;
+        }
+    }
+    return -1;
+}
+
+/* ---- life cycle --------------------------------------------------------------------- */
+
+static avr_uart_t *find_uart(avr_t *avr, char name) {
+    for (avr_io_t *io = avr->io_port; io; io = io->next) {
+        if (io->kind && strcmp(io->kind, "uart") == 0 && ((avr_uart_t *)io)->name == name)
+            return (avr_uart_t *)io;
+    }
+    return NULL;
+}
+
+static int has_suffix(const char *s, const char *suffix) {
+    size_t a = strlen(s), b = strlen(suffix);
+    return a >= b && strcasecmp(s + a - b, suffix) == 0;
+}
+
+/* An Intel HEX image (a bootloader): loaded at its addresses, the CPU starting at the
+ * lowest one, as BOOTRST does for a boot section. */
+static int load_hex(omb_avr_t *h, const char *path, char *err, size_t err_len) {
+    ihex_chunk_p chunks = NULL;
+    int n = read_ihex_chunks(path, &chunks);
+    if (n <= 0) {
+        snprintf(err, err_len, "%s: cannot read Intel HEX", path);
+        return -1;
+    }
+    uint32_t lowest = UINT32_MAX;
+    for (int i = 0; i < n; ++i) {
+        if (chunks[i].baseaddr + chunks[i].size > h->avr->flashend + 1) {
+            free_ihex_chunks(chunks);
+            snprintf(err, err_len, "%s: beyond the flash", path);
+            return -1;
+        }
+        memcpy(h->avr->flash + chunks[i].baseaddr, chunks[i].data, chunks[i].size);
+        if (chunks[i].baseaddr < lowest) lowest = chunks[i].baseaddr;
+    }
+    free_ihex_chunks(chunks);
+    h->avr->codeend = h->avr->flashend;
+    h->avr->pc = lowest;
+    h->avr->reset_pc = lowest;
+    return 0;
+}
+
+omb_avr_t *omb_avr_new(const char *elf_path, uint32_t frequency, char *err, size_t err_len) {
+    omb_avr_t *h = calloc(1, sizeof *h);
+    if (!h) return NULL;
+    h->heap_start = -1;
+    avr_global_logger_set(quiet_logger);
+    h->avr = avr_make_mcu_by_name("atmega2560");
+    if (!h->avr) {
+        snprintf(err, err_len, "libsimavr has no atmega2560");
+        free(h);
+        return NULL;
+    }
+    avr_init(h->avr);
+    h->avr->frequency = frequency;
+    h->avr->sleep = never_sleep;
+    h->avr->log = LOG_ERROR;
+
+    if (has_suffix(elf_path, ".hex")) {
+        if (load_hex(h, elf_path, err, err_len) != 0) {
+            omb_avr_free(h);
+            return NULL;
+        }
+    } else {
+        elf_firmware_t fw;
+        memset(&fw, 0, sizeof fw);
+        if (access(elf_path, R_OK) != 0 || elf_read_firmware(elf_path, &fw) != 0) {
+            snprintf(err, err_len, "cannot read ELF %s", elf_path);
+            omb_avr_free(h);
+            return NULL;
+        }
+        fw.frequency = frequency;
+        strncpy(fw.mmcu, "atmega2560", sizeof fw.mmcu - 1);
+        avr_load_firmware(h->avr, &fw);
+        h->avr->sleep = never_sleep; /* avr_load_firmware may set up its own */
+        if (read_symbols(h, elf_path, err, err_len) != 0) {
+            omb_avr_free(h);
+            return NULL;
+        }
+        /* the first free byte after .data/.bss/.noinit: __heap_start is only PROVIDEd by
+         * avr-libc's linker script when something (malloc) refers to it; _end always is */
+        h->heap_start = omb_avr_symbol(h, "__heap_start");
+        if (h->heap_start < 0) h->heap_start = omb_avr_symbol(h, "_end");
+    }
+
+    for (int i = 0; i < OMB_AVR_UARTS; ++i) {
+        uart_t *u = &h->uart[i];
+        u->h = h;
+        u->index = i;
+        u->uart = find_uart(h->avr, (char)('0' + i));
+        u->irq_base = avr_io_getirq(h->avr, AVR_IOCTL_UART_GETIRQ('0' + i), 0);
+        if (!u->uart || !u->irq_base) {
+            snprintf(err, err_len, "no UART%d in libsimavr's atmega2560", i);
+            omb_avr_free(h);
+            return NULL;
+        }
+        uint32_t flags = 0; /* no stdio echo, no usleep() while the firmware polls */
+        avr_ioctl(h->avr, AVR_IOCTL_UART_SET_FLAGS('0' + i), &flags);
+        u->q_cap = 1024;
+        u->queue = malloc(u->q_cap * sizeof *u->queue);
+        if (!u->queue) {
+            omb_avr_free(h);
+            return NULL;
+        }
+        avr_irq_register_notify(u->irq_base + UART_IRQ_OUTPUT, on_uart_output, u);
+        avr_irq_register_notify(u->irq_base + UART_IRQ_OUT_XON, on_xon, u);
+        avr_irq_register_notify(u->irq_base + UART_IRQ_OUT_XOFF, on_xoff, u);
+    }
+    avr_register_io_write(h->avr, GPIOR0_DATA_ADDR, on_gpior0, h);
+
+    if (h->heap_start > 0 && h->heap_start <= h->avr->ramend) {
+        memset(h->avr->data + h->heap_start, OMB_AVR_STACK_PAINT,
+               (size_t)(h->avr->ramend + 1 - h->heap_start));
+    }
+    return h;
+}
+
+void omb_avr_free(omb_avr_t *h) {
+    if (!h) return;
+    for (int i = 0; i < OMB_AVR_UARTS; ++i) {
+        log_free(&h->uart[i].out);
+        free(h->uart[i].queue);
+    }
+    for (int i = 0; i < h->npins; ++i) log_free(&h->pins[i].log);
+    log_free(&h->markers);
+    for (size_t i = 0; i < h->nsymbols; ++i) free(h->symbols[i].name);
+    free(h->symbols);
+    if (h->avr) {
+        avr_terminate(h->avr);
+        free(h->avr);
+    }
+    free(h);
+}
+
+int omb_avr_run_until(omb_avr_t *h, uint64_t cycle) {
+    avr_t *avr = h->avr;
+    int state = avr->state;
+    while (avr->cycle < cycle) {
+        state = avr_run(avr);
+        if (state == cpu_Done || state == cpu_Crashed) break;
+    }
+    return state;
+}
+
+uint64_t omb_avr_cycle(omb_avr_t *h) { return h->avr->cycle; }
+int omb_avr_state(omb_avr_t *h) { return h->avr->state; }
+
+int omb_avr_uart_send(omb_avr_t *h, int uart, const uint8_t *data, size_t n, uint64_t at_cycle) {
+    if (uart < 0 || uart >= OMB_AVR_UARTS) return -1;
+    uart_t *u = &h->uart[uart];
+    if (u->q_count + n > u->q_cap) {
+        size_t cap = u->q_cap;
+        while (u->q_count + n > cap) cap *= 2;
+        pending_t *q = malloc(cap * sizeof *q);
+        if (!q) return -1;
+        for (size_t i = 0; i < u->q_count; ++i) q[i] = u->queue[(u->q_head + i) % u->q_cap];
+        free(u->queue);
+        u->queue = q;
+        u->q_head = 0;
+        u->q_cap = cap;
+    }
+    for (size_t i = 0; i < n; ++i) {
+        size_t at = (u->q_head + u->q_count) % u->q_cap;
+        u->queue[at].not_before = at_cycle;
+        u->queue[at].byte = data[i];
+        u->q_count++;
+    }
+    if (!u->timer_armed) arm_feed(u);
+    return 0;
+}
+
+size_t omb_avr_uart_queued(omb_avr_t *h, int uart) {
+    return uart >= 0 && uart < OMB_AVR_UARTS ? h->uart[uart].q_count : 0;
+}
+
+uint64_t omb_avr_uart_cycles_per_byte(omb_avr_t *h, int uart) {
+    return uart >= 0 && uart < OMB_AVR_UARTS ? h->uart[uart].uart->cycles_per_byte : 0;
+}
+
+size_t omb_avr_uart_count(omb_avr_t *h, int uart) {
+    return uart >= 0 && uart < OMB_AVR_UARTS ? h->uart[uart].out.count : 0;
+}
+
+size_t omb_avr_uart_copy(omb_avr_t *h, int uart, size_t start, uint64_t *cycles,
+                         uint8_t *bytes, size_t max) {
+    if (uart < 0 || uart >= OMB_AVR_UARTS) return 0;
+    return log_copy(&h->uart[uart].out, start, cycles, bytes, max);
+}
+
+size_t omb_avr_marker_count(omb_avr_t *h) { return h->markers.count; }
+
+size_t omb_avr_marker_copy(omb_avr_t *h, size_t start, uint64_t *cycles, uint8_t *values,
+                           size_t max) {
+    return log_copy(&h->markers, start, cycles, values, max);
+}
+
+int omb_avr_watch_pin(omb_avr_t *h, char port, int bit) {
+    if (h->npins >= OMB_AVR_MAX_PINS || bit < 0 || bit > 7) return -1;
+    avr_irq_t *irq = avr_io_getirq(h->avr, AVR_IOCTL_IOPORT_GETIRQ(port), bit);
+    if (!irq) return -1;
+    pin_t *p = &h->pins[h->npins];
+    p->h = h;
+    p->irq = irq;
+    p->level = (int)(irq->value != 0);
+    (void)log_push(&p->log, h->avr->cycle, (uint8_t)p->level);
+    avr_irq_register_notify(irq, on_pin, p);
+    return h->npins++;
+}
+
+size_t omb_avr_pin_count(omb_avr_t *h, int watch) {
+    return watch >= 0 && watch < h->npins ? h->pins[watch].log.count : 0;
+}
+
+size_t omb_avr_pin_copy(omb_avr_t *h, int watch, size_t start, uint64_t *cycles,
+                        uint8_t *levels, size_t max) {
+    if (watch < 0 || watch >= h->npins) return 0;
+    return log_copy(&h->pins[watch].log, start, cycles, levels, max);
+}
+
+int omb_avr_pin_level(omb_avr_t *h, int watch) {
+    return watch >= 0 && watch < h->npins ? h->pins[watch].level : -1;
+}
+
+size_t omb_avr_read_data(omb_avr_t *h, uint32_t addr, uint8_t *out, size_t n) {
+    uint32_t end = (uint32_t)h->avr->ramend + 1;
+    if (addr >= end) return 0;
+    if (n > end - addr) n = end - addr;
+    memcpy(out, h->avr->data + addr, n);
+    return n;
+}
+
+size_t omb_avr_read_flash(omb_avr_t *h, uint32_t addr, uint8_t *out, size_t n) {
+    uint32_t end = h->avr->flashend + 1;
+    if (addr >= end) return 0;
+    if (n > end - addr) n = end - addr;
+    memcpy(out, h->avr->flash + addr, n);
+    return n;
+}
+
+int32_t omb_avr_stack_high_water(omb_avr_t *h) {
+    if (h->heap_start <= 0) return -1;
+    uint32_t a = (uint32_t)h->heap_start;
+    while (a <= h->avr->ramend && h->avr->data[a] == OMB_AVR_STACK_PAINT) a++;
+    return (int32_t)(h->avr->ramend + 1 - a);
+}
+
+uint32_t omb_avr_ramend(omb_avr_t *h) { return h->avr->ramend; }

@@ -1,0 +1,72 @@
+/* A deterministic, single-threaded libsimavr harness for the ATmega2560 firmware
+ * (sim_hw/avr.py wraps it; docs/avr.md describes it).
+ *
+ * - load an ELF into a fresh atmega2560 at 16 MHz; SLEEP never sleeps in real time;
+ * - run until a cycle count;
+ * - UARTs 0..3: bytes the firmware transmits, stamped with the cycle of the UDRn write;
+ *   bytes to receive, queued with the cycle they may start at, fed back to back at the
+ *   UART's simavr byte time, holding off while simavr signals XOFF (its input FIFO full);
+ * - GPIOR0 (data address 0x3E) writes recorded as (cycle, value) markers;
+ * - pin changes of watched port pins recorded as (cycle, level);
+ * - stack high-water mark: RAM between __heap_start (or _end) and RAMEND is painted before the first
+ *   instruction; the unpainted span at the top is the deepest the stack has been.
+ * No threads, no wall clock: the same ELF and inputs give the same outputs.
+ */
+#ifndef OMBURO_SIMAVR_HARNESS_H
+#define OMBURO_SIMAVR_HARNESS_H
+
+#include <stddef.h>
+#include <stdint.h>
+
+// @cffi-begin
+typedef struct omb_avr omb_avr_t;
+
+enum { OMB_AVR_UARTS = 4, OMB_AVR_MAX_PINS = 8, OMB_AVR_STACK_PAINT = 0xC5 };
+
+/* Load an ELF, or an Intel HEX (a .hex path: loaded at its addresses, started at the lowest
+ * one, as the BOOTRST fuse starts a bootloader). NULL on failure, with a reason in err. */
+omb_avr_t *omb_avr_new(const char *elf_path, uint32_t frequency, char *err, size_t err_len);
+void omb_avr_free(omb_avr_t *h);
+/* Run until the cycle counter reaches at least `cycle`; returns simavr's CPU state
+ * (cpu_Running = 2 ... cpu_Done = 7, cpu_Crashed = 8). */
+int omb_avr_run_until(omb_avr_t *h, uint64_t cycle);
+uint64_t omb_avr_cycle(omb_avr_t *h);
+int omb_avr_state(omb_avr_t *h);
+
+/* Queue bytes to receive on a UART, the first not before `at_cycle`. 0, or -1. */
+int omb_avr_uart_send(omb_avr_t *h, int uart, const uint8_t *data, size_t n, uint64_t at_cycle);
+/* Bytes still queued for the firmware to receive. */
+size_t omb_avr_uart_queued(omb_avr_t *h, int uart);
+/* simavr's byte time of a UART in cycles (it counts 11 bits per 8N1 byte). */
+uint64_t omb_avr_uart_cycles_per_byte(omb_avr_t *h, int uart);
+/* Transmitted bytes recorded so far; copy entries [start, start + max) out. */
+size_t omb_avr_uart_count(omb_avr_t *h, int uart);
+size_t omb_avr_uart_copy(omb_avr_t *h, int uart, size_t start, uint64_t *cycles,
+                         uint8_t *bytes, size_t max);
+
+size_t omb_avr_marker_count(omb_avr_t *h);
+size_t omb_avr_marker_copy(omb_avr_t *h, size_t start, uint64_t *cycles, uint8_t *values,
+                           size_t max);
+
+/* Record changes of port pin (port 'A'..'L', bit 0..7); returns a watch index or -1. */
+int omb_avr_watch_pin(omb_avr_t *h, char port, int bit);
+size_t omb_avr_pin_count(omb_avr_t *h, int watch);
+size_t omb_avr_pin_copy(omb_avr_t *h, int watch, size_t start, uint64_t *cycles,
+                        uint8_t *levels, size_t max);
+/* Current level of a watched pin as last driven (0/1). */
+int omb_avr_pin_level(omb_avr_t *h, int watch);
+
+/* Data-space address of an ELF symbol (RAM symbols without the 0x800000 offset), or -1. */
+int64_t omb_avr_symbol(omb_avr_t *h, const char *name);
+/* Copy n bytes of data space (registers, I/O, RAM) from addr; returns bytes copied. */
+size_t omb_avr_read_data(omb_avr_t *h, uint32_t addr, uint8_t *out, size_t n);
+/* Copy flash bytes from a byte address; returns bytes copied. */
+size_t omb_avr_read_flash(omb_avr_t *h, uint32_t addr, uint8_t *out, size_t n);
+
+/* Deepest stack use in bytes since load (RAMEND - lowest touched address + 1), or -1 when
+ * the image has no __heap_start/_end symbol (a HEX). */
+int32_t omb_avr_stack_high_water(omb_avr_t *h);
+uint32_t omb_avr_ramend(omb_avr_t *h);
+// @cffi-end
+
+#endif
