@@ -1,0 +1,114 @@
+/* Compile-time configuration of the application, with defaults.
+ *
+ * Override any of these with -D on the compiler's command line (for example
+ * -DAPP_DXL_RETRIES=5). app_config_get() (app.h) reports the values a build was made with,
+ * so the host tests read them instead of copying them. Sources of the facts in brackets.
+ */
+#ifndef OMBURO_APP_APP_CONFIG_H
+#define OMBURO_APP_APP_CONFIG_H
+
+#include "core/gains_generated.h"
+
+/* Servo IDs on the Dynamixel bus: the wheel servo, then the roller servo (their order in
+ * the core's arrays, controller.h). Set beforehand with the ROBOTIS tools (ID, register 3). */
+#ifndef APP_SERVO_ID_1
+#define APP_SERVO_ID_1 1
+#endif
+#ifndef APP_SERVO_ID_2
+#define APP_SERVO_ID_2 2
+#endif
+
+/* Baud rates. The servos must already run at APP_DXL_BAUD (MX-64 register 4: 1 = 1 Mbps,
+ * bps = 2,000,000 / (v + 1), reference dynamixel-mx64.md); the app does not change them.
+ * 115200 is the 3DM-GX4-25's factory rate (mip-gx4-25.md, Defaults). */
+#ifndef APP_DXL_BAUD
+#define APP_DXL_BAUD 1000000UL
+#endif
+#ifndef APP_IMU_BAUD
+#define APP_IMU_BAUD 115200UL
+#endif
+#ifndef APP_TELEMETRY_BAUD
+#define APP_TELEMETRY_BAUD 115200UL
+#endif
+
+/* Boot: how long to wait for one servo's status packet, and how many times to send a
+ * request again after the first try. 3 ms covers the MX-64's factory return delay (register
+ * 5 = 250: 500 us) plus a 20-byte status at 57600 bps (3.5 ms would be needed there: raise
+ * it for slow buses); at 1 Mbps a status takes 0.1 ms. */
+#ifndef APP_DXL_REPLY_TIMEOUT_US
+#define APP_DXL_REPLY_TIMEOUT_US 3000UL
+#endif
+#ifndef APP_DXL_RETRIES
+#define APP_DXL_RETRIES 3
+#endif
+
+/* The cycle's BULK_READ: both 10-byte statuses must be in within this time after the
+ * request was queued (behind the 14-byte SYNC_WRITE): 1 ms of slack plus 60 byte times. At
+ * 1 Mbps: 1.6 ms, well inside the 8 ms period. */
+#ifndef APP_DXL_BULK_TIMEOUT_US
+#define APP_DXL_BULK_TIMEOUT_US (1000UL + 600000000UL / APP_DXL_BAUD)
+#endif
+
+/* Consecutive BULK_READs a servo may miss before the app declares it lost (torque off,
+ * APP_FAULT_SERVO_TIMEOUT). 3 is below the core's enc_stale_limit + 1 = 4 (gains.toml,
+ * supervisor.enc_stale_periods), so the app's fault, which names the servo, comes first. */
+#ifndef APP_SERVO_MISS_LIMIT
+#define APP_SERVO_MISS_LIMIT 3
+#endif
+
+/* Status error bits that end the run (torque off, APP_FAULT_SERVO_ERROR): overload and
+ * overheating, the MX-64's own shutdown set (register 18, default 0x24: the servo cuts its
+ * torque for these itself). Other bits are counted, not fatal. */
+#ifndef APP_SERVO_FATAL_ERRORS
+#define APP_SERVO_FATAL_ERRORS 0x24u
+#endif
+
+/* Return Delay Time (register 5, units of 2 us) written at boot: 0. The board releases the
+ * RS-485 line in its TX-complete interrupt, within a few microseconds of the last stop bit,
+ * and an MX-64 needs longer than that to decode an instruction before it answers, so no
+ * extra delay is needed; every unit would add 2 us per status (4 us per BULK_READ). A
+ * board with a slower direction switch would set 1 or more. */
+#ifndef APP_RETURN_DELAY
+#define APP_RETURN_DELAY 0
+#endif
+
+/* Torque Limit (register 34, 0..1023 of Max Torque) written at boot: the core's own
+ * saturation limit (gains.toml motor.torque_limit_units), so the servo never clips below
+ * what the core believes it commands. */
+#ifndef APP_TORQUE_LIMIT
+#define APP_TORQUE_LIMIT OMB_TORQUE_LIMIT
+#endif
+
+/* MIP commands: 250 ms for an ACK, as MSCL waits (mip-gx4-25.md, What MSCL does). */
+#ifndef APP_MIP_REPLY_TIMEOUT_US
+#define APP_MIP_REPLY_TIMEOUT_US 250000UL
+#endif
+#ifndef APP_MIP_RETRIES
+#define APP_MIP_RETRIES 3
+#endif
+
+/* IMU rate: the filter's base rate 500 Hz (reply of 0x0C,0x0B) / 4 = 125 Hz, the paper's
+ * control rate (Section II-D). */
+#ifndef APP_IMU_DECIMATION
+#define APP_IMU_DECIMATION 4
+#endif
+
+/* After Resume, the first filter data packet must come within this time (16 periods). */
+#ifndef APP_IMU_FIRST_SAMPLE_US
+#define APP_IMU_FIRST_SAMPLE_US 128000UL
+#endif
+
+/* The tick watchdog: at a 125 Hz tick, if no IMU packet has driven a step for this long
+ * (1.5 periods: a healthy stream is never that late, a silent one is caught at the first
+ * or second tick), the step runs with the IMU not fresh. */
+#ifndef APP_WATCHDOG_US
+#define APP_WATCHDOG_US 12000UL
+#endif
+
+/* Bytes read from each port per app_poll: bounds one pass of the main loop whatever the
+ * line brings (a MIP data packet is 38 bytes). */
+#ifndef APP_RX_BUDGET
+#define APP_RX_BUDGET 96u
+#endif
+
+#endif
