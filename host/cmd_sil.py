@@ -9,8 +9,9 @@ from pathlib import Path
 from typing import Any
 
 from .cli import UsageError, emit
+from .experiments import SIL_SCENARIOS
+from .experiments import sil_scenario as scenario
 from .plots import plot_run
-from .sil import SCENARIOS, run_sil, scenario
 
 # Section V: what the paper's robot did, for the table next to ours.
 PAPER_FIGURES = {
@@ -34,15 +35,17 @@ def run_scenario(
     if duration is not None:
         if not duration > 0:
             raise UsageError(f"--duration: must be > 0, got {duration}")
-        sc.duration_s = duration
+        sc = sc.with_(duration_s=duration)
     if no_pi:
-        sc.pi_enabled = False
+        sc = sc.with_(pi_enabled=False)
 
     show = not quiet and sys.stderr.isatty()  # a progress line only where someone watches
 
     def progress(t: float) -> None:
         if show:
             print(f"\r{name}: {t:5.1f} / {sc.duration_s:.0f} s", end="", file=sys.stderr)
+
+    from .sil import run_sil  # the firmware's C: loaded only when a run needs it
 
     start = time.perf_counter()
     result = run_sil(sc, seed=seed, progress=progress)
@@ -60,8 +63,7 @@ def run_scenario(
         "speed_x_realtime": float(result.t[-1]) / wall if wall > 0 else None,
     }
     if plot is not None:
-        out["plot"] = str(plot_run(plot, f"SIL {name} (seed {seed})", result.t, result.state,
-                                   result.xy, result.v_cmd, metrics=metrics))  # fmt: skip
+        out["plot"] = str(plot_run(plot, f"SIL {name} (seed {seed})", result, metrics=metrics))
     return out
 
 
@@ -88,7 +90,7 @@ def _cmd_sil(args: argparse.Namespace) -> int:
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("sil", help="software-in-the-loop: C core vs nonlinear plant, lockstep")
-    p.add_argument("scenario", choices=sorted(SCENARIOS), help="what to run")
+    p.add_argument("scenario", choices=sorted(SIL_SCENARIOS), help="what to run")
     p.add_argument("--seed", type=int, default=0, help="sensor-noise seed (default 0)")
     p.add_argument("--duration", type=float, help="seconds of robot time (default per scenario)")
     p.add_argument("--no-pi", action="store_true", help="switch the PI bias compensator off")

@@ -6,31 +6,36 @@ Each 8 ms control period (125 Hz, Section II-D):
    IMU bias and the centre-of-mass offset; encoders as the MX-64's 12-bit present position
    (4096 counts per revolution) and its present-speed word (0.114 rpm units, bit 10 = CW);
 2. the C core (the same source the board compiles) computes the goal-torque words;
-3. the simulated servos turn those words into motor torque (4.5 mA per unit, torque per
-   amp of the MX-64), limited by the motor's torque-speed line at 14.4 V; the gear of
-   eq. (1) maps them to the generalized forces u (u1 = tau1 - tau2, u2 = tau2 / n);
+3. the servos turn those words into motor torque (4.5 mA per unit, torque per amp of the
+   MX-64), limited by the motor's torque-speed line at 14.4 V; the gear of eq. (1) maps
+   them to the generalized forces u (u1 = tau1 - tau2, u2 = tau2 / n);
 4. the plant integrates the period with u held (RK4 at 1 kHz).
 
 A centre-of-mass offset d from the body's axis puts the centre of mass at atan(d / l) from
 the axis the IMU is fixed to, so the IMU reads theta + atan(d / l) where the model's theta is
 the angle of the centre-of-mass line (the inertia tensor's small rotation is neglected).
+The IMU's attitude comes from sim_hw.sensors (the same definition the simulated GX4 uses).
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass, field
 
 import numpy as np
 
 from omburo.sim_hw._plant import ffi as plant_ffi
 from omburo.sim_hw._plant import lib as plant_lib
 from omburo.sim_hw.params import MX64, PAPER, MotorParams, PlantParams
-from omburo.sim_hw.plant import FLAT, Incline, Plant
+from omburo.sim_hw.plant import Plant
+from omburo.sim_hw.sensors import true_euler
 
+from .experiments import SIL_SCENARIOS as SCENARIOS
+from .experiments import Run, Scenario, sil_scenario
 from .firmware import ffi, lib
-from .metrics import circle_diameter
+
+__all__ = ["SCENARIOS", "Run", "run_sil", "scenario"]
+scenario = sil_scenario
 
 CONTROL_RATE_HZ = 125.0
 PERIOD_S = 1.0 / CONTROL_RATE_HZ
@@ -39,68 +44,6 @@ GOAL_TORQUE_AMP_PER_UNIT = 4.5e-3  # MX-64 goal torque (addr 71): 4.5 mA per uni
 SPEED_RAD_S_PER_UNIT = 0.114 * 2 * math.pi / 60  # MX-64 present speed (addr 38): 0.114 rpm
 COUNTS_PER_REV = MX64.encoder_counts_per_rev
 CW_BIT = 0x400  # bit 10 of speed / goal-torque words: clockwise (negative beta)
-TILT_FELL_DEG = 45.0  # beyond this the robot is on the ground, whatever the firmware does
-
-
-@dataclass(frozen=True)
-class Push:
-    """A force on the body's centre of mass (ground frame), held for ``duration_s``."""
-
-    t_s: float
-    duration_s: float
-    force_N: tuple[float, float, float]
-
-
-@dataclass
-class Scenario:
-    name: str
-    duration_s: float
-    theta0_deg: tuple[float, float] = (0.0, 0.0)  # released at rest from this tilt
-    imu_bias_deg: tuple[float, float] = (0.0, 0.0)  # added to pitch, roll readings
-    com_offset_m: tuple[float, float] = (0.0, 0.0)  # centre of mass off the axis (X, Y)
-    pi_enabled: bool = True
-    velocity: Callable[[float], tuple[float, float]] | None = None  # commanded v(t), m/s
-    pushes: list[Push] = field(default_factory=list)
-    incline: Incline = FLAT
-    imu_noise_deg: float = 0.02  # white noise on the Euler angles (1 sigma)
-    gyro_noise_rad_s: float = 0.005
-
-
-def _velocity_step(t: float) -> tuple[float, float]:
-    """0.3 m/s in X from 2 s to 8 s, then 0.1 m/s in Y from 10 s to 15 s."""
-    vx = 0.3 if 2.0 <= t < 8.0 else 0.0
-    vy = 0.1 if 10.0 <= t < 15.0 else 0.0
-    return vx, vy
-
-
-SCENARIOS: dict[str, Callable[[], Scenario]] = {
-    "station-keeping": lambda: Scenario("station-keeping", 30.0, theta0_deg=(3.0, -3.0)),
-    "station-keeping-bias": lambda: Scenario(
-        "station-keeping-bias",
-        40.0,
-        theta0_deg=(3.0, -3.0),
-        imu_bias_deg=(1.0, -1.0),
-        com_offset_m=(0.004, 0.003),
-    ),
-    "velocity-step": lambda: Scenario("velocity-step", 20.0, velocity=_velocity_step),
-    # Section V-B: pushes on the body in +X near 8 s and in -Y near 17 s (errata E4).
-    "disturbance": lambda: Scenario(
-        "disturbance",
-        25.0,
-        theta0_deg=(2.0, -2.0),
-        imu_bias_deg=(1.0, -1.0),
-        com_offset_m=(0.004, 0.003),
-        pushes=[Push(8.0, 0.1, (6.0, 0.0, 0.0)), Push(17.0, 0.1, (0.0, -3.0, 0.0))],
-    ),
-}
-
-
-def scenario(name: str) -> Scenario:
-    try:
-        return SCENARIOS[name]()
-    except KeyError:
-        known = ", ".join(sorted(SCENARIOS))
-        raise ValueError(f"unknown scenario {name!r}; known: {known}") from None
 
 
 class ServoModel:
@@ -134,62 +77,6 @@ def encoder_speed(beta_dot: float) -> int:
     return units | CW_BIT if beta_dot < 0 and units else units
 
 
-@dataclass
-class SilResult:
-    scenario: str
-    t: np.ndarray
-    state: np.ndarray  # N x 8 plant state
-    xy: np.ndarray  # N x 2 wheel position (m)
-    u: np.ndarray  # N x 2 generalized forces applied (N m)
-    goal_torque: np.ndarray  # N x 2 goal-torque words
-    fault: np.ndarray  # N fault codes
-    v_cmd: np.ndarray  # N x 2 commanded velocity (m/s)
-    pushes: list[Push]
-    lifted_off: bool
-    slip_time_s: float  # time during which the contact needed more friction than mu_s
-    max_friction_ratio: float
-
-    def metrics(self) -> dict[str, float | bool | list[float]]:
-        tilt = np.degrees(np.max(np.abs(self.state[:, :2]), axis=1))
-        last = self.t >= self.t[-1] - 10.0
-        return {
-            "circle_diameter_m": circle_diameter(self.xy[last]),
-            "max_tilt_deg": float(np.max(tilt)),
-            "fell": bool(np.any(tilt > TILT_FELL_DEG)),
-            "final_position_m": [float(self.xy[-1, 0]), float(self.xy[-1, 1])],
-            "final_distance_m": float(np.hypot(*self.xy[-1])),
-            "faults": sorted({int(f) for f in self.fault if f}),
-            "lifted_off": self.lifted_off,
-            "slip_time_s": self.slip_time_s,
-            "max_friction_ratio": self.max_friction_ratio,
-            "recovery_times_s": self.recovery_times(),
-        }
-
-    def recovery_times(self) -> list[float | None]:
-        """Per push: time until tilt stays under 1 degree and the wheel is back within 2 cm
-        of where it was when pushed (Section V-B: "recover within 3 seconds"); None if never.
-        """
-        out: list[float | None] = []
-        tilt = np.degrees(np.max(np.abs(self.state[:, :2]), axis=1))
-        starts = [int(np.searchsorted(self.t, push.t_s)) for push in self.pushes]
-        for i, push in enumerate(self.pushes):
-            k0 = starts[i]
-            # judged until the next push (or the end): what comes after is another story
-            k1 = starts[i + 1] if i + 1 < len(starts) else len(self.t)
-            if k0 >= k1:
-                out.append(None)
-                continue
-            dist = np.hypot(*(self.xy[k0:k1] - self.xy[k0]).T)
-            bad = np.nonzero((tilt[k0:k1] > 1.0) | (dist > 0.02))[0]
-            if len(bad) == 0:
-                out.append(0.0)
-            elif bad[-1] == k1 - k0 - 1:
-                out.append(None)  # not recovered before the window ended
-            else:
-                out.append(float(self.t[k0 + bad[-1] + 1] - push.t_s))
-        return out
-
-
 def run_sil(
     sc: Scenario,
     seed: int = 0,
@@ -197,7 +84,7 @@ def run_sil(
     motor: MotorParams = MX64,
     progress: Callable[[float], None] | None = None,
     configure: Callable[[object], None] | None = None,
-) -> SilResult:
+) -> Run:
     """Run one scenario; deterministic for a given seed.
 
     ``configure`` gets the C core (an ``omb_core_t *``) after init, before arming, to change
@@ -238,14 +125,15 @@ def run_sil(
 
     t_log = np.arange(steps) * PERIOD_S
     s_log = np.empty((steps, 8))
-    u_log = np.empty((steps, 2))
-    g_log = np.empty((steps, 2), dtype=np.uint16)
-    f_log = np.empty(steps, dtype=np.uint8)
+    imu_log = np.empty((steps, 2))
+    att_log = np.empty((steps, 2))
     v_log = np.zeros((steps, 2))
+    faults: set[int] = set()
     lifted = False
     slip_periods = 0
     max_ratio = 0.0
     f32 = np.float32
+    incline = sc.incline
 
     for k in range(steps):
         t = k * PERIOD_S
@@ -254,22 +142,19 @@ def run_sil(
             v_log[k] = vx, vy
             lib.omb_core_set_velocity(core, round(vx * 4096), round(vy * 4096))
         # 1. sensors, as the IMU (float32) and the MX-64 encoders (12 bits) report them
-        th1, th2, ph1, ph2, dth1, dth2, dph1, dph2 = state
-        readings = []
-        for value, offset, sigma, z in (
-            (th1, offsets[0], angle_sigma, noise[k, 0]),
-            (th2, offsets[1], angle_sigma, noise[k, 1]),
-            (dth1, 0.0, sc.gyro_noise_rad_s, noise[k, 2]),
-            (dth2, 0.0, sc.gyro_noise_rad_s, noise[k, 3]),
-        ):
-            readings.append(float(f32(value + offset + sigma * z)))
-        lib.omb_imu_angle_from_float(readings[0], fix)
+        roll, pitch, _ = true_euler(state, incline)
+        _, _, ph1, ph2, dth1, dth2, dph1, dph2 = state
+        pitch_read = float(f32(pitch + offsets[0] + angle_sigma * noise[k, 0]))
+        roll_read = float(f32(roll + offsets[1] + angle_sigma * noise[k, 1]))
+        imu_log[k] = pitch_read, roll_read
+        att_log[k] = pitch, roll
+        lib.omb_imu_angle_from_float(pitch_read, fix)
         q_th1 = fix[0]
-        lib.omb_imu_angle_from_float(readings[1], fix)
+        lib.omb_imu_angle_from_float(roll_read, fix)
         q_th2 = fix[0]
-        lib.omb_imu_rate_from_float(readings[2], fix)
+        lib.omb_imu_rate_from_float(float(f32(dth1 + sc.gyro_noise_rad_s * noise[k, 2])), fix)
         q_dth1 = fix[0]
-        lib.omb_imu_rate_from_float(readings[3], fix)
+        lib.omb_imu_rate_from_float(float(f32(dth2 + sc.gyro_noise_rad_s * noise[k, 3])), fix)
         q_dth2 = fix[0]
         beta1, beta2 = ph1, ph2 / n - ph1
         w1, w2 = dph1, dph2 / n - dph1
@@ -287,6 +172,8 @@ def run_sil(
             lib.OMB_IMU_FRESH | lib.OMB_ENC_FRESH,
             out,
         )
+        if out.fault:
+            faults.add(int(out.fault))
         # 3. the servos
         tau1 = servo.torque(out.goal_torque[0], w1)
         tau2 = servo.torque(out.goal_torque[1], w2)
@@ -297,9 +184,6 @@ def run_sil(
                 force = push.force_N
         fbuf[0], fbuf[1], fbuf[2] = force
         s_log[k] = state
-        u_log[k] = ubuf[0], ubuf[1]
-        g_log[k] = out.goal_torque[0], out.goal_torque[1]
-        f_log[k] = out.fault
         # 4. the plant over the period
         if plant_lib.plant_rk4(plant._p, sbuf, ubuf, fbuf, dt_plant, PLANT_SUBSTEPS, report):
             raise ArithmeticError(f"plant left the model at t = {t:.3f} s")
@@ -311,24 +195,24 @@ def run_sil(
         if abs(state[0]) > math.radians(80) or abs(state[1]) > math.radians(80):
             # lying on the ground: the model (a body that can pass through the floor) stops
             # meaning anything, so the run ends here
-            t_log, s_log, u_log = t_log[: k + 1], s_log[: k + 1], u_log[: k + 1]
-            g_log, f_log, v_log = g_log[: k + 1], f_log[: k + 1], v_log[: k + 1]
+            steps = k + 1
             break
 
+    t_log, s_log, v_log = t_log[:steps], s_log[:steps], v_log[:steps]
+    imu_log, att_log = imu_log[:steps], att_log[:steps]
     xy = np.column_stack(
         [params.R * (s_log[:, 0] + s_log[:, 2]), params.r * (s_log[:, 1] + s_log[:, 3])]
     )
-    return SilResult(
-        sc.name,
-        t_log,
-        s_log,
-        xy,
-        u_log,
-        g_log,
-        f_log,
-        v_log,
-        list(sc.pushes),
-        lifted,
-        slip_periods * PERIOD_S,
-        max_ratio,
+    return Run(
+        scenario=sc,
+        t=t_log,
+        state=s_log,
+        xy=xy,
+        v_cmd=v_log,
+        imu_pitch_roll=imu_log,
+        attitude=att_log,
+        faults=faults,
+        lifted_off=lifted,
+        slip_time_s=slip_periods * PERIOD_S,
+        max_friction_ratio=max_ratio,
     )

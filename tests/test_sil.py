@@ -36,9 +36,7 @@ def test_without_pi_the_biased_robot_drifts_away() -> None:
     """Section IV-B: 'Using just LQR, OmBURo will move towards its CoM and leave away from
     its initial position'. With a 1 degree bias the LQR alone settles at a constant speed
     (eq. 12), so after 40 s it is metres away."""
-    sc = scenario("station-keeping-bias")
-    sc.pi_enabled = False
-    m = run_sil(sc).metrics()
+    m = run_sil(scenario("station-keeping-bias").with_(pi_enabled=False)).metrics()
     assert m["final_distance_m"] > 1.0
 
 
@@ -56,10 +54,9 @@ def test_velocity_step_tracks_and_starts_retrograde() -> None:
 
 
 def test_runs_are_repeatable_with_a_seed() -> None:
-    sc = scenario("station-keeping")
-    sc.duration_s = 5.0
+    sc = scenario("station-keeping").with_(duration_s=5.0)
     a, b = run_sil(sc, seed=7), run_sil(sc, seed=7)
-    assert np.array_equal(a.state, b.state) and np.array_equal(a.goal_torque, b.goal_torque)
+    assert np.array_equal(a.state, b.state) and np.array_equal(a.imu_pitch_roll, b.imu_pitch_roll)
     c = run_sil(sc, seed=8)
     assert not np.array_equal(a.state, c.state)  # the seed drives the sensor noise
 

@@ -10,13 +10,13 @@
  *   lqr.r = [0.1111111111, 4.0]
  *   format.gain_frac = 11
  *   format.pi_p_frac = 16
- *   format.pi_i_frac = 21
+ *   format.pi_i_frac = 19
  *   pi.method = 'lqr'
  *   pi.q_position = [1000.0, 1000.0]
  *   pi.q_integral = [100.0, 100.0]
  *   pi.kp = [1.0, 1.0]
  *   pi.ki = [0.3, 0.3]
- *   pi.corr_max_deg = 5.0
+ *   pi.corr_max_deg = 22.0
  *   pi.pos_err_max_m = [0.25, 0.1]
  *   trapezoid.vel_max = [0.5, 0.15]
  *   trapezoid.acc_max = [0.5, 0.3]
@@ -42,12 +42,12 @@
 #define OMB_GAIN_INIT {{8489, 0, 6309, 0, 11513, 0, -19519, 0}, {0, 3360, 0, 2332, 0, 643, 0, -2085}}
 /* PI: theta_corr (Q2.13) per position-error LSB (2^-8 phi counts x 2^ESHIFT) */
 #define OMB_PI_P_FRAC 16
-#define OMB_PI_I_FRAC 21
+#define OMB_PI_I_FRAC 19
 #define OMB_PI_KP_INIT {5374, 3789}
-#define OMB_PI_KI_INIT {351, 221}
+#define OMB_PI_KI_INIT {88, 55}
 #define OMB_PI_ESHIFT_X 4
 #define OMB_PI_ESHIFT_Y 6
-#define OMB_CORR_MAX 715
+#define OMB_CORR_MAX 3146
 /* trapezoid, Q3.12 m/s (per period for the step) */
 #define OMB_VEL_MAX_INIT {2048, 614}
 #define OMB_ACC_STEP_INIT {16, 10}
