@@ -29,11 +29,15 @@ FLASH_HEX ?= $(AVR_BUILD)/omburo.hex
 
 AVR_LIB_SOURCES := $(wildcard firmware/core/*.c firmware/protocol/*.c) firmware/board/avr/hal_avr.c
 AVR_APP_SOURCES := $(wildcard firmware/app/*.c)
-AVR_SELFTESTS := echo baud tick
+AVR_SELFTESTS := echo baud tick hang
 AVR_BOARD_HEADERS := firmware/board/hal.h $(wildcard firmware/board/avr/*.h)
 
-.PHONY: firmware firmware-selftest firmware-markers flash avr-toolchain FORCE
+.PHONY: firmware firmware-selftest firmware-markers firmware-flags flash avr-toolchain FORCE
 FORCE:
+
+# The compiler flags of the firmware build (for tests and for IDE setups).
+firmware-flags:
+	@echo '$(AVR_CFLAGS)'
 
 avr-toolchain:
 	@for t in $(AVR_TOOLS); do command -v $$t >/dev/null || { \
@@ -64,6 +68,8 @@ $(AVR_BUILD)/omburo-markers.elf: $(AVR_MK_OBJS)
 $(AVR_BUILD)/selftest_%.elf: $(AVR_BUILD)/obj/firmware/board/avr/selftest_%.o \
                              $(call avr_objs,firmware/board/avr/hal_avr.c,obj)
 	$(AVR_CC) $(AVR_LDFLAGS) $^ -o $@
+# the self-test objects are intermediate files to make; keep them
+.SECONDARY: $(foreach t,$(AVR_SELFTESTS),$(AVR_BUILD)/obj/firmware/board/avr/selftest_$(t).o)
 $(AVR_BUILD)/%.hex: $(AVR_BUILD)/%.elf
 	avr-objcopy -O ihex -R .eeprom -R .fuse -R .lock -R .signature $< $@
 

@@ -12,6 +12,7 @@ installed, :func:`load_ffi` builds it once into ``build/simavr`` of the checkout
 
 from __future__ import annotations
 
+import fcntl
 import importlib.machinery
 import importlib.util
 import os
@@ -62,18 +63,20 @@ def load_ffi() -> ModuleType:
         _HERE / "simavr" / "harness.h",
         _HERE / "simavr_ffi_build.py",
     ]
-    found = sorted(outdir.glob("omburo/sim_hw/_simavr*.so"))
-    newest = max(p.stat().st_mtime for p in sources)
-    if not found or found[0].stat().st_mtime < newest:
-        spec = importlib.util.spec_from_file_location(
-            "_omb_simavr_ffi_build", _HERE / "simavr_ffi_build.py"
-        )
-        assert spec is not None and spec.loader is not None
-        builder = importlib.util.module_from_spec(spec)
-        spec.loader.exec_module(builder)
-        outdir.mkdir(parents=True, exist_ok=True)
-        builder.make_builder(absolute=True).compile(tmpdir=str(outdir))
+    outdir.mkdir(parents=True, exist_ok=True)
+    with open(outdir / ".lock", "w") as lock:  # parallel test workers build it once
+        fcntl.flock(lock, fcntl.LOCK_EX)
         found = sorted(outdir.glob("omburo/sim_hw/_simavr*.so"))
+        newest = max(p.stat().st_mtime for p in sources)
+        if not found or found[0].stat().st_mtime < newest:
+            spec = importlib.util.spec_from_file_location(
+                "_omb_simavr_ffi_build", _HERE / "simavr_ffi_build.py"
+            )
+            assert spec is not None and spec.loader is not None
+            builder = importlib.util.module_from_spec(spec)
+            spec.loader.exec_module(builder)
+            builder.make_builder(absolute=True).compile(tmpdir=str(outdir))
+            found = sorted(outdir.glob("omburo/sim_hw/_simavr*.so"))
     name = "omburo.sim_hw._simavr"
     loader = importlib.machinery.ExtensionFileLoader(name, str(found[0]))
     spec2 = importlib.util.spec_from_file_location(name, found[0], loader=loader)
