@@ -37,6 +37,9 @@ class ScriptedServo:
     speed_word: int = 0  # present speed (38), bit 10 = CW
     regs: dict[int, int] = field(default_factory=dict)
     once_error: list[int] = field(default_factory=list)  # errors for the next statuses
+    # Whether a WRITE of register 16 is answered by the level it sets (as sim_hw's MX-64)
+    # or by the level it had before; the e-manual does not say, the app must boot with both.
+    level_after_write: bool = True
 
     def __post_init__(self) -> None:
         self.regs.setdefault(16, self.level)
@@ -104,11 +107,14 @@ class ScriptedBus:
         if s is None or s.mute:
             return b""
         params = b""
+        answers = s.answers(ip.instruction)
         if isinstance(cmd, dxl.Read):
             params = s.read(cmd.address, cmd.length)
         elif isinstance(cmd, dxl.Write):
             s.write(cmd.address, cmd.data)
-        return s._status(params) if s.answers(ip.instruction) else b""
+        if s.level_after_write:
+            answers = s.answers(ip.instruction)
+        return s._status(params) if answers else b""
 
     def packets(self, since_us: int = 0) -> list[dxl.InstructionPacket]:
         return [p for t, p in self.log if t >= since_us]
