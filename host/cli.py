@@ -23,6 +23,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "omburo.host.cmd_design",
     "omburo.host.cmd_simhw",
     "omburo.host.cmd_sil",
+    "omburo.host.cmd_run",
     "omburo.host.cmd_demo",
 )
 
