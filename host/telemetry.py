@@ -178,7 +178,9 @@ class TelemetryFrame:
 
     @property
     def enc_speed_rad_s(self) -> tuple[float, float]:
-        return tuple(_signmag(w) * SPEED_RAD_S_PER_UNIT for w in self.enc_speed)  # type: ignore[return-value]
+        """Motor speeds from the present-speed words, CCW positive."""
+        a, b = self.enc_speed
+        return (_signmag(a) * SPEED_RAD_S_PER_UNIT, _signmag(b) * SPEED_RAD_S_PER_UNIT)
 
 
 def _signmag(word: int) -> int:
@@ -225,6 +227,35 @@ def decode_frame(data: bytes) -> TelemetryFrame:
         servo_error=(p.servo_error[0], p.servo_error[1]),
         counters=dict(zip(COUNTER_NAMES, p.counters, strict=True)),
     )
+
+
+def encode_frame(f: TelemetryFrame) -> bytes:
+    """The frame's bytes (the firmware's layout): for tests, replays and tools."""
+    payload = Payload.build(
+        {
+            "version": VERSION,
+            "seq": f.seq,
+            "t_us": f.t_us,
+            "theta": list(f.theta),
+            "dtheta": list(f.dtheta),
+            "enc_pos": list(f.enc_pos),
+            "enc_speed": list(f.enc_speed),
+            "goal_torque": list(f.goal_torque),
+            "u": list(f.u),
+            "flags": f.flags,
+            "state": f.state,
+            "boot": {"imu_step": f.imu_step, "dxl_step": f.dxl_step},
+            "core_mode": f.core_mode,
+            "core_fault": f.core_fault,
+            "app_fault": f.app_fault,
+            "fault_id": f.fault_id,
+            "fault_info": f.fault_info,
+            "servo_error": list(f.servo_error),
+            "counters": [f.counters[name] for name in COUNTER_NAMES],
+        }
+    )
+    head = SYNC + bytes((LENGTH,)) + payload
+    return head + fletcher(head).to_bytes(2, "big")
 
 
 class TelemetryStream:
