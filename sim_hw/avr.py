@@ -17,6 +17,7 @@ import importlib.machinery
 import importlib.util
 import os
 import sys
+import time
 from pathlib import Path
 from types import ModuleType
 from typing import Any
@@ -216,3 +217,62 @@ class AvrTarget:
         values = self._ffi.new("uint8_t[]", count)
         got = int(fill(cycles, values, count))
         return [(int(cycles[i]), int(values[i])) for i in range(got)]
+
+
+class UartPty:
+    """One USART of an :class:`AvrTarget` on a pseudo-terminal (``name``), for tools that
+    want a serial port (avrdude, pyserial clients). Single-threaded: call :meth:`pump`
+    in a loop; it moves bytes both ways and runs the simulation, never ahead of the wall
+    clock when ``realtime`` (the other end times out in wall-clock seconds), and not at
+    all until the first byte arrives when ``wait_for_input``.
+    """
+
+    def __init__(self, target: AvrTarget, uart: int, wait_for_input: bool = True) -> None:
+        import pty
+        import termios
+        import tty
+
+        self.target = target
+        self.uart = uart
+        self._master, self._slave = pty.openpty()
+        for fd in (self._master, self._slave):
+            tty.setraw(fd, termios.TCSANOW)  # TCSANOW: setraw's default flushes input
+        os.set_blocking(self._master, False)
+        self.name = os.ttyname(self._slave)
+        self._sent = len(target.uart_received(uart))
+        self._started: float | None = None if wait_for_input else time.perf_counter()
+        self._base = target.cycle
+
+    def pump(self, timeout: float = 0.002, realtime: bool = True) -> None:
+        import select
+
+        readable, _, _ = select.select([self._master], [], [], timeout)
+        if readable:
+            try:
+                data = os.read(self._master, 4096)
+            except OSError:  # the other end closed
+                data = b""
+            if data:
+                if self._started is None:
+                    self._started = time.perf_counter()
+                    self._base = self.target.cycle
+                self.target.uart_send(self.uart, data)
+        if self._started is None:
+            return
+        t = self.target
+        goal = t.cycle + t.frequency // 100
+        if realtime:
+            goal = min(goal, self._base + int((time.perf_counter() - self._started) * t.frequency))
+        if goal > t.cycle:
+            t.run_until(goal)
+        out = t.uart_received(self.uart, self._sent)
+        if out:
+            os.write(self._master, bytes(b for _, b in out))
+            self._sent += len(out)
+
+    def close(self) -> None:
+        for fd in (self._master, self._slave):
+            try:
+                os.close(fd)
+            except OSError:
+                pass
