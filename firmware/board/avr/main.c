@@ -1,5 +1,5 @@
 /* The firmware's entry point on the ATmega2560: the board, then the application, then the
- * endless loop. app_poll never blocks; the watchdog (pins.h: AVR_WATCHDOG_TIMEOUT, 15
+ * endless loop. app_poll never blocks; the watchdog (pins.h: AVR_WATCHDOG_TIMEOUT, 16
  * control periods) resets the chip if one pass of the loop ever takes that long.
  *
  * Built with -DOMB_AVR_MARKERS, each pass brackets app_poll with GPIOR0 markers 1 and 2

@@ -37,7 +37,9 @@
 #define AVR_DXL_DIR_BIT 0 /* PA0 = Arduino D22 */
 
 /* Default baud rates (hal_serial_set_baud changes them at run time). */
-#define AVR_DXL_BAUD 1000000UL      /* MX-64 factory default (U2X, UBRR = 1: exact) */
+#define AVR_DXL_BAUD 1000000UL      /* MX-64 baud register 1 (U2X, UBRR = 1: exact); the
+                                     * servos ship at 34 = 57142 bps, which is also exact
+                                     * here (U2X, UBRR = 34) */
 #define AVR_IMU_BAUD 115200UL       /* 3DM-GX4-25 factory default (U2X, UBRR = 16: +2.1 %) */
 #define AVR_TELEMETRY_BAUD 115200UL /* USB serial */
 
@@ -59,7 +61,7 @@
 
 /* The watchdog timeout (avr-libc <avr/wdt.h>): WDTO_120MS = WDP 0b0011 = 16K cycles of the
  * 128 kHz watchdog oscillator, 0.125 s typical (datasheet table "Watchdog Timer Prescale
- * Select"): 15 control periods of 8 ms. */
+ * Select"): 16 control periods of 8 ms. */
 #define AVR_WATCHDOG_TIMEOUT WDTO_120MS
 
 #endif
