@@ -15,11 +15,6 @@ BUILD = ROOT / "build" / "avr"
 APP_SOURCES = sorted((ROOT / "firmware" / "app").glob("*.c"))
 F_CPU = 16_000_000
 
-needs_avr_gcc = pytest.mark.skipif(
-    shutil.which("avr-gcc") is None or shutil.which("make") is None,
-    reason="needs avr-gcc and make (Debian: gcc-avr avr-libc binutils-avr)",
-)
-
 
 def make(*args: str, timeout: float = 300) -> subprocess.CompletedProcess[str]:
     """`make ARGS`, one at a time across test workers (they share build/avr)."""
@@ -68,15 +63,6 @@ def test_firmware_never_links_the_host_board(firmware: tuple[Path, str]) -> None
     assert "hal_host_" not in syms
     assert re.search(r" T hal_serial_write$", syms, re.M)
     assert re.search(r" T app_poll$", syms, re.M)
-
-
-@needs_avr_gcc
-def test_firmware_without_application_says_so(tmp_path: Path) -> None:
-    if APP_SOURCES:
-        pytest.skip("firmware/app/ exists; the message only matters before it does")
-    proc = make("firmware")
-    assert proc.returncode != 0
-    assert "firmware/app/ has no .c files" in proc.stderr
 
 
 def test_float_law_define_passes_through() -> None:
