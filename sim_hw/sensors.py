@@ -1,18 +1,23 @@
 """What the 3DM-GX4-25 measures, from the plant's state: angles, rates, specific force.
 
-Frames (sim_hw/plant.py, docs/model.md): the body's rotation in the ground frame is
-R_gb = Rx(theta2) Ry(theta1). The ground is tilted by gamma towards azimuth beta
-(plant.Incline: "falling towards azimuth beta"), so the ground frame sits in the gravity
-(world, z up) frame as R_wg = Rz(beta) Ry(gamma) Rz(-beta); with it, world "up" seen from
-the ground frame is [-sin g cos b, -sin g sin b, cos g], as in sim_hw/incline.py.
+Frames. The plant's geometry (Appendix A positions, sim_hw/plant.py) puts the body's axis at
+(sin theta1, cos theta1 sin theta2, cos theta1 cos theta2) in the ground frame (X forward,
+Y left, Z up): a positive theta2 tilts the body towards +Y, which is a rotation by -theta2
+about +X. So the body's rotation in the ground frame is R_gb = Rx(-theta2) Ry(theta1). The
+ground is tilted by gamma towards azimuth beta (plant.Incline: "falling towards azimuth
+beta"), so the ground frame sits in the gravity frame (z up) as
+R_wg = Rz(beta) Ry(gamma) Rz(-beta); world "up" seen from the ground frame is
+[-sin g cos b, -sin g sin b, cos g], as in sim_hw/incline.py.
 
-Mounting (the one place this is decided): the IMU's axes are the body's axes (x forward,
-y left, z up along the body), so on flat ground roll = theta2 and pitch = theta1 to first
-order; exactly, (roll, pitch, yaw) are the Z-Y-X Euler angles of R_wb = R_wg R_gb (MIP
-Euler order: roll, pitch, yaw). Consequences a reader of the data must know: the
-accelerometer reads the specific force in these axes, +1 g on z at rest upright (a real
-GX4 mounted upright, z down, reads -1 g); the gyro reads body rates
-[dtheta2 cos theta1, dtheta1, dtheta2 sin theta1] (R_gb^T dR_gb/dt).
+Mounting (the one place this is decided): the GX4 is mounted z down, as the real one sits,
+with its x axis pointing backwards (-X of the body) and y to the body's left: IMU axes =
+body axes rotated by pi about Y (R_bi = Ry(pi)). MIP reports Euler angles of the sensor in a
+north-east-down world frame (NED = the z-up frame rotated by pi about x). With this mounting
+the roll and pitch it reports are +theta2 and +theta1 on flat ground (exact per axis, yaw
+reads 180 degrees): R_ned,imu = Rx(pi) R_wg R_gb Ry(pi), and (roll, pitch, yaw) are its
+Z-Y-X Euler angles (MIP order). Consequences for a reader of the data: at rest upright the
+accelerometer reads -1 g on z (specific force, z down), as a real GX4 does; the gyro reads
+[dtheta2 cos theta1, dtheta1, dtheta2 sin theta1] in IMU axes.
 
 Errors, all seeded (numpy Generator): an attitude bias on roll and pitch (the paper's robot
 balances at a non-zero angle because of it, Section IV-C), a gyro bias (absent from the
@@ -53,8 +58,17 @@ def ground_in_world(incline: Incline) -> np.ndarray:
 
 
 def body_in_ground(theta1: float, theta2: float) -> np.ndarray:
-    """R_gb = Rx(theta2) Ry(theta1)."""
-    return rot_x(theta2) @ rot_y(theta1)
+    """R_gb = Rx(-theta2) Ry(theta1): the body's axis R_gb e_z is where Appendix A puts it."""
+    return rot_x(-theta2) @ rot_y(theta1)
+
+
+R_BODY_IMU = rot_y(math.pi)  # the IMU in the body: z down, x backwards (see the docstring)
+R_NED_UP = rot_x(math.pi)  # north-east-down seen from the z-up world
+
+
+def imu_in_world(state: np.ndarray, incline: Incline = FLAT) -> np.ndarray:
+    """R_ned,imu: the sensor's axes in MIP's north-east-down frame."""
+    return R_NED_UP @ ground_in_world(incline) @ body_in_ground(state[0], state[1]) @ R_BODY_IMU
 
 
 def euler_rpy(R: np.ndarray) -> tuple[float, float, float]:
@@ -66,12 +80,15 @@ def euler_rpy(R: np.ndarray) -> tuple[float, float, float]:
 
 
 def true_euler(state: np.ndarray, incline: Incline = FLAT) -> tuple[float, float, float]:
-    """The body's attitude with respect to gravity (rad): roll, pitch, yaw."""
-    return euler_rpy(ground_in_world(incline) @ body_in_ground(state[0], state[1]))
+    """The attitude the IMU reports without errors (rad): roll, pitch, yaw (MIP order)."""
+    return euler_rpy(imu_in_world(state, incline))
 
 
 def body_rates(state: np.ndarray) -> np.ndarray:
-    """Angular velocity in body axes: [dtheta2 cos theta1, dtheta1, dtheta2 sin theta1]."""
+    """Angular velocity in IMU axes: [dtheta2 cos theta1, dtheta1, dtheta2 sin theta1].
+
+    In body axes R_gb^T dR_gb/dt = [-dtheta2 cos theta1, dtheta1, -dtheta2 sin theta1];
+    the mounting Ry(pi) turns x and z round."""
     t1, dt1, dt2 = float(state[0]), float(state[4]), float(state[5])
     return np.array([dt2 * math.cos(t1), dt1, dt2 * math.sin(t1)])
 
@@ -79,10 +96,10 @@ def body_rates(state: np.ndarray) -> np.ndarray:
 def specific_force_g(
     state: np.ndarray, accel_ground: np.ndarray, incline: Incline = FLAT, g: float = 9.81
 ) -> np.ndarray:
-    """Accelerometer reading (g) in body axes: R_gb^T (a - g_vec), a in the ground frame."""
+    """Accelerometer reading (g) in IMU axes: (R_gb R_bi)^T (a - g_vec), a in the ground frame."""
     up_in_ground = ground_in_world(incline).T @ np.array([0.0, 0.0, 1.0])
     f_ground = np.asarray(accel_ground, dtype=float) + g * up_in_ground
-    return body_in_ground(state[0], state[1]).T @ f_ground / G0
+    return (body_in_ground(state[0], state[1]) @ R_BODY_IMU).T @ f_ground / G0
 
 
 def _wrap(a: float) -> float:

@@ -101,7 +101,7 @@ def test_mscl_configures_and_streams(simhw: SimHwProcess) -> None:
         assert len(values) == 9, values
         # upright at rest: +1 g on z (IMU axes = body axes, sim_hw/sensors.py); the noise is
         # 2e-3 g per sample, so 0.02 g is ten sigma
-        assert values["scaledAccelZ"] == pytest.approx(1.0, abs=0.02)
+        assert values["scaledAccelZ"] == pytest.approx(-1.0, abs=0.02)  # z down, at rest
         # the attitude is the bias given on the command line (noise 5e-5 rad)
         assert values["roll"] == pytest.approx(math.radians(1.0), abs=1e-3)
         assert values["pitch"] == pytest.approx(math.radians(-2.0), abs=1e-3)

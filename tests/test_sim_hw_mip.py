@@ -114,7 +114,7 @@ def test_stream_rates_idle_and_resume() -> None:
     v = got[0x80][0].values()
     assert set(v) == {"scaled_accel_g", "scaled_gyro_rad_s", "euler_rpy_rad"}
     assert got[0x82][0].values()["filter_euler_valid"] == 1
-    assert v["scaled_accel_g"][2] == pytest.approx(1.0, abs=0.02)  # upright: +1 g on z
+    assert v["scaled_accel_g"][2] == pytest.approx(-1.0, abs=0.02)  # upright, z down: -1 g
     replies(e, mip.stream_enable(mip.StreamDevice.IMU, False))
     e.take_imu()
     got = count_packets(e, 0.1)

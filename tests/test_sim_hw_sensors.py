@@ -14,10 +14,12 @@ from omburo.sim_hw.params import PAPER
 from omburo.sim_hw.plant import FLAT, Incline
 from omburo.sim_hw.sensors import (
     G0,
+    R_BODY_IMU,
     ImuModel,
     ImuSensor,
     body_in_ground,
     body_rates,
+    ground_in_world,
     specific_force_g,
     true_euler,
 )
@@ -48,9 +50,9 @@ def test_incline_pitch_matches_the_static_balance() -> None:
 @given(angle, angle, st.floats(-3, 3), st.floats(-3, 3))
 def test_body_rates_are_the_rotation_rate(t1: float, t2: float, d1: float, d2: float) -> None:
     h = 1e-6
-    R0 = body_in_ground(t1, t2)
-    R1 = body_in_ground(t1 + d1 * h, t2 + d2 * h)
-    W = R0.T @ (R1 - R0) / h  # skew matrix of the body rate, to O(h)
+    R0 = body_in_ground(t1, t2) @ R_BODY_IMU
+    R1 = body_in_ground(t1 + d1 * h, t2 + d2 * h) @ R_BODY_IMU
+    W = R0.T @ (R1 - R0) / h  # skew matrix of the rate in IMU axes, to O(h)
     w = np.array([W[2, 1], W[0, 2], W[1, 0]])
     # forward difference: error O(h * rate^2) ~ 1e-5
     assert body_rates(state(t1, t2, d1, d2)) == pytest.approx(w, abs=1e-4)
@@ -60,7 +62,40 @@ def test_body_rates_are_the_rotation_rate(t1: float, t2: float, d1: float, d2: f
 def test_accelerometer_at_rest_reads_gravity_up(t1: float, t2: float) -> None:
     f = specific_force_g(state(t1, t2), np.zeros(3), FLAT, g=G0)
     assert np.linalg.norm(f) == pytest.approx(1.0, abs=1e-12)
-    assert f == pytest.approx(body_in_ground(t1, t2).T @ [0, 0, 1], abs=1e-12)
+    assert f == pytest.approx((body_in_ground(t1, t2) @ R_BODY_IMU).T @ [0, 0, 1], abs=1e-12)
+    if t1 == 0 and t2 == 0:
+        assert f[2] == pytest.approx(-1.0)  # z down, as a real GX4 at rest reads -1 g
+
+
+def test_body_axis_follows_the_plant_geometry() -> None:
+    """R_gb e_z is the direction from the wheel centre to the body's CoM (Appendix A)."""
+    from omburo.sim_hw.plant import Plant
+
+    plant = Plant(PAPER)
+    for t1, t2 in ((0.3, 0.0), (0.0, 0.3), (0.2, -0.4)):
+        pos = plant.positions([t1, t2, 0.0, 0.0])
+        axis = (pos["body"] - pos["wheel"]) / PAPER.l
+        assert body_in_ground(t1, t2)[:, 2] == pytest.approx(axis, abs=1e-12)
+
+
+@pytest.mark.parametrize("azimuth_deg", [0.0, 90.0, 180.0, 270.0, 45.0])
+def test_balanced_on_any_slope_the_imu_reads_the_lean_from_vertical(azimuth_deg) -> None:
+    """At the model's static balance the CoM is above the contact point: what the IMU reads
+    as tilt from the vertical is the body axis' angle from "up", in whatever direction the
+    slope falls (a sign error in one axis reads the slope instead of the lean)."""
+    from omburo.sim_hw.plant import Plant
+
+    inc = Incline.degrees(15.0, azimuth_deg)
+    sb = static_balance(PAPER, inc)
+    s = state(sb.theta1, sb.theta2)
+    roll, pitch, _ = true_euler(s, inc)
+    pos = Plant(PAPER, inc).positions(s[:4])
+    axis = (pos["body"] - pos["wheel"]) / PAPER.l
+    up = ground_in_world(inc).T @ [0.0, 0.0, 1.0]
+    tilt = math.acos(float(axis @ up))
+    # the tilt of a Z-Y-X attitude with yaw 180: cos(tilt) = cos(roll) cos(pitch)
+    assert math.cos(roll) * math.cos(pitch) == pytest.approx(math.cos(tilt), abs=1e-12)
+    assert max(abs(roll), abs(pitch)) < math.radians(10)  # the lean, not the 15 degree slope
 
 
 def test_noise_is_seeded_and_bias_and_lag_act() -> None:
