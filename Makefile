@@ -13,9 +13,10 @@ OMBURO := $(VENV)/bin/omburo
 STAMP := $(VENV)/.installed
 # What the editable install compiles (cffi extensions): a change here rebuilds them.
 COMPILED := $(shell find firmware sim_hw host -name '*.c' -o -name '*.h' -o -name '*ffi_build.py' 2>/dev/null)
-# Debian packages: the AVR toolchain and simavr (firmware, simavr runs), clang (libFuzzer).
+# Debian packages: the AVR toolchain and simavr (firmware, simavr runs, the harness that
+# pip builds), the Mega's bootloader (flashing tested end to end), clang (libFuzzer).
 DEBIAN_PACKAGES := gcc-avr avr-libc binutils-avr avrdude simavr libsimavr-dev libelf-dev \
-                   clang libclang-rt-14-dev
+                   arduino-core-avr clang libclang-rt-14-dev
 OUT := out
 
 .PHONY: help setup debian test test-sanitized demo bench lint clean
@@ -34,7 +35,7 @@ $(VPY):
 	$(PYTHON) -m venv $(VENV)
 	$(VPY) -m pip install -q --upgrade pip
 
-$(STAMP): $(VPY) pyproject.toml setup.py $(COMPILED)
+$(STAMP): $(VPY) pyproject.toml setup.py $(COMPILED) | debian
 	$(VPY) -m pip install -q -e '.[test]'
 	@touch $@
 

@@ -6,5 +6,6 @@ setup(
     cffi_modules=[
         "host/ffi_build.py:ffibuilder",
         "sim_hw/plant_ffi_build.py:ffibuilder",
+        "sim_hw/simavr_ffi_build.py:ffibuilder",  # needs libsimavr-dev (make setup installs it)
     ],
 )
