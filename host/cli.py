@@ -25,6 +25,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "omburo.host.cmd_sil",
     "omburo.host.cmd_run",
     "omburo.host.cmd_demo",
+    "omburo.host.cmd_montecarlo",
 )
 
 
