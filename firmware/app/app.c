@@ -491,8 +491,9 @@ static uint8_t imu_sample(app_t *a)
     int16_t th[2];
     int16_t rate[2];
     uint8_t bad = a->mip.last.nonfinite;
-    /* Mounting (sim_hw/sensors.py): IMU axes = body axes, so theta1 (pitch) = MIP pitch,
-     * theta2 (roll) = MIP roll, dtheta1 = rate about y, dtheta2 = rate about x. */
+    /* Mounting (sim_hw/sensors.py, the one place it is decided: the GX4 z down, x
+     * backwards): MIP pitch = theta1, MIP roll = theta2, and the rates about the sensor's
+     * y and x axes are dtheta1 and dtheta2 (cos theta1) on flat ground. */
     bad |= omb_imu_angle_from_float(v->filter_euler_rpy_rad[1], &th[0]);
     bad |= omb_imu_angle_from_float(v->filter_euler_rpy_rad[0], &th[1]);
     bad |= omb_imu_rate_from_float(v->filter_rate_rad_s[1], &rate[0]);
