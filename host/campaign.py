@@ -236,3 +236,16 @@ def run_campaign(
                 on_result(i, result)
             bar.update(1)
     return results
+
+
+def probe(seed: RunSeed) -> dict[str, Any]:
+    """A trivial task: where it ran and the run's first draw. Checks that workers import
+    this package and that a campaign's draws do not depend on where runs go."""
+    import socket
+
+    return {
+        "index": seed.index,
+        "draw": float(seed.rng().uniform()),
+        "host": socket.gethostname(),
+        "pid": os.getpid(),
+    }

@@ -260,14 +260,16 @@ def influence(records: Sequence[dict[str, Any]], spread: Spread) -> list[dict[st
     rank worst), signed and on the number's magnitude; strongest first."""
     from scipy.stats import spearmanr
 
+    out: list[dict[str, Any]] = []
+    if len(records) < 3:
+        return out
     bad = np.array([badness(r) for r in records])
     bad = np.where(np.isinf(bad), np.nanmax(np.where(np.isinf(bad), 0, bad)) + 1.0, bad)
-    names = [n for n in BOUNDABLE if spread.bounds.get(n, 0.0) > 0]
+    names = [n for n in BOUNDABLE if all(n in r["relative"] for r in records)]
     spreads = dict(zip(EXTRA_NAMES, (spread.imu_bias_deg,) * 2 + (spread.com_offset_m,) * 2
                        + (spread.tilt_deg,) * 2, strict=True))  # fmt: skip
     names += [n for n in EXTRA_NAMES if spreads[n] > 0]
-    out = []
-    if len(records) < 3 or np.ptp(bad) == 0:
+    if np.ptp(bad) == 0:
         return out
     for name in names:
         x = np.array([r["relative"][name] if name in r["relative"] else r[name] for r in records])
