@@ -176,6 +176,11 @@ class DaskExecutor(_ExecutorBase):
             self._client = Client(scheduler)
         self.workers = sum(w["nthreads"] for w in self._client.scheduler_info()["workers"].values())
 
+    @property
+    def client(self) -> Any:
+        """The ``distributed.Client`` (e.g. to ``client.run`` a check on every worker)."""
+        return self._client
+
     def imap_unordered(self, fn: Callable[[S], R], specs: Sequence[S]) -> Iterator[tuple[int, R]]:
         from distributed import as_completed
 

@@ -180,7 +180,7 @@ def test_dask_local_cluster_gives_identical_results(serial_campaign) -> None:
     specs = [RunSpec(s, SHORT, Criterion()) for s in run_seeds(21, 8)]
     with DaskExecutor(workers=2) as ex:
         assert ex.workers == 2
-        client = ex._client
+        client = ex.client
         records = run_campaign(run_one, specs, ex, progress=False)
         pids = set(client.run(os.getpid).values())
     assert records == serial
