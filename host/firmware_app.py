@@ -40,6 +40,7 @@ FAULT_NAMES = {
     int(lib.APP_FAULT_SERVO_TIMEOUT): "servo_timeout",
     int(lib.APP_FAULT_SERVO_ERROR): "servo_error",
     int(lib.APP_FAULT_SERVO_CONFIG): "servo_config",
+    int(lib.APP_FAULT_COMMAND): "command",
 }
 
 

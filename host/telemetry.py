@@ -51,6 +51,7 @@ APP_FAULT_NAMES = {
     5: "servo_timeout",
     6: "servo_error",
     7: "servo_config",
+    8: "command",
 }
 COUNTER_NAMES = (
     "dxl_checksum",
@@ -300,3 +301,35 @@ class TelemetryStream:
         self.errors[reason] = self.errors.get(reason, 0) + 1
         self.skipped += 1
         del self._buf[:1]
+
+
+# -- commands to the board (firmware/protocol/command.h) ----------------------------------
+CMD_SYNC = b"\xa5\x5b"
+CMD_SET_VELOCITY = 0x01
+CMD_DISARM = 0x02
+VELOCITY_FRAC = 12  # Q3.12 m/s
+
+
+def encode_command(cmd: int, args: bytes = b"") -> bytes:
+    """``A5 5B | LEN | CMD | args | CK_A CK_B`` (LEN = 1 + len(args), Fletcher as frames)."""
+    if not 0 <= cmd <= 255 or len(args) > 8:
+        raise ValueError(f"command {cmd}: one byte, at most 8 argument bytes")
+    body = CMD_SYNC + bytes([1 + len(args), cmd]) + bytes(args)
+    ck = fletcher(body)
+    return body + bytes([ck >> 8, ck & 0xFF])
+
+
+def velocity_command(vx_mps: float, vy_mps: float) -> bytes:
+    """SET_VELOCITY: the commanded velocity (m/s) as Q3.12, saturated to the format."""
+
+    def q(v: float) -> bytes:
+        if not math.isfinite(v):
+            raise ValueError(f"velocity {v}: must be finite")
+        n = max(-32768, min(32767, round(v * 2**VELOCITY_FRAC)))
+        return n.to_bytes(2, "little", signed=True)
+
+    return encode_command(CMD_SET_VELOCITY, q(vx_mps) + q(vy_mps))
+
+
+def disarm_command() -> bytes:
+    return encode_command(CMD_DISARM)

@@ -52,7 +52,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any, TextIO
 
-from .devices.engine import DeviceFault, Engine, EngineConfig
+from .devices.engine import DeviceFault, Engine, EngineConfig, Push
 from .devices.wire import ByteFaults
 from .plant import Incline
 from .sensors import ImuModel
@@ -290,7 +290,12 @@ class SimHwServer:
             for start, n in chunks:
                 if int(n) > 0:
                     feed(end.read_exactly(int(n), LOCKSTEP_READ_TIMEOUT_S), start=float(start))
-        eng.advance_to(t)
+        if req.get("until_output"):
+            # stop early, at the end of the first burst of device output (see
+            # Engine.advance_until_output): the client runs its firmware then
+            t = eng.advance_until_output(t)
+        else:
+            eng.advance_to(t)
         reply: dict[str, Any] = {"ok": True, "t": t}
         for key, end, link in (
             ("dxl", self.dxl, eng.dxl_link),
@@ -335,6 +340,13 @@ def _pair(text: str, name: str) -> tuple[float, float]:
 def _faults(text: str) -> ByteFaults:
     try:
         return ByteFaults.parse(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
+def _push(text: str) -> Push:
+    try:
+        return Push.parse(text)
     except ValueError as exc:
         raise argparse.ArgumentTypeError(str(exc)) from None
 
@@ -431,6 +443,15 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "servo_overload:1@2, servo_mute:2@0, imu_stop_streaming@1 (repeatable)",
     )
     p.add_argument(
+        "--push",
+        type=_push,
+        action="append",
+        default=[],
+        metavar="T,DURATION,FX,FY,FZ",
+        help="a force on the body's centre of mass (N, ground frame) from T for DURATION s "
+        "(repeatable), e.g. 8,0.1,6,0,0",
+    )
+    p.add_argument(
         "--lockstep",
         action="store_true",
         help="time moves only on the control socket's advance commands",
@@ -466,6 +487,7 @@ def config_from_args(args: argparse.Namespace) -> EngineConfig:
         imu_rx_faults=args.imu_rx_faults,
         imu_tx_faults=args.imu_tx_faults,
         device_faults=tuple(args.fault),
+        pushes=tuple(args.push),
     )
 
 
@@ -568,8 +590,15 @@ class LockstepClient:
             raise RuntimeError(f"sim-hw: {reply.get('error')}")
         return reply
 
-    def advance(self, t: float, dxl: Any = 0, imu: Any = 0, times: bool = False):
-        return self.request(op="advance", t=t, dxl=dxl, imu=imu, times=times)
+    def advance(
+        self, t: float, dxl: Any = 0, imu: Any = 0, times: bool = False, until_output: bool = False
+    ):
+        """Move time to t (or, with until_output, to the end of the first burst of device
+        output before t); dxl/imu: bytes written since the last call, as a count (stamped
+        at the present time) or [[t_start, n], ...]."""
+        return self.request(
+            op="advance", t=t, dxl=dxl, imu=imu, times=times, until_output=until_output
+        )
 
     def close(self) -> None:
         self.sock.close()

@@ -581,6 +581,7 @@ void app_init(app_t *a)
     omb_core_init(&a->core);
     dxl_parser_init(&a->dxl);
     mip_parser_init(&a->mip);
+    app_cmd_init(&a->cmd);
     a->state = APP_STATE_BOOT;
     a->step_us = hal_micros();
     (void)hal_take_ticks(); /* ticks before the app existed mean nothing */
@@ -610,10 +611,16 @@ void app_poll(app_t *a)
             if (ev == MIP_EV_PACKET) on_mip_packet(a, hal_micros());
         }
     }
-    /* 3. the telemetry port has no commands (yet): its input is read and dropped so the
-     * board's ring never overflows */
-    for (budget = 0; budget < APP_RX_BUDGET && hal_serial_read(HAL_PORT_TELEMETRY) >= 0;
+    /* 3. commands on the telemetry port (command.h) */
+    for (budget = 0; budget < APP_RX_BUDGET && (c = hal_serial_read(HAL_PORT_TELEMETRY)) >= 0;
          budget++) {
+        app_cmd_t cmd;
+        if (!app_cmd_feed(&a->cmd, (uint8_t)c, &cmd)) continue;
+        if (cmd.cmd == APP_CMD_SET_VELOCITY) {
+            omb_core_set_velocity(&a->core, app_cmd_i16(&cmd, 0), app_cmd_i16(&cmd, 2));
+        } else if (cmd.cmd == APP_CMD_DISARM) {
+            fault(a, APP_FAULT_COMMAND, 0, 0);
+        }
     }
 
     now = hal_micros();

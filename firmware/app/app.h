@@ -23,6 +23,7 @@
 #include "core/controller.h"
 #include "protocol/dxl.h"
 #include "protocol/mip.h"
+#include "protocol/command.h"
 
 // @cffi-begin
 enum {
@@ -41,7 +42,8 @@ enum app_fault {
     APP_FAULT_IMU_STREAM = 4,    /* boot: no filter data packet after Resume */
     APP_FAULT_SERVO_TIMEOUT = 5, /* id = servo: no status (boot) or APP_SERVO_MISS_LIMIT misses */
     APP_FAULT_SERVO_ERROR = 6,   /* id = servo, info = status error byte */
-    APP_FAULT_SERVO_CONFIG = 7   /* read-back differs: id = servo, info = value read (0xFF: size) */
+    APP_FAULT_SERVO_CONFIG = 7,  /* read-back differs: id = servo, info = value read (0xFF: size) */
+    APP_FAULT_COMMAND = 8        /* a DISARM command (command.h) turned the torque off */
 };
 
 /* IMU boot steps, in order (each a MIP command waiting for its ACK, then the first data). */
@@ -114,6 +116,7 @@ typedef struct {
     app_link_t imu;       /* IMU boot */
     app_link_t bus;       /* Dynamixel boot, then the cycle's bulk read */
     app_counters_t cnt;
+    app_cmd_parser_t cmd; /* commands on the telemetry port (command.h) */
     uint8_t state;        /* enum app_state */
     uint8_t fault;        /* enum app_fault */
     uint8_t fault_id;

@@ -89,6 +89,31 @@ def baud_register(bps: float) -> int:
     raise ValueError(f"dxl baud {bps}: not a rate the MX-64 offers (2,000,000/(v+1))")
 
 
+@dataclass(frozen=True)
+class Push:
+    """A force on the body's centre of mass (ground frame, N) from t for duration_s."""
+
+    t: float
+    duration_s: float
+    force_N: tuple[float, float, float]
+
+    def __post_init__(self) -> None:
+        values = (self.t, self.duration_s, *self.force_N)
+        if len(self.force_N) != 3 or not all(math.isfinite(v) for v in values):
+            raise ValueError(f"push: finite t, duration and 3 force components, got {self}")
+        if self.t < 0 or self.duration_s <= 0:
+            raise ValueError(f"push: t >= 0 and duration > 0, got {self}")
+
+    @classmethod
+    def parse(cls, text: str) -> Push:
+        """``T,DURATION,FX,FY,FZ`` (s, s, N), e.g. ``8,0.1,6,0,0``."""
+        try:
+            t, d, fx, fy, fz = (float(v) for v in text.split(","))
+        except ValueError:
+            raise ValueError(f"push {text!r}: expected T,DURATION,FX,FY,FZ") from None
+        return cls(t, d, (fx, fy, fz))
+
+
 @dataclass
 class EngineConfig:
     seed: int = 0
@@ -106,6 +131,7 @@ class EngineConfig:
     imu_rx_faults: ByteFaults = field(default_factory=ByteFaults)
     imu_tx_faults: ByteFaults = field(default_factory=ByteFaults)
     device_faults: tuple[DeviceFault, ...] = ()
+    pushes: tuple[Push, ...] = ()  # forces on the body (disturbance rejection, Section V-B)
     fall_angle_rad: float = math.radians(80.0)  # beyond it the body lies on the ground
 
     def __post_init__(self) -> None:
@@ -189,6 +215,23 @@ class Engine:
             self._step()
         self.t = t
 
+    def advance_until_output(self, t_max: float) -> float:
+        """Advance until some device output has fully arrived, then to the end of that
+        burst (its bytes back to back on the wire), or to ``t_max``; returns the time
+        reached. A lockstep client calls its firmware at exactly the moments bytes arrive,
+        without stepping through the quiet time in between."""
+        if not t_max >= self.t:
+            raise ValueError(f"advance_until_output({t_max}): time runs forward only")
+        links = (self.dxl_link, self.imu_link)
+        while self.t < t_max:
+            arrived = [link for link in links if link.next_output_time() <= self.t]
+            if arrived:
+                end = max(link.burst_end() for link in arrived)
+                self.advance_to(min(max(end, self.t), t_max))
+                return self.t
+            self.advance_to(min(self.next_event_time(), t_max))
+        return self.t
+
     def _events_until(self, limit: float) -> None:
         while self._faults and self._faults[0].t <= limit:
             self._apply_fault(self._faults.pop(0))
@@ -255,9 +298,14 @@ class Engine:
         for i, s in enumerate(self.servos):
             self.tau[i] = s.step(Measured(float(beta[i]), float(omega[i])), dt)
         self.u = kinematics.u_from_motor_torques(self.config.params, self.tau)
+        t0 = self.k * dt
+        force = None
+        for push in self.config.pushes:
+            if push.t <= t0 < push.t + push.duration_s:
+                force = push.force_N
         if not self.fallen:
             try:
-                self.contact = self.plant.advance(self.state, self.u, dt)
+                self.contact = self.plant.advance(self.state, self.u, dt, f_body=force)
             except ArithmeticError:
                 self.fallen = True
             if max(abs(self.state[0]), abs(self.state[1])) > self.config.fall_angle_rad:

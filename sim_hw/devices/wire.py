@@ -184,6 +184,20 @@ class Link:
     def next_output_time(self) -> float:
         return self._out[0][0] if self._out else math.inf
 
+    def burst_end(self) -> float:
+        """Arrival time of the last byte of the run of output that starts with the next
+        byte and goes on back to back (each byte ends within 1.5 byte times of the one
+        before: the line idles less than half a byte between them)."""
+        if not self._out:
+            return math.inf
+        limit = 1.5 * self.byte_time
+        end = self._out[0][0]
+        for t, _ in self._out:
+            if t - end > limit:
+                break
+            end = t
+        return end
+
     def take_output(self, until: float) -> tuple[bytes, list[float]]:
         """The output bytes that have fully arrived by ``until``, and their arrival times."""
         data = bytearray()
