@@ -132,10 +132,16 @@ class Spread:
     def options(self) -> list[str]:
         """The command-line options that give this spread (those that differ from defaults)."""
         opts: list[str] = []
-        diff = [
+        base = default_bounds()
+        diff: list[str] = []
+        common = {self.bounds.get(k, 0.0) for k in DEFAULT_PARAMS}
+        if len(common) == 1 and (b := common.pop()) != DEFAULT_BOUND:
+            diff.append(f"all={b:g}")
+            base = dict.fromkeys(DEFAULT_PARAMS, b)
+        diff += [
             f"{k}={self.bounds.get(k, 0.0):g}"
             for k in BOUNDABLE
-            if self.bounds.get(k, 0.0) != default_bounds().get(k, 0.0)
+            if self.bounds.get(k, 0.0) != base.get(k, 0.0)
         ]
         if diff:
             opts += ["--bounds", *diff]

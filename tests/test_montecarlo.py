@@ -234,3 +234,16 @@ def test_cli_json_and_plot(tmp_path: Path, capsys) -> None:
 
 def test_every_boundable_name_is_a_plant_parameter() -> None:
     assert set(BOUNDABLE) <= set(PAPER.as_dict())
+
+
+@pytest.mark.parametrize(
+    "items", [[], ["l=0.1"], ["all=0.4", "R=0.05"], ["all=0.3", "l=0", "mu_g=0.5"]]
+)
+def test_spread_options_round_trip_to_the_same_bounds(items: list[str]) -> None:
+    # The replay command is built from Spread.options(): parsed again, it must give the
+    # campaign's distribution exactly, or the replayed robot would be another one.
+    spread = Spread(parse_bounds(items), tilt_deg=2.0)
+    opts = spread.options()
+    bounds = opts[opts.index("--bounds") + 1 : opts.index("--tilt-deg")] if items else []
+    assert parse_bounds(bounds) == spread.bounds
+    assert opts[-2:] == ["--tilt-deg", "2"]
