@@ -98,10 +98,10 @@ def _write_out(out: Path, summary: dict[str, Any], records: list[dict[str, Any]]
             w.writerow(["" if row.get(c) is None else row.get(c) for c in cols])
 
 
-def _replay(args: argparse.Namespace, spread: Spread) -> int:
+def _replay(args: argparse.Namespace, spread: Spread, criterion: Criterion) -> int:
     if args.replay < 0:
         raise UsageError(f"--replay: a run index >= 0, got {args.replay}")
-    spec = RunSpec(RunSeed(args.seed, args.replay), spread, Criterion())
+    spec = RunSpec(RunSeed(args.seed, args.replay), spread, criterion)
     record, run = simulate(spec)
     if args.plot is not None and run is not None:
         from .plots import plot_run
@@ -130,8 +130,11 @@ def _cmd_montecarlo(args: argparse.Namespace) -> int:
     spread = _spread(args)
     if args.seed < 0:
         raise UsageError(f"--seed: a non-negative integer, got {args.seed}")
+    if not (math.isfinite(args.circle_cm) and args.circle_cm > 0):
+        raise UsageError(f"--circle-cm: > 0, got {args.circle_cm}")
+    criterion = Criterion(circle_m=args.circle_cm / 100)
     if args.replay is not None:
-        return _replay(args, spread)
+        return _replay(args, spread, criterion)
     if args.runs is None:
         raise UsageError("--runs N is required (or --replay I to rerun one run)")
     if args.runs < 1:
@@ -142,9 +145,6 @@ def _cmd_montecarlo(args: argparse.Namespace) -> int:
         raise UsageError("--scheduler needs --executor dask")
     if args.worst < 0:
         raise UsageError(f"--worst: >= 0, got {args.worst}")
-    if not (math.isfinite(args.circle_cm) and args.circle_cm > 0):
-        raise UsageError(f"--circle-cm: > 0, got {args.circle_cm}")
-    criterion = Criterion(circle_m=args.circle_cm / 100)
     summary, records = run_montecarlo(
         args.runs, args.seed, spread, criterion, args.executor, args.workers, args.scheduler,
         worst=args.worst, progress=None,

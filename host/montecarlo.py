@@ -37,7 +37,7 @@ import numpy as np
 from omburo.sim_hw.params import PAPER, PlantParams
 
 from .campaign import RunSeed, make_executor, run_campaign, run_seeds
-from .experiments import TILT_FELL_DEG, Run, station_keeping
+from .experiments import TILT_FELL_DEG, Run, Scenario, station_keeping
 from .metrics import circle_diameter
 
 # Drawn by default, each within +-DEFAULT_BOUND of the paper's value (Table II).
@@ -200,7 +200,7 @@ def draw(spec: RunSpec) -> Draw:
     return Draw(params, relative, extras, spec.seed.int_seed(0))
 
 
-def scenario_for(spec: RunSpec, d: Draw):  # -> Scenario
+def scenario_for(spec: RunSpec, d: Draw) -> Scenario:
     x = d.extras
     return station_keeping().with_(
         name="station-keeping-mc",
@@ -229,7 +229,8 @@ def simulate(spec: RunSpec) -> tuple[dict[str, Any], Run | None]:
         run = run_sil(sc, seed=d.noise_seed, params=d.params)
     except ArithmeticError as exc:  # the plant left its model: a failure, reported as such
         record |= {"diverged": True, "fell": True, "success": False, "circle_m": None,
-                   "max_tilt_deg": None, "final_distance_m": None, "error": str(exc)}  # fmt: skip
+                   "max_tilt_deg": None, "final_distance_m": None, "faults": [],
+                   "error": str(exc)}  # fmt: skip
         return record, None
     tilt = run.tilt_deg()
     fell = bool(np.any(tilt > TILT_FELL_DEG))
@@ -288,8 +289,12 @@ def influence(records: Sequence[dict[str, Any]], spread: Spread) -> list[dict[st
     return out
 
 
-def replay_command(record: dict[str, Any], spread: Spread) -> str:
+def replay_command(
+    record: dict[str, Any], spread: Spread, criterion: Criterion | None = None
+) -> str:
     opts = " ".join(spread.options())
+    if criterion is not None and criterion.circle_m != Criterion().circle_m:
+        opts = f"{opts} --circle-cm {criterion.circle_m * 100:g}".strip()
     return (f"omburo montecarlo --seed {record['campaign_seed']} --replay {record['index']}"
             + (f" {opts}" if opts else ""))  # fmt: skip
 
@@ -328,7 +333,7 @@ def summarize(
         },
         "spread": asdict(spread),
         "circle_diameter_m": dist,
-        "worst": [r | {"replay": replay_command(r, spread)} for r in ranked],
+        "worst": [r | {"replay": replay_command(r, spread, criterion)} for r in ranked],
         "influence": influence(records, spread),
     }
 

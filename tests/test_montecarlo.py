@@ -122,9 +122,10 @@ def test_summary_counts_percentiles_and_worst_first_falls() -> None:
 
 def test_replay_command_carries_the_distribution_options() -> None:
     spread = Spread(parse_bounds(["l=0.1"]), imu_bias_deg=1.0, duration_s=5.0)
-    s = summarize([_record(0, False, 0.01)], spread, Criterion(), worst=1)
+    s = summarize([_record(0, False, 0.01)], spread, Criterion(circle_m=0.03), worst=1)
     assert s["worst"][0]["replay"] == (
         "omburo montecarlo --seed 0 --replay 0 --bounds l=0.1 --imu-bias-deg 1 --duration 5"
+        " --circle-cm 3"
     )
 
 
