@@ -288,6 +288,7 @@ class Design:
     pi_int: dict[str, list[int]]
     pi_error: dict[str, list[float]]
     pi_gains: dict[str, list[float]]  # kp (rad/m), ki (rad/(m s)) before quantization
+    rho_timing: float  # spectral radius with the firmware's sensor timing (< 1: stable)
     consts: dict[str, int]
     const_error: dict[str, float]
     peak_torque_Nm: list[float]
@@ -407,6 +408,65 @@ def pi_by_lqr(
     return K6, kp, ki, np.asarray(eig)
 
 
+# The firmware's timing (firmware/app, docs/firmware-app.md): the step runs when the IMU's
+# filter packet arrives and uses the encoder readings the previous step requested, read
+# about half a millisecond after it, so 7.5 ms old; the 3DM-GX4-25's filter outputs lag
+# (sim_hw models 5 ms, first order).
+ENCODER_AGE_S = 0.0075
+IMU_LAG_S = 0.005
+
+
+def timing_spectral_radius(
+    inputs: DesignInputs,
+    A: np.ndarray,
+    B: np.ndarray,
+    K: np.ndarray,
+    kp: np.ndarray,
+    ki: np.ndarray,
+    encoder_age_s: float = ENCODER_AGE_S,
+    imu_lag_s: float = IMU_LAG_S,
+    substeps: int = 32,
+) -> float:
+    """Spectral radius of the sampled loop with the firmware's sensor timing.
+
+    The continuous plant (x, phi) is lifted over one control period on a grid of
+    ``substeps``: the core's law acts at the period's start on the IMU's lagged angles and
+    rates and on encoder values sampled ``encoder_age_s`` before; the PI integrates as the
+    core does. The period map is linear, so its matrix is built column by column from unit
+    states; |eig| < 1 is stability with that timing.
+    """
+    dt = inputs.dt
+    h = dt / substeps
+    L = np.array([inputs.plant.R, inputs.plant.r])
+    Aa = np.zeros((8, 8))
+    Ba = np.zeros((8, 2))
+    Aa[:6, :6], Ba[:6] = A, B
+    Aa[6, 4] = Aa[7, 5] = 1.0
+    E = scipy.linalg.expm(np.block([[Aa, Ba], [np.zeros((2, 10))]]) * h)
+    Ah, Bh = E[:8, :8], E[:8, 8:]
+    sample_at = substeps - round(encoder_age_s / h)  # substep after which encoders read
+    k_lag = 1.0 - math.exp(-h / imu_lag_s) if imu_lag_s > 0 else 1.0
+
+    def period(z: np.ndarray) -> np.ndarray:
+        s, integ, imu, enc = z[:8].copy(), z[8:10].copy(), z[10:14].copy(), z[14:22].copy()
+        e = -L * enc[6:8]  # position error, zero reference
+        integ = integ + ki * dt * e
+        corr = kp * e + integ
+        x = np.array([imu[0] - corr[0], imu[1] - corr[1], imu[2], imu[3], enc[4], enc[5]])
+        u = -K @ x
+        for j in range(substeps):
+            s = Ah @ s + Bh @ u
+            imu = imu + k_lag * (s[:4] - imu)
+            if j == sample_at - 1:
+                enc = s.copy()
+        if sample_at >= substeps:
+            enc = s.copy()
+        return np.concatenate([s, integ, imu, enc])
+
+    M = np.column_stack([period(e) for e in np.eye(22)])
+    return float(np.max(np.abs(np.linalg.eigvals(M))))
+
+
 def _peak_torque(Ad: np.ndarray, Bd: np.ndarray, Kd: np.ndarray, n: float) -> list[float]:
     """Peak |tau| (N m) released from 3 degrees in both axes, linear sampled loop (2 s)."""
     x = np.array([math.radians(3.0)] * 2 + [0.0] * 4)
@@ -458,6 +518,14 @@ def design(inputs: DesignInputs) -> Design:
         raise ValueError(
             f"pi: kp = {list(kp)}, ki = {list(ki)} destabilize the sampled loop "
             f"(spectral radius {rho:.5f} >= 1): check their sign and size"
+        )
+    rho_timing = timing_spectral_radius(inputs, A, B, K_used, kp, ki)
+    if rho_timing >= 1.0:
+        raise ValueError(
+            f"lqr/pi: stable when sensors are ideal, but not with the firmware's timing "
+            f"(encoders {ENCODER_AGE_S * 1e3:g} ms old, IMU lag {IMU_LAG_S * 1e3:g} ms: "
+            f"spectral radius {rho_timing:.4f} >= 1): weight the wheel and roller speeds "
+            "more or the torques more (lqr.q[4:6], lqr.r)"
         )
 
     # gains [-K | H] in int16 at 2^gain_frac (u LSB per column LSB)
@@ -574,6 +642,7 @@ def design(inputs: DesignInputs) -> Design:
         pi_int=pi_int,
         pi_error=pi_err,
         pi_gains={"kp": [float(v) for v in kp], "ki": [float(v) for v in ki]},
+        rho_timing=rho_timing,
         consts=consts,
         const_error=const_err,
         peak_torque_Nm=_peak_torque(Ad, Bd, K_used, n),
@@ -674,6 +743,7 @@ def to_json(d: Design) -> dict[str, Any]:
         "gain_int": d.gain_int,
         "gain_quantization_error": d.gain_error,
         "gain_columns": list(COLUMN_NAMES),
+        "spectral_radius_with_firmware_timing": d.rho_timing,
         "pi_method": d.inputs.pi_method,
         "pi_kp_rad_per_m": d.pi_gains["kp"],
         "pi_ki_rad_per_m_s": d.pi_gains["ki"],

@@ -94,6 +94,16 @@ def test_lqr_gains_are_optimal_and_stabilizing() -> None:
     assert np.allclose(got, want, atol=1e-9)
 
 
+def test_gains_are_stable_with_the_firmwares_timing() -> None:
+    # the lifted sampled loop with stale encoders and a lagging IMU (design.py); with
+    # ideal sensors it reduces to the plain sampled loop: the two radii must then agree
+    assert DESIGN.rho_timing < 1.0
+    A, B = DESIGN.A, DESIGN.B
+    kp, ki = np.array(DESIGN.pi_gains["kp"]), np.array(DESIGN.pi_gains["ki"])
+    ideal = gd.timing_spectral_radius(DESIGN.inputs, A, B, DESIGN.K_used, kp, ki, 0.0, 0.0)
+    assert ideal == pytest.approx(float(np.max(np.abs(DESIGN.eig_pi_discrete))), abs=1e-9)
+
+
 def test_h_gives_unit_steady_state_tracking() -> None:
     # eq. (11): continuous loop, y_ss = C (BK - A)^-1 B H r = r
     A, B, K, H = DESIGN.A, DESIGN.B, DESIGN.K, DESIGN.H
@@ -130,6 +140,8 @@ def test_quantized_gains_close_to_design() -> None:
         (manual_pi([3.0, 1.0], [0.3, 0.3]), "destabilize"),
         (changed("pi", "method", "pole-placement"), "pi.method"),
         (changed("design", "method", "continuous"), "needs design.method = 'discrete'"),
+        # stable with ideal sensors, not with encoders 7.5 ms old and the IMU's 5 ms lag
+        (changed("lqr", "q", [400, 400, 4, 4, 0.04, 0.01]), "firmware's timing"),
         (changed("motor", "torque_limit_units", 2000), "1..1023"),
         (changed("design", "method", "magic"), "discrete"),
         (changed("motor", "dir", [1, 0]), "+1 or -1"),
@@ -153,7 +165,9 @@ def test_uncontrollable_pair_refused() -> None:
 
 def test_cli_refusal_exit_status(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     bad = tmp_path / "bad.toml"
-    text = gd.DEFAULT_TOML.read_text().replace("r = [0.1111111111, 4.0]", "r = [0.1111, -4.0]")
+    text = gd.DEFAULT_TOML.read_text()
+    text, n = re.subn(r"^r = \[[^\]]*\]", "r = [0.1111, -4.0]", text, flags=re.MULTILINE)
+    assert n == 1  # the edit must hit the file's R, or this test would test nothing
     bad.write_text(text)
     target = tmp_path / "g.h"
     assert main(["design", "--config", str(bad), "--header", str(target), "--write"]) == 2

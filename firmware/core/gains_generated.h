@@ -6,8 +6,8 @@
  * Design inputs:
  *   design.rate_hz = 125.0
  *   design.method = 'discrete'
- *   lqr.q = [400.0, 400.0, 4.0, 4.0, 0.04, 0.01]
- *   lqr.r = [0.1111111111, 4.0]
+ *   lqr.q = [400.0, 400.0, 4.0, 4.0, 1.0, 0.01]
+ *   lqr.r = [0.1111111111, 40.0]
  *   format.gain_frac = 11
  *   format.pi_p_frac = 16
  *   format.pi_i_frac = 19
@@ -27,10 +27,10 @@
  *   motor.dir = [1, 1]
  *   motor.speed_from_servo = True
  * Gains used: discrete LQR at 125 Hz.
- *   K = [[-33.160416,   0.      ,  -6.161415,   0.      ,  -1.405456,   0.      ],  [  0.      , -13.124441,   0.      ,  -2.277437,   0.      ,  -0.078519]]
- *   H = [[-2.382638, -0.      ],  [-0.      , -0.254511]]
- *   PI (lqr): kp = [1.03369, 1.295973] rad/m, ki = [0.263719, 0.295768] rad/(m s)
- *   closed-loop |eig| max (sampled, LQR) = 0.968315, with PI = 0.997468
+ *   K = [[-25.976572,   0.      ,  -5.09281 ,   0.      ,  -1.020878,   0.      ],  [  0.      ,  -8.839425,   0.      ,  -1.727862,   0.      ,  -0.059702]]
+ *   H = [[-1.765783, -0.      ],  [-0.      , -0.147217]]
+ *   PI (lqr): kp = [0.848634, 0.817883] rad/m, ki = [0.209627, 0.166895] rad/(m s)
+ *   closed-loop |eig| max (sampled, LQR) = 0.967479, with PI = 0.997456
  */
 #ifndef OMBURO_CORE_GAINS_GENERATED_H
 #define OMBURO_CORE_GAINS_GENERATED_H
@@ -39,12 +39,12 @@
 /* [-K | H]: u (Q5.10 N m) per column LSB, times 2^OMB_GAIN_FRAC; columns theta1,
  * theta2 (Q2.13), dtheta1, dtheta2 (Q4.11), dphi1, dphi2, psidot1, psidot2 (Q7.8) */
 #define OMB_GAIN_FRAC 11
-#define OMB_GAIN_INIT {{8489, 0, 6309, 0, 11513, 0, -19519, 0}, {0, 3360, 0, 2332, 0, 643, 0, -2085}}
+#define OMB_GAIN_INIT {{6650, 0, 5215, 0, 8363, 0, -14465, 0}, {0, 2263, 0, 1769, 0, 489, 0, -1206}}
 /* PI: theta_corr (Q2.13) per position-error LSB (2^-8 phi counts x 2^ESHIFT) */
 #define OMB_PI_P_FRAC 16
 #define OMB_PI_I_FRAC 19
-#define OMB_PI_KP_INIT {5374, 3789}
-#define OMB_PI_KI_INIT {88, 55}
+#define OMB_PI_KP_INIT {4412, 2391}
+#define OMB_PI_KI_INIT {70, 31}
 #define OMB_PI_ESHIFT_X 4
 #define OMB_PI_ESHIFT_Y 6
 #define OMB_CORR_MAX 3146
