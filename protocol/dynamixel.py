@@ -18,6 +18,7 @@ servo) uses ``decode_instruction`` and ``build_status``; the host side uses the 
 from __future__ import annotations
 
 import enum
+import functools
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from typing import Literal
@@ -273,9 +274,10 @@ class InstructionPacket:
     instruction: Instruction
     params: bytes = b""
 
-    @property
+    @functools.cached_property
     def command(self) -> Command:
-        """The typed command (``Read(address, length)``, ``SyncWrite(...)``, ...)."""
+        """The typed command (``Read(address, length)``, ``SyncWrite(...)``, ...); parsed
+        once (decode_instruction validates with it, the servo then acts on it)."""
         return parse_command(int(self.instruction), self.params)
 
     @property
@@ -362,8 +364,10 @@ def _split(data: bytes) -> tuple[int, int, bytes]:
 def decode_instruction(data: bytes) -> InstructionPacket:
     """Parse exactly one instruction packet (the servo's side of the bus)."""
     id_, code, params = _split(data)
-    parse_command(code, params)  # validates the parameters
-    return InstructionPacket(id_, Instruction(code), params)
+    command = parse_command(code, params)  # validates the instruction and its parameters
+    packet = InstructionPacket(id_, Instruction(code), params)
+    packet.__dict__["command"] = command  # the cached_property's slot: not parsed twice
+    return packet
 
 
 def decode_status(data: bytes) -> StatusPacket:
