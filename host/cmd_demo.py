@@ -1,59 +1,72 @@
 """``omburo demo``: the main job, what `make demo` runs.
 
-Until the firmware-in-the-loop runner exists it runs the most complete end-to-end path the
-project has: the firmware's C core (the source the board compiles) against the nonlinear
-plant in lockstep, for station keeping with an IMU bias and a centre-of-mass offset, and for
-disturbance rejection, and prints the metrics beside the paper's.
+The firmware (the host build of the same C the Mega runs) balances the simulated robot while
+every IMU sample and every torque command crosses a pseudo-terminal as MIP and Dynamixel 1.0
+bytes, in lockstep: station keeping with an IMU bias and a centre-of-mass offset, then
+disturbance rejection. It prints the metrics beside the paper's and where the plots are.
 """
 
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 from typing import Any
 
 from .cli import emit
-from .cmd_sil import run_scenario
+from .cmd_run import paper_comparison, run_experiment
 
-DEMO = ("station-keeping-bias", "disturbance")
+DEMO = ("station-keeping", "disturbance")
 
 
 def _cmd_demo(args: argparse.Namespace) -> int:
-    runs = [
-        run_scenario(name, args.seed, None, False, args.out / f"{name}.png", quiet=args.json)
-        for name in DEMO
-    ]
-    result: dict[str, Any] = {
-        "path": "software-in-the-loop (C core + nonlinear plant)",
-        "runs": runs,
-    }
+    out = Path(args.out)
+    runs = []
+    for name in DEMO:
+        if not args.json:
+            print(f"running {name} (firmware over ptys, lockstep) ...", file=sys.stderr, flush=True)
+        runs.append(
+            run_experiment(
+                name,
+                target=args.target,
+                clock="lockstep",
+                seed=args.seed,
+                plot=out / f"{name}.png",
+                log=out / f"{name}.csv",
+            )
+        )
+    result: dict[str, Any] = {"runs": runs}
 
     def text(r: dict[str, Any]) -> str:
-        sk, dist = r["runs"]
-        rec = ", ".join("never" if v is None else f"{v:.2f} s" for v in dist["recovery_times_s"])
-        return "\n".join(
-            [
-                f"OmBURo demo: {r['path']}",
-                "",
-                "metric                              this run        paper (Section V)",
-                f"station keeping circle, last 10 s   {sk['circle_diameter_m'] * 100:6.2f} cm"
-                "       about 4.5 cm",
-                f"station keeping max tilt            {sk['max_tilt_deg']:6.2f} deg      -",
-                f"fell                                {sk['fell']!s:6}          no",
-                f"recovery after pushes (+X, -Y)      {rec:15s} within 3 s",
-                f"speed                               {sk['speed_x_realtime']:6.0f} x real time",
-                "",
-                "plots: " + ", ".join(run["plot"] for run in r["runs"]),
-            ]
-        )
+        lines = [
+            "OmBURo demo: the firmware balancing the simulated robot over pseudo-terminals",
+            "",
+            f"{'experiment':18s} {'metric':34s} {'this run':22s} paper (Section V)",
+        ]
+        for run in r["runs"]:
+            for metric, ours, paper in paper_comparison(run["experiment"], run):
+                lines.append(f"{run['experiment']:18s} {metric:34s} {ours:22s} {paper}")
+        lines.append("")
+        for run in r["runs"]:
+            c = run.get("counters", {})
+            lines.append(
+                f"{run['experiment']}: {run['speed_x_realtime']:.1f} x real time, "
+                f"app {run.get('app_state', '?')}, protocol errors "
+                f"dxl {c.get('dxl_checksum', 0)} imu {c.get('mip_checksum', 0)}"
+            )
+        lines.append("plots: " + ", ".join(run["plot"] for run in r["runs"]))
+        lines.append("logs:  " + ", ".join(run["log"] for run in r["runs"]))
+        return "\n".join(lines)
 
     emit(result, args.json, text)
     return 0
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("demo", help="the main job: balance the simulated robot, metrics, plots")
-    p.add_argument("--out", type=Path, default=Path("out"), help="folder for the plots")
+    p = sub.add_parser("demo", help="the main job: the firmware balancing the simulated robot")
+    p.add_argument("--out", type=Path, default=Path("out"), help="folder for plots and logs")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--target", choices=("host", "sil"), default="host",
+                   help="host: the firmware over ptys (default); sil: the core alone")  # fmt: skip
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=_cmd_demo)

@@ -21,7 +21,7 @@ from .cli import UsageError, emit
 from .experiments import EXPERIMENTS, PAPER, Run, Scenario, experiment
 from .plots import plot_run
 
-TARGETS = ("sil",)  # "host" (firmware over ptys) joins when host/fil.py lands
+TARGETS = ("host", "sil")
 
 
 def _runner(target: str, clock: str) -> Callable[[Scenario, int], Run]:
@@ -34,7 +34,19 @@ def _runner(target: str, clock: str) -> Callable[[Scenario, int], Run]:
     if target == "host":
         from .fil import run_fil
 
-        return lambda sc, seed: run_fil(sc, seed=seed, clock=clock)
+        def fil(sc: Scenario, seed: int) -> Run:
+            show = sys.stderr.isatty()
+
+            def progress(t: float) -> None:
+                if show:
+                    print(f"\r{sc.name}: {t:5.1f} / {sc.duration_s:.0f} s", end="", file=sys.stderr)
+
+            run = run_fil(sc, seed=seed, clock=clock, progress=progress)
+            if show:
+                print(file=sys.stderr)
+            return run
+
+        return fil
     raise UsageError(f"--target {target!r}: one of {', '.join(TARGETS)}")
 
 
@@ -111,6 +123,7 @@ def run_experiment(
         robot_s += float(run.t[-1])
         m = run.metrics()
         m["scenario"] = sc.name
+        m.update({k: v for k, v in run.extra.items() if k != "tick_periods_s"})
         if plot is not None:
             m["plot"] = str(plot_run(_suffix(plot, sc.name, many), f"{target}: {sc.name}", run, m))
         if log is not None:

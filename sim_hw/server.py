@@ -540,8 +540,11 @@ class SimHwProcess:
         r, _, _ = select.select([self.proc.stdout], [], [], timeout)
         line = self.proc.stdout.readline() if r else b""
         if not line:
+            self.proc.kill()
+            self.proc.wait(timeout)
+            text = self.stderr()
             self.close()
-            raise RuntimeError(f"sim-hw did not start: {self.stderr()}")
+            raise RuntimeError(f"sim-hw did not start: {text}")
         self.info: dict[str, Any] = json.loads(line)
 
     def stderr(self) -> str:
