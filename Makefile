@@ -58,7 +58,7 @@ test-sanitized: $(STAMP)
 	OMBURO_FFI_DIR=$(CURDIR)/$(ASAN_DIR) \
 	LD_PRELOAD="$$(gcc -print-file-name=libasan.so) $$(gcc -print-file-name=libubsan.so)" \
 	ASAN_OPTIONS=detect_leaks=0:abort_on_error=1 UBSAN_OPTIONS=halt_on_error=1:print_stacktrace=1 \
-	$(VPY) -m pytest -q -m ffi -p no:cacheprovider
+	$(VPY) -m pytest -n 2 -q -m ffi -p no:cacheprovider
 
 demo: setup
 	$(OMBURO) demo --out $(OUT)
