@@ -17,11 +17,13 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from .cli import UsageError, emit
 from .experiments import EXPERIMENTS, PAPER, Run, Scenario, experiment
 from .plots import plot_run
 
-TARGETS = ("host", "sil")
+TARGETS = ("host", "sil", "simavr")
 
 
 def _runner(target: str, clock: str) -> Callable[[Scenario, int], Run]:
@@ -47,6 +49,13 @@ def _runner(target: str, clock: str) -> Callable[[Scenario, int], Run]:
             return run
 
         return fil
+    if target == "simavr":
+        if clock != "lockstep":
+            raise UsageError("--target simavr runs on the simulated chip's clock (lockstep)")
+        from .avr_run import build_elf, run_simavr
+
+        elf = build_elf()
+        return lambda sc, seed: run_simavr(sc, seed=seed, elf=elf)
     raise UsageError(f"--target {target!r}: one of {', '.join(TARGETS)}")
 
 
@@ -123,7 +132,12 @@ def run_experiment(
         robot_s += float(run.t[-1])
         m = run.metrics()
         m["scenario"] = sc.name
-        m.update({k: v for k, v in run.extra.items() if k != "tick_periods_s"})
+        extra = {k: v for k, v in run.extra.items() if k not in ("tick_periods_s",)}
+        lat = extra.pop("imu_to_torque_latency_s", None)
+        if lat:
+            extra["imu_to_torque_latency_max_s"] = max(lat)
+            extra["imu_to_torque_latency_median_s"] = float(np.median(lat))
+        m.update(extra)
         if plot is not None:
             m["plot"] = str(plot_run(_suffix(plot, sc.name, many), f"{target}: {sc.name}", run, m))
         if log is not None:
@@ -250,7 +264,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("run", help="run one of the paper's experiments (or all)")
     p.add_argument("experiment", choices=[*sorted(EXPERIMENTS), "all"])
     p.add_argument("--target", choices=TARGETS, default=TARGETS[0],
-                   help="host: firmware over ptys (default); sil: the core alone")  # fmt: skip
+                   help="host: firmware over ptys (default); sil: the core alone; "
+                   "simavr: the AVR binary in simavr")  # fmt: skip
     p.add_argument("--clock", choices=("lockstep", "realtime"), default="lockstep")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--duration", type=float, help="seconds of robot time per run")

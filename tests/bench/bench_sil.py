@@ -15,8 +15,7 @@ from omburo.sim_hw.plant import Plant
 
 
 def main() -> None:
-    sc = scenario("station-keeping-bias")
-    sc.duration_s = 60.0
+    sc = scenario("station-keeping-bias").with_(duration_s=60.0)
     walls = []
     for _ in range(3):
         start = time.perf_counter()

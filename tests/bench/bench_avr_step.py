@@ -1,0 +1,53 @@
+"""Cycles of one control step on the simulated ATmega2560 (target: at most 2,000).
+
+Builds tests/c/core_cycles.c with avr-gcc (-Os, as `make firmware`) and runs it in the
+libsimavr harness (sim_hw/avr.py), reading the GPIOR0 markers around omb_core_step_raw and
+around one float-to-fixed conversion of an IMU angle.
+"""
+
+from __future__ import annotations
+
+import subprocess
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from omburo.sim_hw.avr import F_CPU, AvrError, AvrTarget
+
+ROOT = Path(__file__).resolve().parent.parent.parent
+FW = ROOT / "firmware"
+
+
+def main() -> None:
+    with tempfile.TemporaryDirectory() as tmp:
+        elf = Path(tmp) / "core_cycles.elf"
+        subprocess.run(
+            ["avr-gcc", "-mmcu=atmega2560", "-std=c99", "-Os", "-Wall", "-Wextra", "-Werror",
+             "-DF_CPU=16000000UL", f"-I{FW}", str(ROOT / "tests/c/core_cycles.c"),
+             str(FW / "core/controller.c"), str(FW / "core/imu_input.c"), "-o", str(elf)],
+            check=True,
+        )  # fmt: skip
+        target = AvrTarget(elf)
+        try:
+            target.run_until(10_000_000)
+        except AvrError:
+            pass  # the program ends with cli + sleep: simavr stops there
+        marks: dict[int, list[int]] = {1: [], 2: [], 3: []}
+        for cycle, value in target.markers():
+            marks[value].append(cycle)
+    step = np.array(marks[2]) - np.array(marks[1])
+    conv = np.array(marks[3]) - np.array(marks[2])
+    print("### Control step on the simulated ATmega2560 (tests/c/core_cycles.c)")
+    print()
+    print("| metric | value | unit | target | note |")
+    print("|---|---|---|---|---|")
+    us = np.median(step) / F_CPU * 1e6
+    print(f"| core step (omb_core_step_raw), median | {np.median(step):.0f} | cycles | <= 2000 |"
+          f" {us:.0f} us of the 8 ms period; max {step.max()} |")  # fmt: skip
+    print(f"| IMU angle float to Q2.13 | {np.median(conv):.0f} | cycles | - |"
+          " the app does 4 per step |")  # fmt: skip
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,36 @@
+/* Cycles of the control law on the ATmega2560 (tests/bench/bench_avr_step.py).
+ *
+ * GPIOR0 markers (data address 0x3E, read by sim_hw/simavr's harness) around one core step
+ * (omb_core_step_raw: sensors to state, PI, LQR + H, torque map) and around one float to
+ * fixed conversion of an IMU angle (the app does four per step). Ends with cli + sleep so
+ * simavr stops.
+ */
+#include <avr/interrupt.h>
+#include <avr/io.h>
+#include <avr/sleep.h>
+
+#include "core/controller.h"
+#include "core/imu_input.h"
+
+static omb_core_t core;
+static omb_output_t out;
+
+int main(void)
+{
+    volatile float angle = 0.01f; /* volatile: the conversion runs at run time */
+    int16_t q;
+    uint16_t k;
+    omb_core_init(&core);
+    omb_core_arm(&core);
+    for (k = 0; k < 20; k++) {
+        GPIOR0 = 1;
+        omb_core_step_raw(&core, (int16_t)(100 + k), -50, 30, -20, (uint16_t)(2048u + k), 2050,
+                          5, 0x405, OMB_IMU_FRESH | OMB_ENC_FRESH, &out);
+        GPIOR0 = 2;
+        (void)omb_imu_angle_from_float(angle, &q);
+        GPIOR0 = 3;
+    }
+    cli();
+    sleep_cpu();
+    return 0;
+}

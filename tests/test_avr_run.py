@@ -1,0 +1,36 @@
+"""The paper's experiments with the real AVR binary in simavr (host/avr_run.py)."""
+
+from __future__ import annotations
+
+import shutil
+
+import numpy as np
+import pytest
+
+from omburo.host.experiments import station_keeping
+
+pytestmark = [pytest.mark.slow]
+
+needs_avr = pytest.mark.skipif(
+    shutil.which("avr-gcc") is None, reason="avr-gcc not installed (make setup installs it)"
+)
+
+
+@needs_avr
+def test_the_avr_binary_balances_the_simulated_robot_and_repeats_bit_for_bit() -> None:
+    """The ELF of `make firmware` boots the simulated IMU and servos over its USARTs and
+    catches a 3 degree release; the chip's clock is the run's only clock, so a second run
+    gives the same log."""
+    from omburo.host.avr_run import build_elf, run_simavr
+
+    elf = build_elf()
+    sc = station_keeping().with_(duration_s=4.0)
+    a = run_simavr(sc, seed=1, elf=elf)
+    assert a.extra["app_state"] == "run"
+    assert a.extra["telemetry_errors"] == {}
+    tilt = a.tilt_deg()
+    assert tilt[a.t > 3.0].max() < 1.0  # from 3 degrees, settled within 3 s
+    b = run_simavr(sc, seed=1, elf=elf)
+    assert np.array_equal(a.state, b.state)
+    # every IMU packet leads to a torque command (the step runs on the IMU packet)
+    assert len(a.extra["imu_to_torque_latency_s"]) > 0.9 * 125 * 4
