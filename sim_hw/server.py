@@ -614,4 +614,10 @@ class LockstepClient:
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    status = main()
+    sys.stdout.flush()
+    sys.stderr.flush()
+    # Leave without the interpreter's finalization: it restores the default signal
+    # handlers, so a SIGTERM from a client closing us right after "stop" would otherwise
+    # turn a clean shutdown into death by signal (exit status -15).
+    os._exit(status)
