@@ -21,13 +21,23 @@
 
 #include <stdint.h>
 
+/* The helpers below are meant to vanish into their callers: on the ATmega2560 a call with
+ * a shift count in a register becomes a loop of 32-bit single-bit shifts (no barrel
+ * shifter), while inlined with a constant count the shift is a few byte moves. avr-gcc's
+ * -Os would otherwise keep them as calls (measured: tests/bench/bench_avr_step.py). */
+#if defined(__GNUC__)
+#define OMB_INLINE static inline __attribute__((always_inline))
+#else
+#define OMB_INLINE static inline
+#endif
+
 #define OMB_ANGLE_FRAC 13 /* theta: Q2.13 rad */
 #define OMB_BRATE_FRAC 11 /* dtheta: Q4.11 rad/s */
 #define OMB_WRATE_FRAC 8  /* dphi, psidot: Q7.8 rad/s */
 #define OMB_VEL_FRAC 12   /* v: Q3.12 m/s */
 #define OMB_TORQUE_FRAC 10 /* u, tau: Q5.10 N m */
 
-static inline int16_t omb_sat16(int32_t v)
+OMB_INLINE int16_t omb_sat16(int32_t v)
 {
     if (v > INT16_MAX) {
         return INT16_MAX;
@@ -38,18 +48,18 @@ static inline int16_t omb_sat16(int32_t v)
     return (int16_t)v;
 }
 
-static inline int32_t omb_clamp32(int32_t v, int32_t lo, int32_t hi)
+OMB_INLINE int32_t omb_clamp32(int32_t v, int32_t lo, int32_t hi)
 {
     return v < lo ? lo : (v > hi ? hi : v);
 }
 
-static inline int16_t omb_clamp16(int16_t v, int16_t lo, int16_t hi)
+OMB_INLINE int16_t omb_clamp16(int16_t v, int16_t lo, int16_t hi)
 {
     return v < lo ? lo : (v > hi ? hi : v);
 }
 
 /* a + b, saturated to int32 (no signed overflow: the test happens before the add). */
-static inline int32_t omb_add_sat32(int32_t a, int32_t b)
+OMB_INLINE int32_t omb_add_sat32(int32_t a, int32_t b)
 {
     if (b > 0 && a > INT32_MAX - b) {
         return INT32_MAX;
@@ -61,25 +71,25 @@ static inline int32_t omb_add_sat32(int32_t a, int32_t b)
 }
 
 /* a + b, saturated to int16. */
-static inline int16_t omb_add_sat16(int16_t a, int16_t b)
+OMB_INLINE int16_t omb_add_sat16(int16_t a, int16_t b)
 {
     return omb_sat16((int32_t)a + (int32_t)b);
 }
 
 /* a - b, saturated to int16. */
-static inline int16_t omb_sub_sat16(int16_t a, int16_t b)
+OMB_INLINE int16_t omb_sub_sat16(int16_t a, int16_t b)
 {
     return omb_sat16((int32_t)a - (int32_t)b);
 }
 
 /* The full 32-bit product of two int16 (exact: |a b| <= 2^30). */
-static inline int32_t omb_mul16(int16_t a, int16_t b)
+OMB_INLINE int32_t omb_mul16(int16_t a, int16_t b)
 {
     return (int32_t)a * (int32_t)b;
 }
 
 /* acc + a b, saturated (multiply-accumulate). */
-static inline int32_t omb_mac_sat(int32_t acc, int16_t a, int16_t b)
+OMB_INLINE int32_t omb_mac_sat(int32_t acc, int16_t a, int16_t b)
 {
     return omb_add_sat32(acc, omb_mul16(a, b));
 }
@@ -91,7 +101,7 @@ static inline int32_t omb_mac_sat(int32_t acc, int16_t a, int16_t b)
  * unsigned domain; near INT32_MAX that addition could carry out, so it is clamped first.
  * The result always fits in int32 (|v / 2^s| < 2^30).
  */
-static inline int32_t omb_shr_round32(int32_t v, uint8_t s)
+OMB_INLINE int32_t omb_shr_round32(int32_t v, uint8_t s)
 {
     uint32_t off = (uint32_t)v ^ UINT32_C(0x80000000); /* == v + 2^31 as unsigned */
     uint32_t half = UINT32_C(1) << (s - 1u);
@@ -103,13 +113,13 @@ static inline int32_t omb_shr_round32(int32_t v, uint8_t s)
 }
 
 /* round(v / 2^s) saturated to int16. */
-static inline int16_t omb_shr_round_sat16(int32_t v, uint8_t s)
+OMB_INLINE int16_t omb_shr_round_sat16(int32_t v, uint8_t s)
 {
     return omb_sat16(omb_shr_round32(v, s));
 }
 
 /* |v| as uint16 (INT16_MIN gives 32768, no overflow). */
-static inline uint16_t omb_abs16(int16_t v)
+OMB_INLINE uint16_t omb_abs16(int16_t v)
 {
     return v < 0 ? (uint16_t)(-(int32_t)v) : (uint16_t)v;
 }

@@ -17,13 +17,14 @@ from omburo.sim_hw.avr import F_CPU, AvrError, AvrTarget
 
 ROOT = Path(__file__).resolve().parent.parent.parent
 FW = ROOT / "firmware"
+OPT = "-Os"  # as make firmware
 
 
 def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         elf = Path(tmp) / "core_cycles.elf"
         subprocess.run(
-            ["avr-gcc", "-mmcu=atmega2560", "-std=c99", "-Os", "-Wall", "-Wextra", "-Werror",
+            ["avr-gcc", "-mmcu=atmega2560", "-std=c99", OPT, "-Wall", "-Wextra", "-Werror",
              "-DF_CPU=16000000UL", f"-I{FW}", str(ROOT / "tests/c/core_cycles.c"),
              str(FW / "core/controller.c"), str(FW / "core/imu_input.c"), "-o", str(elf)],
             check=True,
