@@ -20,6 +20,8 @@ from typing import Literal
 
 import construct as cs
 
+from omburo.protocol import mip
+
 SYNC = b"\xa5\x5a"
 VERSION = 1
 LENGTH = 67  # payload bytes: version .. last counter
@@ -81,11 +83,8 @@ class TelemetryError(ValueError):
 
 
 def fletcher(data: bytes) -> int:
-    """MIP's Fletcher checksum (a += x; b += a, mod 256): (a << 8) | b, a sent first."""
-    a = b = 0
-    for x in data:
-        a = (a + x) & 0xFF
-        b = (b + a) & 0xFF
+    """MIP's Fletcher checksum (omburo.protocol.mip.fletcher): (a << 8) | b, a sent first."""
+    a, b = mip.fletcher(data)
     return (a << 8) | b
 
 
