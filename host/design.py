@@ -33,6 +33,7 @@ import numpy as np
 import scipy.linalg
 
 from omburo.sim_hw import linear as _linear
+from omburo.sim_hw.devices import motor as _motor
 from omburo.sim_hw.params import MX64, PlantParams
 
 HERE = Path(__file__).resolve().parent
@@ -49,9 +50,9 @@ TORQUE_LSB = 2.0**-10  # N m
 COLUMN_LSB = (ANGLE_LSB,) * 2 + (BRATE_LSB,) * 2 + (WRATE_LSB,) * 4
 COLUMN_NAMES = ("theta1", "theta2", "dtheta1", "dtheta2", "dphi1", "dphi2", "psidot1", "psidot2")
 
-ENC_COUNTS = 4096  # MX-64 present position, counts per revolution (control table addr 36)
-SPEED_UNIT_RPM = 0.114  # MX-64 present speed LSB (addr 38)
-GOAL_UNIT_A = 4.5e-3  # MX-64 goal torque LSB (addr 71): 4.5 mA of motor current
+# MX-64 register units, from the one place the simulated servo takes them too
+ENC_COUNTS = _motor.COUNTS_PER_REV  # present position (36), counts per revolution
+GOAL_UNIT_A = _motor.GOAL_TORQUE_UNIT_A  # goal torque (71) LSB: 4.5 mA of motor current
 INT16_MAX = 32767
 INT32_MAX = 2**31 - 1
 
@@ -603,7 +604,7 @@ def design(inputs: DesignInputs) -> Design:
     put("VX", VEL_LSB / p.R / WRATE_LSB)  # psidot1 = vx / R
     put("VY", VEL_LSB / p.r / WRATE_LSB)  # psidot2 = vy / r
     put("REFINC", WRATE_LSB * dt * counts_per_rad * 256)  # psidot -> 2^-8 counts / period
-    put("SPEED", SPEED_UNIT_RPM * 2 * math.pi / 60 / WRATE_LSB, max_mul=2**20)
+    put("SPEED", _motor.SPEED_UNIT_RAD_S / WRATE_LSB, max_mul=2**20)  # 0.114 rpm (38)
     put("DIFF", 2 * math.pi / ENC_COUNTS / dt / WRATE_LSB, max_mul=2**19)  # |d| <= 2^11
     tau_unit = MX64.torque_per_amp_Nm_per_A * GOAL_UNIT_A  # N m per goal-torque unit
     put("TAU", TORQUE_LSB / tau_unit, max_mul=2**13)  # |tau| < 2^17 LSB

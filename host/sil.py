@@ -26,6 +26,7 @@ import numpy as np
 
 from omburo.sim_hw._plant import ffi as plant_ffi
 from omburo.sim_hw._plant import lib as plant_lib
+from omburo.sim_hw.devices import motor
 from omburo.sim_hw.params import MX64, PAPER, MotorParams, PlantParams
 from omburo.sim_hw.plant import Plant
 from omburo.sim_hw.sensors import true_euler
@@ -40,41 +41,25 @@ scenario = sil_scenario
 CONTROL_RATE_HZ = 125.0
 PERIOD_S = 1.0 / CONTROL_RATE_HZ
 PLANT_SUBSTEPS = 8  # 1 kHz internal rate
-GOAL_TORQUE_AMP_PER_UNIT = 4.5e-3  # MX-64 goal torque (addr 71): 4.5 mA per unit
-SPEED_RAD_S_PER_UNIT = 0.114 * 2 * math.pi / 60  # MX-64 present speed (addr 38): 0.114 rpm
-COUNTS_PER_REV = MX64.encoder_counts_per_rev
-CW_BIT = 0x400  # bit 10 of speed / goal-torque words: clockwise (negative beta)
+COUNTS_PER_REV = motor.COUNTS_PER_REV
+CW_BIT = motor.CW_BIT  # bit 10 of speed / goal-torque words: clockwise (negative beta)
 
 
 class ServoModel:
-    """What an MX-64 in torque-control mode does with a goal-torque word (addr 71)."""
+    """What an MX-64 in torque-control mode does with a goal-torque word (addr 71): the
+    simulated servo's own motor model (sim_hw/devices/motor.py), once per control period."""
 
-    def __init__(self, motor: MotorParams = MX64) -> None:
-        self.nm_per_unit = GOAL_TORQUE_AMP_PER_UNIT * motor.torque_per_amp_Nm_per_A
-        self.stall = motor.stall_torque_Nm
-        self.w0 = motor.no_load_speed_rad_s
+    def __init__(self, params: MotorParams = MX64) -> None:
+        self.model = motor.MotorModel(params)
 
     def torque(self, word: int, speed: float) -> float:
-        units = word & 0x3FF
-        tau = -units * self.nm_per_unit if word & CW_BIT else units * self.nm_per_unit
-        # DC motor line: the torque available in the direction of motion falls to zero at
-        # the no-load speed; braking (torque against the motion) is limited by the stall.
-        if tau * speed > 0:
-            limit = max(0.0, self.stall * (1.0 - abs(speed) / self.w0))
-        else:
-            limit = self.stall
-        return max(-limit, min(limit, tau))
+        current = motor.from_sign_magnitude(word) * motor.GOAL_TORQUE_UNIT_A
+        return self.model.limit(self.model.torque_for_current(current), speed)
 
 
-def encoder_position(beta: float) -> int:
-    """MX-64 present position (addr 36): 12 bits, wrapping, CCW increasing."""
-    return math.floor(beta * COUNTS_PER_REV / (2 * math.pi) + 0.5) % COUNTS_PER_REV
-
-
-def encoder_speed(beta_dot: float) -> int:
-    """MX-64 present speed (addr 38): magnitude in 0.114 rpm units, bit 10 set = CW."""
-    units = min(1023, int(abs(beta_dot) / SPEED_RAD_S_PER_UNIT + 0.5))
-    return units | CW_BIT if beta_dot < 0 and units else units
+# The MX-64's register words, as the simulated servo produces them.
+encoder_position = motor.position_counts  # present position (36): 12 bits, wrapping
+encoder_speed = motor.speed_register  # present speed (38): 0.114 rpm units, bit 10 = CW
 
 
 def run_sil(

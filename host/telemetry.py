@@ -21,6 +21,7 @@ from typing import Literal
 import construct as cs
 
 from omburo.protocol import mip
+from omburo.sim_hw.devices import motor
 
 SYNC = b"\xa5\x5a"
 VERSION = 1
@@ -32,8 +33,8 @@ PERIOD_S = 0.008  # one frame per control period (125 Hz)
 ANGLE_FRAC = 13  # theta, Q2.13 rad
 BRATE_FRAC = 11  # dtheta, Q4.11 rad/s
 TORQUE_FRAC = 10  # u, Q5.10 N m
-SPEED_RAD_S_PER_UNIT = 0.114 * 2 * math.pi / 60  # MX-64 present speed (38): 0.114 rpm
-COUNTS_PER_REV = 4096  # MX-64 present position (36)
+SPEED_RAD_S_PER_UNIT = motor.SPEED_UNIT_RAD_S  # MX-64 present speed (38): 0.114 rpm
+COUNTS_PER_REV = motor.COUNTS_PER_REV  # MX-64 present position (36)
 
 FLAG_IMU_FRESH = 0x01
 FLAG_ENC_FRESH = 0x02

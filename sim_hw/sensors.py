@@ -27,6 +27,7 @@ first-order lag of the filter's outputs (0x82) and optionally of the IMU Euler (
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -79,9 +80,35 @@ def euler_rpy(R: np.ndarray) -> tuple[float, float, float]:
     return roll, pitch, yaw
 
 
+@functools.lru_cache(maxsize=64)
+def _ned_ground(gamma: float, beta: float) -> tuple[tuple[float, ...], ...]:
+    """Rx(pi) R_wg as nested tuples (one per incline: computed once)."""
+    m = R_NED_UP @ ground_in_world(Incline(gamma, beta))
+    return tuple(tuple(float(v) for v in row) for row in m)
+
+
 def true_euler(state: np.ndarray, incline: Incline = FLAT) -> tuple[float, float, float]:
-    """The attitude the IMU reports without errors (rad): roll, pitch, yaw (MIP order)."""
-    return euler_rpy(imu_in_world(state, incline))
+    """The attitude the IMU reports without errors (rad): roll, pitch, yaw (MIP order).
+
+    The same as ``euler_rpy(imu_in_world(state, incline))`` (a test compares them),
+    written out with scalars because it runs every control period of software-in-the-loop:
+    R_gb Ry(pi) = Rx(-theta2) Ry(theta1 + pi) = [[c, 0, s], [-s2 s, c2, s2 c],
+    [-c2 s, -s2, c2 c]] with c, s of theta1 + pi and c2, s2 of theta2.
+    """
+    (a00, a01, a02), (a10, a11, a12), (a20, a21, a22) = _ned_ground(incline.gamma, incline.beta)
+    p = float(state[0]) + math.pi
+    c, s = math.cos(p), math.sin(p)
+    c2, s2 = math.cos(float(state[1])), math.sin(float(state[1]))
+    b00, b01, b02 = c, 0.0, s
+    b10, b11, b12 = -s2 * s, c2, s2 * c
+    b20, b21, b22 = -c2 * s, -s2, c2 * c
+    r00 = a00 * b00 + a01 * b10 + a02 * b20
+    r10 = a10 * b00 + a11 * b10 + a12 * b20
+    r20 = a20 * b00 + a21 * b10 + a22 * b20
+    r21 = a20 * b01 + a21 * b11 + a22 * b21
+    r22 = a20 * b02 + a21 * b12 + a22 * b22
+    pitch = -math.asin(max(-1.0, min(1.0, r20)))
+    return math.atan2(r21, r22), pitch, math.atan2(r10, r00)
 
 
 def body_rates(state: np.ndarray) -> np.ndarray:

@@ -63,7 +63,7 @@ def test_runs_are_repeatable_with_a_seed() -> None:
 
 def test_servo_model_torque_units_and_speed_line() -> None:
     servo = ServoModel(MX64)
-    per_unit = 4.5e-3 * MX64.torque_per_amp_Nm_per_A
+    per_unit = 4.5e-3 * MX64.torque_per_amp_Nm_per_A  # goal torque (71): 4.5 mA per unit
     assert servo.torque(100, 0.0) == pytest.approx(100 * per_unit)
     assert servo.torque(100 | CW_BIT, 0.0) == pytest.approx(-100 * per_unit)
     # Driving at half the no-load speed leaves half the stall torque.
@@ -74,11 +74,11 @@ def test_servo_model_torque_units_and_speed_line() -> None:
 
 
 def test_encoder_words() -> None:
-    assert encoder_position(0.0) == 0
-    assert encoder_position(2 * math.pi) == 0  # 12 bits wrap every revolution
-    assert encoder_position(math.pi) == 2048
-    assert encoder_position(-2 * math.pi / 4096) == 4095
-    unit = 0.114 * 2 * math.pi / 60
+    zero = encoder_position(0.0)
+    assert encoder_position(2 * math.pi) == zero  # 12 bits wrap every revolution
+    assert (encoder_position(math.pi) - zero) % 4096 == 2048
+    assert (encoder_position(-2 * math.pi / 4096) - zero) % 4096 == 4095
+    unit = 0.114 * 2 * math.pi / 60  # present speed (38): 0.114 rpm
     assert encoder_speed(10 * unit) == 10
     assert encoder_speed(-10 * unit) == 10 | CW_BIT
     assert encoder_speed(1e6) == 1023

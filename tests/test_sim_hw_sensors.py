@@ -123,3 +123,15 @@ def test_noise_is_seeded_and_bias_and_lag_act() -> None:
     assert biased.euler_rpy_rad[:2] == pytest.approx([0.01, 0.02], abs=1e-15)
     assert biased.gyro_rad_s == pytest.approx([0.1, 0, 0], abs=1e-15)
     assert biased.filter_rate_rad_s == pytest.approx([0, 0, 0], abs=1e-15)  # bias-compensated
+
+
+@given(angle, angle, st.floats(0.0, 0.5), st.floats(-math.pi, math.pi))
+def test_scalar_attitude_equals_the_rotation_matrices(t1, t2, gamma, beta) -> None:
+    """true_euler (scalar, fast) against the matrix product it writes out; 1e-12 rad is
+    rounding of a few dozen operations on O(1) numbers (angles compared on the circle)."""
+    from omburo.sim_hw.sensors import euler_rpy, imu_in_world
+
+    inc = Incline(gamma, beta)
+    fast = np.array(true_euler(state(t1, t2), inc))
+    slow = np.array(euler_rpy(imu_in_world(state(t1, t2), inc)))
+    assert np.max(np.abs(np.angle(np.exp(1j * (fast - slow))))) < 1e-12

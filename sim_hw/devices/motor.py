@@ -20,6 +20,7 @@ Motor model (sim_hw.params.MX64 at the battery voltage, 14.4 V):
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -77,19 +78,19 @@ class MotorModel:
     motor: MotorParams = MX64
     thermal: ThermalModel = ThermalModel()
 
-    @property
+    @functools.cached_property  # frozen: computed once (hot in the 1 kHz step)
     def stall_torque(self) -> float:
         return self.motor.stall_torque_Nm
 
-    @property
+    @functools.cached_property  # frozen: computed once (hot in the 1 kHz step)
     def no_load_speed(self) -> float:
         return self.motor.no_load_speed_rad_s
 
-    @property
+    @functools.cached_property  # frozen: computed once (hot in the 1 kHz step)
     def k_t(self) -> float:
         return self.motor.torque_per_amp_Nm_per_A
 
-    @property
+    @functools.cached_property  # frozen: computed once (hot in the 1 kHz step)
     def winding_resistance(self) -> float:
         """Battery voltage over stall current (the stall current is stall torque / k_t)."""
         return self.motor.battery_V / (self.stall_torque / self.k_t)
