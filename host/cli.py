@@ -26,6 +26,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "omburo.host.cmd_run",
     "omburo.host.cmd_demo",
     "omburo.host.cmd_montecarlo",
+    "omburo.host.cmd_monitor",
 )
 
 
@@ -88,4 +89,8 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    # Run the package's module, not this __main__ copy: the subcommands raise
+    # omburo.host.cli.UsageError, which must be the class main() catches.
+    from omburo.host.cli import main as _main
+
+    sys.exit(_main())
