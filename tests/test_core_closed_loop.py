@@ -17,6 +17,7 @@ import pytest
 
 from omburo.host import design as gd
 from omburo.host.core import Core, goal_word_to_units, to_fix
+from omburo.sim_hw.devices import motor
 from omburo.sim_hw.params import MX64
 
 pytestmark = pytest.mark.ffi
@@ -25,7 +26,7 @@ DESIGN = gd.design(gd.load_inputs())
 P = DESIGN.inputs.plant
 DT = DESIGN.inputs.dt
 TAU_UNIT = MX64.torque_per_amp_Nm_per_A * gd.GOAL_UNIT_A
-RAD_PER_SPEED_UNIT = gd.SPEED_UNIT_RPM * 2 * math.pi / 60
+RAD_PER_SPEED_UNIT = motor.SPEED_UNIT_RAD_S  # MX-64 present speed (38): 0.114 rpm
 
 
 def _plant() -> tuple[np.ndarray, np.ndarray]:
