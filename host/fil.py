@@ -23,6 +23,7 @@ Two clocks:
 from __future__ import annotations
 
 import math
+import select
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -257,9 +258,11 @@ def _realtime(
             log.attitude.append(tilt)
             if progress is not None and len(log.t) % 125 == 0:
                 progress(now)
-        # sleep until the next tick or for 200 us, whichever is first
+        # wait for bytes from either device or for the next tick, whichever is first: a
+        # servo's answer then reaches the firmware as soon as the pty delivers it
         next_tick = board.next_tick_us * 1e-6
-        time.sleep(max(0.0, min(next_tick - (time.monotonic() - start), 2e-4)))
+        timeout = max(0.0, min(next_tick - (time.monotonic() - start), 2e-3))
+        select.select([dxl.fileno(), imu.fileno()], [], [], timeout)
     run = _run(sc, log, board, params, False, 0)
     run.extra["tick_periods_s"] = periods
     return run
