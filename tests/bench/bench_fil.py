@@ -34,9 +34,12 @@ def main() -> None:
           f" < 1 | {len(periods)} periods over 60 s |")  # fmt: skip
     print(f"| real time: median period | {np.median(periods) * 1e3:.3f} | ms | 8 | |")
     print(f"| real time: missed cycles (period > 12 ms) | {missed} | | 0 | |")
+    fault = rt.extra["app_fault"]
+    late = rt.extra["counters"]["dxl_timeouts"]
     print(
-        f"| real time: balanced for 60 s | {not m['fell']} | | True | "
-        f"circle {m['circle_diameter_m'] * 100:.2f} cm (encoders, eq. 2) |"
+        f"| real time: balanced for 60 s | {not m['fell']} | | True | firmware "
+        f"{rt.extra['app_state']}, fault {fault[0]}; bulk reads answered too late: {late} "
+        f"of {len(periods)} periods (three in a row are a servo timeout: torque off) |"
     )
     edges = [0, 0.1, 0.25, 0.5, 1.0, 2.0, 4.0, np.inf]
     counts, _ = np.histogram(jitter * 1e3, bins=edges)
