@@ -53,6 +53,11 @@ class Scenario:
     incline: Incline = FLAT
     imu_noise_deg: float = 0.02  # white noise on the Euler angles (1 sigma)
     gyro_noise_rad_s: float = 0.005
+    # Faults of the simulated hardware (firmware-in-the-loop targets only), as sim-hw takes
+    # them: device faults "KIND[:ID]@T" (e.g. "servo_overload:1@2") and byte faults per link
+    # and direction, {"dxl_rx": "corrupt=1e-4", ...} (docs/sim-hw.md).
+    device_faults: tuple[str, ...] = ()
+    byte_faults: tuple[tuple[str, str], ...] = ()
 
     def with_(self, **changes: Any) -> Scenario:
         return replace(self, **changes)

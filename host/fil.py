@@ -63,6 +63,10 @@ def sim_hw_args(sc: Scenario, seed: int, params: PlantParams = PAPER) -> list[st
     ]
     for p in sc.pushes:
         args.append("--push=" + ",".join(repr(v) for v in (p.t_s, p.duration_s, *p.force_N)))
+    for f in sc.device_faults:
+        args.append(f"--fault={f}")
+    for link, spec in sc.byte_faults:
+        args.append(f"--{link.replace('_', '-')}-faults={spec}")
     return args
 
 
@@ -127,6 +131,7 @@ class _Board:
         self.v_cmd = (0.0, 0.0)
         self.next_tick_us = PERIOD_US
         self.faults: set[int] = set()
+        self.torque_off_us: int | None = None  # when the firmware first left RUN
 
     def run(self, t_us: int, from_dxl: bytes, from_imu: bytes) -> tuple[bytes, bytes, bool]:
         """Deliver bytes, move the clock, tick when due, poll; returns what it sent and
@@ -149,6 +154,8 @@ class _Board:
         app = fw.app
         if app.fault:
             self.faults.add(int(app.fault) * 16 + int(app.core.fault))
+            if self.torque_off_us is None:
+                self.torque_off_us = t_us
         return fw.pop(PORT_DXL), fw.pop(PORT_IMU), ticked
 
     def imu_seen(self) -> tuple[float, float]:
@@ -203,8 +210,11 @@ def _lockstep(
                     progress(t_us * 1e-6)
                 if rep["state"]["fallen"]:
                     break
+        final = client.request(op="state")["state"]
         client.request(op="stop")
-    return _run(sc, log, board, params, lifted, slip_periods)
+    run = _run(sc, log, board, params, lifted, slip_periods)
+    run.extra["servo_tau_end_Nm"] = final["tau"]  # what the motors apply at the end
+    return run
 
 
 def _realtime(
@@ -298,6 +308,7 @@ def _run(
             "app_state": board.fw.state,
             "app_fault": board.fw.fault,
             "telemetry_frames": board.frames,
+            "torque_off_s": None if board.torque_off_us is None else board.torque_off_us * 1e-6,
             "counters": {
                 "imu_missed": int(app.cnt.imu_missed),
                 "imu_rejected": int(app.cnt.imu_rejected),
