@@ -27,6 +27,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "omburo.host.cmd_demo",
     "omburo.host.cmd_montecarlo",
     "omburo.host.cmd_monitor",
+    "omburo.host.cmd_faults",
 )
 
 

@@ -1,0 +1,40 @@
+"""Fault campaign figures: the whole campaign's time, and the issue's 60 s target at a byte
+error rate of 1e-4 on both links."""
+
+from __future__ import annotations
+
+import time
+
+from omburo.host.campaign import make_executor, run_campaign, run_seeds
+from omburo.host.faults import Cell, CellSpec, default_cells, run_cell, summarize
+
+
+def main() -> None:
+    cells = default_cells()
+    specs = [CellSpec(c, s, 10.0) for c, s in zip(cells, run_seeds(0, len(cells)), strict=True)]
+    start = time.perf_counter()
+    with make_executor("process") as ex:
+        result = summarize(run_campaign(run_cell, specs, ex, progress=False))
+    wall = time.perf_counter() - start
+    long_ = run_cell(CellSpec(Cell("byte_error", "both", rate=1e-4), run_seeds(1, 1)[0], 60.0))
+    c = long_["counters"]
+    seen = c["dxl_checksum"] + c["mip_checksum"] + sum(c["dxl_timeouts"]) + c["imu_missed"]
+    print("### Fault campaign (omburo faults)")
+    print()
+    print("| metric | value | unit | target | note |")
+    print("|---|---|---|---|---|")
+    print(
+        f"| campaign, {len(cells)} cells of 10 s | {wall:.0f} | s | - | process pool, 2 workers |"
+    )
+    print(f"| all safety rules met | {result['all_rules_met']} | | True | docs/safety.md |")
+    print(f"| 60 s at 1e-4 corrupt bytes, both links: balanced | {long_['balanced']} | | True |"
+          f" worst tilt {long_['max_tilt_deg']:.2f} deg; {seen} errors counted |")  # fmt: skip
+    for cell in result["cells"]:
+        if cell["torque_off_required"]:
+            print(f"| torque off after {cell['fault']} {cell['link']} "
+                  f"{cell['duration_s'] if cell['duration_s'] is not None else cell['error']} |"
+                  f" {cell['torque_off_s'] * 1e3:.0f} | ms | <= {cell['torque_off_bound_s'] * 1e3:.0f} | |")  # fmt: skip
+
+
+if __name__ == "__main__":
+    main()
