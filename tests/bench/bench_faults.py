@@ -30,10 +30,13 @@ def main() -> None:
     print(f"| 60 s at 1e-4 corrupt bytes, both links: balanced | {long_['balanced']} | | True |"
           f" worst tilt {long_['max_tilt_deg']:.2f} deg; {seen} errors counted |")  # fmt: skip
     for cell in result["cells"]:
-        if cell["torque_off_required"]:
-            print(f"| torque off after {cell['fault']} {cell['link']} "
-                  f"{cell['duration_s'] if cell['duration_s'] is not None else cell['error']} |"
-                  f" {cell['torque_off_s'] * 1e3:.0f} | ms | <= {cell['torque_off_bound_s'] * 1e3:.0f} | |")  # fmt: skip
+        if not cell["torque_off_required"]:
+            continue
+        what = cell["duration_s"] if cell["duration_s"] is not None else cell["error"]
+        off_ms = cell["torque_off_s"] * 1e3 if cell["torque_off_s"] is not None else float("nan")
+        bound_ms = cell["torque_off_bound_s"] * 1e3
+        print(f"| torque off after {cell['fault']} {cell['link']} {what} | {off_ms:.0f} | ms |"
+              f" <= {bound_ms:.0f} | |")  # fmt: skip
 
 
 if __name__ == "__main__":
