@@ -74,3 +74,14 @@ def test_a_fall_turns_the_torque_off() -> None:
     r = run(pushes=(Push(FAULT_AT, 0.3, (40.0, 0.0, 0.0)),))
     assert r.extra["app_fault"][0] == "core" and r.extra["app_fault"][2] in (1, 2)
     assert r.extra["servo_tau_end_Nm"] == [0.0, 0.0]
+
+
+def test_nan_values_in_valid_imu_packets_never_reach_the_core() -> None:
+    """Rule 6: the GX4 keeps streaming well-formed packets whose Euler and rate fields are
+    NaN (a diverged filter): they are rejected before the core, so it sees the IMU as stale
+    and rule 1's bound applies."""
+    r = run(device_faults=(f"imu_nan@{FAULT_AT}",))
+    assert r.extra["app_fault"] == ("core", 0, 3)  # IMU stale, not a fall or garbage torque
+    assert r.extra["counters"]["imu_rejected"] > 0
+    assert 0.0 < r.extra["torque_off_s"] - FAULT_AT <= 0.044 + PERIOD
+    assert r.extra["servo_tau_end_Nm"] == [0.0, 0.0]

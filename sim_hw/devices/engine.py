@@ -47,9 +47,18 @@ DeviceFaultKind = Literal[
     "imu_unmute",
     "imu_stop_streaming",  # commands answered, no data
     "imu_resume_streaming",
+    "imu_nan",  # the data fields carry NaN (a filter that diverged): frames stay valid
+    "imu_sane",
 ]
 SERVO_FAULTS = {"servo_mute", "servo_unmute", "servo_overload", "servo_overheat", "servo_clear"}
-IMU_FAULTS = {"imu_mute", "imu_unmute", "imu_stop_streaming", "imu_resume_streaming"}
+IMU_FAULTS = {
+    "imu_mute",
+    "imu_unmute",
+    "imu_stop_streaming",
+    "imu_resume_streaming",
+    "imu_nan",
+    "imu_sane",
+}
 
 
 @dataclass(frozen=True)
@@ -270,6 +279,10 @@ class Engine:
                 self.imu.stream_stopped = True
             case "imu_resume_streaming":
                 self.imu.stream_stopped = False
+            case "imu_nan":
+                self.imu.nan_values = True
+            case "imu_sane":
+                self.imu.nan_values = False
 
     def inject(self, fault: DeviceFault) -> None:
         """Add a device fault at run time (it applies when its time comes)."""

@@ -28,6 +28,8 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 
+import numpy as np
+
 from omburo.protocol import mip
 from omburo.protocol.errors import MipError
 
@@ -135,6 +137,7 @@ class Gx4:
         self.idle = False
         self.muted = False  # fault: answers nothing, streams nothing
         self.stream_stopped = False  # fault: commands answered, no data
+        self.nan_values = False  # fault: data fields carry NaN, checksums still right
         self.framer = _MipFramer()
         self.stats = Gx4Stats()
         self.on_packet: Callable[[int, float, float], None] | None = None  # set, start, end
@@ -329,6 +332,9 @@ class Gx4:
         if self.link.backlog(t) > MAX_BACKLOG_S:
             self.stats.overruns += 1
             return
+        if self.nan_values:
+            nan = np.full(3, np.nan)
+            r = ImuReading(nan, nan, nan, nan, nan)
         fields = [(d, _data_field(dset, d, r)) for d in due]
         start = max(t, self.link.tx_free)
         end = self.link.send(mip.build_packet(dset, fields), t)
