@@ -9,14 +9,14 @@ from pathlib import Path
 from typing import Any
 
 from .cli import UsageError, emit
-from .experiments import SIL_SCENARIOS
+from .experiments import PAPER, SIL_SCENARIOS
 from .experiments import sil_scenario as scenario
 from .plots import plot_run
 
 # Section V: what the paper's robot did, for the table next to ours.
 PAPER_FIGURES = {
-    "circle_diameter_m": ("station keeping circle, Fig. 5", 0.045),
-    "recovery_times_s": ("recovery after a push, Fig. 6", 3.0),
+    "circle_diameter_m": ("station keeping circle, Fig. 5", PAPER["circle_diameter_m"]),
+    "recovery_times_s": ("recovery after a push, Fig. 6", PAPER["recovery_time_s"]),
 }
 
 
