@@ -11,7 +11,7 @@ import numpy as np
 from omburo.sim_hw.incline import eq13_lean, static_balance
 from omburo.sim_hw.linear import INPUT_NAMES, STATE_NAMES, linearize
 from omburo.sim_hw.params import PAPER, PlantParams
-from omburo.sim_hw.plant import Incline, Plant, initial_state
+from omburo.sim_hw.plant import Incline
 
 from .cli import UsageError, emit
 
@@ -111,23 +111,6 @@ def _cmd_incline(args: argparse.Namespace) -> int:
 
     emit(result, args.json, text)
     return 0
-
-
-def release_result(params: PlantParams, theta_deg: float, duration: float) -> dict[str, Any]:
-    """Open loop: released at rest from a tilt, no torque. Shows the unstable pendulum."""
-    plant = Plant(params)
-    rad = math.radians(theta_deg)
-    times, states = plant.simulate(initial_state(rad, rad), duration, 0.01)
-    fell = np.abs(states[:, :2]) > math.radians(30)
-    fall_time = [float(times[np.argmax(fell[:, k])]) if fell[:, k].any() else None for k in (0, 1)]
-    e = np.array([plant.energy(s) for s in states])
-    return {
-        "theta0_deg": theta_deg,
-        "time_to_30deg_s": {"theta1": fall_time[0], "theta2": fall_time[1]},
-        "energy_J": {"start": float(e[0]), "end": float(e[-1])},
-        "times": times,
-        "states": states,
-    }
 
 
 def register(sub: argparse._SubParsersAction) -> None:

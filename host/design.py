@@ -2,8 +2,8 @@
 
 Inputs come from one TOML file (``host/gains.toml``). The design:
 
-1. linearizes the plant at upright (``sim_hw.linear.linearize``; ``paper_state_space`` when
-   that is absent: they agree to ~1e-9);
+1. linearizes the plant at upright (``sim_hw.linear.linearize``, which equals the paper's
+   Appendix B closed forms);
 2. computes the continuous LQR ``K`` (paper: MATLAB ``lqr``) and ``H`` of eq. (11),
    ``H = (C (B K - A)^-1 B)^-1``, and the discrete ``K_d`` (``dlqr`` on the zero-order-hold
    model at the control rate) with its sampled-loop equivalent of eq. (11): the steady
@@ -58,11 +58,9 @@ INT32_MAX = 2**31 - 1
 
 
 def state_space(p: PlantParams) -> tuple[np.ndarray, np.ndarray]:
-    """(A, B) at upright: the lead's linearization of the nonlinear model when present."""
-    lin = getattr(_linear, "linearize", None)
-    if lin is not None:
-        return lin(p)
-    return _linear.paper_state_space(p)
+    """(A, B) at upright: the exact linearization of the nonlinear model (equal to the
+    paper's Appendix B closed forms, tests/test_plant.py)."""
+    return _linear.linearize(p)
 
 
 # ------------------------------------------------------------------------------ inputs
