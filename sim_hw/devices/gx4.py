@@ -252,15 +252,7 @@ class Gx4:
             reply_desc = 0x80 if imu else 0x82
             body = mip.build_field_data(0x0C, reply_desc, {"format": [list(e) for e in fmt]})
             return E.OK, (reply_desc, body), None
-        if fn == mip.Function.SAVE:
-            self.startup = replace(self.startup, **{key: getattr(self.current, key)})
-        elif fn == mip.Function.LOAD:
-            self.current = replace(self.current, **{key: getattr(self.startup, key)})
-        elif fn == mip.Function.DEFAULT:
-            self.current = replace(self.current, **{key: getattr(FACTORY, key)})
-        else:
-            return E.INVALID_PARAMETER, None, None
-        return E.OK, None, None
+        return self._settings(fn, key)
 
     def _stream(self, v: dict) -> tuple[int, tuple[int, bytes] | None, None]:
         E = mip.AckError
@@ -272,10 +264,17 @@ class Gx4:
             if v.get("enable") not in (0, 1):
                 return E.INVALID_PARAMETER, None, None
             self.current = replace(self.current, **{key: bool(v["enable"])})
-        elif fn == mip.Function.READ:
+            return E.OK, None, None
+        if fn == mip.Function.READ:
             body = bytes((device, int(getattr(self.current, key))))
             return E.OK, (0x85, body), None
-        elif fn == mip.Function.SAVE:
+        return self._settings(fn, key)
+
+    def _settings(self, fn: int, key: str) -> tuple[int, None, None]:
+        """Function selectors 3..5 on one setting: save as startup, load startup, factory
+        default (MIP function selector, reference sheet)."""
+        E = mip.AckError
+        if fn == mip.Function.SAVE:
             self.startup = replace(self.startup, **{key: getattr(self.current, key)})
         elif fn == mip.Function.LOAD:
             self.current = replace(self.current, **{key: getattr(self.startup, key)})
