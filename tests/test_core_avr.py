@@ -2,26 +2,21 @@
 
 tests/c/core_vectors.c runs firmware/core over a table of input vectors and prints every
 output word; it is built with gcc (host) and avr-gcc -mmcu=atmega2560 (16-bit int) and run
-natively and under simavr. The outputs must agree byte for byte. The vector table is made
-here (seeded) into build/core-avr/ (not committed).
+natively and under simavr (tests/avr_vectors.py). The outputs must agree byte for byte. The
+vector table is made here (seeded) into build/core-avr/ (not committed).
 """
 
 from __future__ import annotations
 
 import random
-import re
-import shutil
-import subprocess
 from pathlib import Path
 
 import pytest
+from avr_vectors import build_and_run, skip_without_tools
 
 ROOT = Path(__file__).resolve().parent.parent
-FIRMWARE = ROOT / "firmware"
-PROGRAM = ROOT / "tests" / "c" / "core_vectors.c"
-CORE_SOURCES = sorted((FIRMWARE / "core").glob("*.c"))
+CORE_SOURCES = sorted((ROOT / "firmware" / "core").glob("*.c"))
 BUILD = ROOT / "build" / "core-avr"
-FLAGS = ["-std=c99", "-Wall", "-Wextra", "-Werror"]
 STEPS = 150  # 24 bytes each: 3.6 KB of the ATmega2560's 8 KB RAM
 
 
@@ -64,39 +59,11 @@ def write_header(rows: list[list[int]]) -> None:
     )
 
 
-def lines_of(text: str) -> list[str]:
-    text = re.sub(r"\x1b\[[0-9;]*m", "", text)  # simavr colours its UART lines
-    out = []
-    for line in text.splitlines():
-        line = line.strip().rstrip(".").strip()
-        if line.startswith(("V ", "E")) and (line == "E" or line.startswith("V ")):
-            out.append(line)
-    return out
-
-
 @pytest.fixture(scope="module")
 def outputs() -> tuple[list[str], list[str]]:
-    missing = [t for t in ("gcc", "avr-gcc", "simavr") if shutil.which(t) is None]
-    if missing:
-        pytest.skip(f"needs {', '.join(missing)} (Debian: gcc-avr avr-libc simavr)")
+    skip_without_tools()
     write_header(make_vectors())
-    includes = [f"-I{FIRMWARE}", f"-I{BUILD}"]
-    sources = [str(PROGRAM), *map(str, CORE_SOURCES)]
-    host = BUILD / "core_vectors_host"
-    elf = BUILD / "core_vectors.elf"
-    subprocess.run(["gcc", *FLAGS, "-O2", *includes, *sources, "-o", str(host)], check=True)
-    subprocess.run(
-        ["avr-gcc", "-mmcu=atmega2560", *FLAGS, "-Os", *includes, *sources, "-o", str(elf)],
-        check=True,
-    )
-    h = subprocess.run([str(host)], capture_output=True, text=True, check=True, timeout=30)
-    a = subprocess.run(
-        ["simavr", "-m", "atmega2560", "-f", "16000000", str(elf)],
-        capture_output=True,
-        text=True,
-        timeout=120,
-    )
-    return lines_of(h.stdout), lines_of(a.stderr + a.stdout)
+    return build_and_run("core_vectors", CORE_SOURCES, BUILD, timeout=120)
 
 
 def test_host_and_avr_outputs_identical(outputs: tuple[list[str], list[str]]) -> None:
