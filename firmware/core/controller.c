@@ -92,13 +92,14 @@ void omb_core_set_velocity(omb_core_t *c, int16_t vx, int16_t vy)
     c->vel_cmd[1] = omb_clamp16(vy, (int16_t)-c->cfg.vel_max[1], c->cfg.vel_max[1]);
 }
 
-int16_t omb_signmag_to_int(uint16_t word)
+/* The step uses these inlined; the exported functions below are the same code. */
+OMB_INLINE int16_t signmag_to_int(uint16_t word)
 {
     int16_t mag = (int16_t)(word & 0x3FFu);
     return (word & OMB_GOAL_CW) ? (int16_t)-mag : mag;
 }
 
-uint16_t omb_goal_torque_word(int32_t units, int16_t limit)
+OMB_INLINE uint16_t goal_torque_word(int32_t units, int16_t limit)
 {
     int32_t lim = limit < 0 ? 0 : (limit > 1023 ? 1023 : limit);
     if (units < 0) {
@@ -108,87 +109,136 @@ uint16_t omb_goal_torque_word(int32_t units, int16_t limit)
     return (uint16_t)(units > lim ? lim : units);
 }
 
-/* The sign convention: servo counts/speed/torque (CCW positive) <-> beta. */
-static int32_t omb_servo_to_beta(int32_t v, int8_t dir)
+/* The same for a 16-bit value already within +-lim, 0 <= lim <= 1023 (the step's case). */
+OMB_INLINE uint16_t goal_torque_word16(int16_t units)
 {
-    return dir < 0 ? -v : v;
+    return units < 0 ? (uint16_t)((uint16_t)-units | OMB_GOAL_CW) : (uint16_t)units;
 }
 
-static int32_t omb_beta_to_servo(int32_t v, int8_t dir)
+int16_t omb_signmag_to_int(uint16_t word)
 {
-    return dir < 0 ? -v : v;
+    return signmag_to_int(word);
+}
+
+uint16_t omb_goal_torque_word(int32_t units, int16_t limit)
+{
+    return goal_torque_word(units, limit);
+}
+
+/* The sign convention: servo counts/speed/torque (CCW positive) <-> beta. */
+/* (|v| <= 4095 at every use: counts moved, speed and torque magnitudes of 10-12 bits) */
+OMB_INLINE int16_t omb_servo_to_beta(int16_t v, int8_t dir)
+{
+    return dir < 0 ? (int16_t)-v : v;
+}
+
+OMB_INLINE int16_t omb_beta_to_servo(int16_t v, int8_t dir)
+{
+    return dir < 0 ? (int16_t)-v : v;
+}
+
+/* One row of the law: round(sum_j g_j v_j / 2^OMB_GAIN_FRAC), saturated. Written out term
+ * by term: with constant indices the AVR loads each operand at a fixed offset, and a zero
+ * gain (the decoupled axes leave half of them zero) costs a compare. */
+#define OMB_LAW_TERM(j)                           \
+    if (g[j] != 0) {                              \
+        acc = omb_mac_sat(acc, g[j], v[j]);       \
+    }
+OMB_INLINE int16_t law_row(const int16_t g[8], const int16_t v[8])
+{
+    int32_t acc = 0;
+    OMB_LAW_TERM(0)
+    OMB_LAW_TERM(1)
+    OMB_LAW_TERM(2)
+    OMB_LAW_TERM(3)
+    OMB_LAW_TERM(4)
+    OMB_LAW_TERM(5)
+    OMB_LAW_TERM(6)
+    OMB_LAW_TERM(7)
+    return omb_shr_round_sat16(acc, OMB_GAIN_FRAC);
+}
+#undef OMB_LAW_TERM
+
+/* step 7: v = [theta - corr, dtheta, dphi, psidot_ref], u = [-K | H] v */
+OMB_INLINE void law(const omb_config_t *cfg, const int16_t x[6], const int16_t theta_corr[2],
+                    const int16_t psidot_ref[2], int16_t u[2])
+{
+    int16_t v[8];
+    v[0] = omb_sub_sat16(x[0], theta_corr[0]);
+    v[1] = omb_sub_sat16(x[1], theta_corr[1]);
+    v[2] = x[2];
+    v[3] = x[3];
+    v[4] = x[4];
+    v[5] = x[5];
+    v[6] = psidot_ref[0];
+    v[7] = psidot_ref[1];
+    u[0] = law_row(cfg->gain[0], v);
+    u[1] = law_row(cfg->gain[1], v);
 }
 
 void omb_law(const omb_config_t *cfg, const int16_t x[6], const int16_t theta_corr[2],
              const int16_t psidot_ref[2], int16_t u[2])
 {
-    int16_t v[8];
-    uint8_t i;
-    uint8_t j;
-    v[0] = omb_sub_sat16(x[0], theta_corr[0]);
-    v[1] = omb_sub_sat16(x[1], theta_corr[1]);
-    for (j = 2; j < 6; j++) {
-        v[j] = x[j];
-    }
-    v[6] = psidot_ref[0];
-    v[7] = psidot_ref[1];
-    for (i = 0; i < 2; i++) {
-        int32_t acc = 0;
-        for (j = 0; j < 8; j++) {
-            int16_t k = cfg->gain[i][j];
-            if (k != 0) { /* the decoupled axes leave half the gains at zero */
-                acc = omb_mac_sat(acc, k, v[j]);
-            }
-        }
-        u[i] = omb_shr_round_sat16(acc, OMB_GAIN_FRAC);
-    }
+    law(cfg, x, theta_corr, psidot_ref, u);
 }
 
-static void unwrap_encoders(omb_core_t *c, const omb_sensors_t *s)
+/* The per-axis steps below are inline functions of a constant axis index i, called once per
+ * axis: on the AVR that gives fixed field offsets instead of a loop's pointer arithmetic. */
+OMB_INLINE void unwrap_axis(omb_core_t *c, const omb_sensors_t *s, uint8_t i)
 {
-    uint8_t i;
-    for (i = 0; i < 2; i++) {
-        uint16_t raw = (uint16_t)(s->enc_pos[i] & (OMB_ENC_COUNTS - 1));
-        int32_t d = 0;
-        if (c->enc_valid) {
-            d = (int32_t)raw - (int32_t)c->enc_raw[i];
-            if (d >= OMB_ENC_HALF) {
-                d -= OMB_ENC_COUNTS;
-            } else if (d < -OMB_ENC_HALF) {
-                d += OMB_ENC_COUNTS;
-            }
-            d = omb_servo_to_beta(d, c->cfg.motor_dir[i]);
+    uint16_t raw = (uint16_t)(s->enc_pos[i] & (OMB_ENC_COUNTS - 1));
+    int16_t d = 0; /* |raw - enc_raw| < 4096 */
+    if (c->enc_valid) {
+        d = (int16_t)((int16_t)raw - (int16_t)c->enc_raw[i]);
+        if (d >= OMB_ENC_HALF) {
+            d -= OMB_ENC_COUNTS;
+        } else if (d < -OMB_ENC_HALF) {
+            d += OMB_ENC_COUNTS;
         }
-        c->enc_raw[i] = raw;
-        c->enc_delta[i] = d;
-        c->enc_count[i] = omb_add_sat32(c->enc_count[i], d);
+        d = omb_servo_to_beta(d, c->cfg.motor_dir[i]);
     }
+    c->enc_raw[i] = raw;
+    c->enc_delta[i] = d;
+    c->enc_count[i] = omb_add_sat32(c->enc_count[i], d);
+}
+
+OMB_INLINE void unwrap_encoders(omb_core_t *c, const omb_sensors_t *s)
+{
+    unwrap_axis(c, s, 0);
+    unwrap_axis(c, s, 1);
     c->enc_valid = 1;
 }
 
-static void motor_speeds(omb_core_t *c, const omb_sensors_t *s, uint8_t enc_fresh)
+OMB_INLINE void motor_speed_axis(omb_core_t *c, const omb_sensors_t *s, uint8_t enc_fresh,
+                                 uint8_t i)
 {
-    uint8_t i;
-    for (i = 0; i < 2; i++) {
-        if (c->cfg.speed_from_servo) {
-            int32_t units = omb_servo_to_beta(omb_signmag_to_int(s->enc_speed[i]),
-                                              c->cfg.motor_dir[i]);
-            c->w[i] = omb_shr_round_sat16(units * OMB_SPEED_MUL, OMB_SPEED_SHIFT);
-        } else if (enc_fresh) {
-            /* |delta| <= 2048 counts: the product stays below 2^27 */
-            c->w[i] = omb_shr_round_sat16(c->enc_delta[i] * OMB_DIFF_MUL, OMB_DIFF_SHIFT);
-        }
+    if (c->cfg.speed_from_servo) {
+        /* |units| <= 1023 (10-bit magnitude) */
+        int16_t units = omb_servo_to_beta(signmag_to_int(s->enc_speed[i]), c->cfg.motor_dir[i]);
+        c->w[i] = omb_shr_round_sat16(omb_mul16(units, OMB_SPEED_MUL), OMB_SPEED_SHIFT);
+    } else if (enc_fresh) {
+        /* |delta| <= 2048 counts: the product stays below 2^27 */
+        c->w[i] = omb_shr_round_sat16(omb_mul16(c->enc_delta[i], OMB_DIFF_MUL), OMB_DIFF_SHIFT);
     }
 }
 
-static void trapezoid(omb_core_t *c)
+OMB_INLINE void motor_speeds(omb_core_t *c, const omb_sensors_t *s, uint8_t enc_fresh)
 {
-    uint8_t i;
-    for (i = 0; i < 2; i++) {
-        int32_t d = (int32_t)c->vel_cmd[i] - (int32_t)c->vel_ref[i];
-        d = omb_clamp32(d, -(int32_t)c->cfg.acc_step[i], c->cfg.acc_step[i]);
-        c->vel_ref[i] = omb_sat16((int32_t)c->vel_ref[i] + d);
-    }
+    motor_speed_axis(c, s, enc_fresh, 0);
+    motor_speed_axis(c, s, enc_fresh, 1);
+}
+
+OMB_INLINE void ramp_axis(omb_core_t *c, uint8_t i)
+{
+    int32_t d = (int32_t)c->vel_cmd[i] - (int32_t)c->vel_ref[i];
+    d = omb_clamp32(d, -(int32_t)c->cfg.acc_step[i], c->cfg.acc_step[i]);
+    c->vel_ref[i] = omb_sat16((int32_t)c->vel_ref[i] + d);
+}
+
+OMB_INLINE void trapezoid(omb_core_t *c)
+{
+    ramp_axis(c, 0);
+    ramp_axis(c, 1);
     /* psidot_ref = J^-1 v at upright: [vx / R, vy / r] */
     c->psidot_ref[0] = omb_shr_round_sat16(omb_mul16(c->vel_ref[0], OMB_VX_MUL), OMB_VX_SHIFT);
     c->psidot_ref[1] = omb_shr_round_sat16(omb_mul16(c->vel_ref[1], OMB_VY_MUL), OMB_VY_SHIFT);
@@ -197,30 +247,43 @@ static void trapezoid(omb_core_t *c)
 /* One axis of the PI compensator; e16 is the position error scaled to int16. The P and I
  * parts have their own binary points (OMB_PI_P_FRAC, OMB_PI_I_FRAC): ki carries dt and is
  * ~400 times smaller than kp, so one shared scale would leave ki a few LSB. */
-static int16_t pi_axis(omb_core_t *c, uint8_t i, int16_t e16)
+#if OMB_PI_I_FRAC < 16 || OMB_PI_I_FRAC > 30
+#error "pi_axis forms the integral limit as a high word: OMB_PI_I_FRAC must be 16..30"
+#endif
+/* The integral limit lim x 2^OMB_PI_I_FRAC, which must fit int32: at I_FRAC 19 that is a
+ * theta_corr of 4095 LSB (0.5 rad), so a larger corr_max keeps the integral at that. */
+#define OMB_PI_ILIM_MAX_LSB ((uint16_t)(INT16_MAX >> (OMB_PI_I_FRAC - 16)))
+
+OMB_INLINE int16_t pi_axis(omb_core_t *c, uint8_t i, int16_t e16)
 {
     int16_t lim = c->cfg.corr_max;
-    int32_t ilim = (int32_t)lim * ((int32_t)1 << OMB_PI_I_FRAC); /* < 2^15 x 2^16 */
+    uint16_t ilim16 = lim <= 0 ? 0u : (uint16_t)lim;
+    int32_t ilim;
     int32_t inc = omb_mul16(c->cfg.pi_ki[i], e16);
     int16_t p = omb_shr_round_sat16(omb_mul16(c->cfg.pi_kp[i], e16), OMB_PI_P_FRAC);
     int16_t out = omb_add_sat16(p, omb_shr_round_sat16(c->pi_iterm[i], OMB_PI_I_FRAC));
+    if (ilim16 > OMB_PI_ILIM_MAX_LSB) {
+        ilim16 = OMB_PI_ILIM_MAX_LSB;
+    }
+    /* (ilim16 << (I_FRAC - 16)) < 2^15, then the high word: a byte move, not a shift loop */
+    ilim = (int32_t)((uint32_t)(uint16_t)(ilim16 << (OMB_PI_I_FRAC - 16)) << 16);
     /* anti-windup: stop integrating while the output is saturated in the same direction */
     if (!((out >= lim && inc > 0) || (out <= -lim && inc < 0))) {
         c->pi_iterm[i] = omb_clamp32(omb_add_sat32(c->pi_iterm[i], inc), -ilim, ilim);
+        out = omb_add_sat16(p, omb_shr_round_sat16(c->pi_iterm[i], OMB_PI_I_FRAC));
     }
-    out = omb_add_sat16(p, omb_shr_round_sat16(c->pi_iterm[i], OMB_PI_I_FRAC));
     return omb_clamp16(out, (int16_t)-lim, lim);
 }
 
-static void position_pi(omb_core_t *c)
+OMB_INLINE void position_pi(omb_core_t *c)
 {
     /* reference advance per period, 2^-8 phi counts: psidot (Q7.8) x dt x 4096 / 2pi */
     int32_t ref0 = omb_shr_round32(omb_mul16(c->psidot_ref[0], OMB_REFINC_MUL), OMB_REFINC_SHIFT);
     int32_t ref1 = omb_shr_round32(omb_mul16(c->psidot_ref[1], OMB_REFINC_MUL), OMB_REFINC_SHIFT);
     /* measured advance (eq. 2 with phi1 = beta1, phi2 = n (beta1 + beta2)), 2^-8 counts;
-     * |delta| <= 2048 so the products stay below 2^22 */
-    int32_t meas0 = c->enc_delta[0] * 256;
-    int32_t meas1 = (c->enc_delta[0] + c->enc_delta[1]) * OMB_N_Q8;
+     * |delta| <= 2048 so the sum fits int16 and the products stay below 2^22 */
+    int32_t meas0 = (int32_t)c->enc_delta[0] * 256;
+    int32_t meas1 = omb_mul16((int16_t)(c->enc_delta[0] + c->enc_delta[1]), OMB_N_Q8);
     int16_t e0;
     int16_t e1;
     c->pos_err[0] = omb_clamp32(omb_add_sat32(c->pos_err[0], ref0 - meas0), -OMB_POS_ERR_MAX_X,
@@ -231,6 +294,43 @@ static void position_pi(omb_core_t *c)
     e1 = omb_shr_round_sat16(c->pos_err[1], OMB_PI_ESHIFT_Y);
     c->theta_corr[0] = pi_axis(c, 0, e0);
     c->theta_corr[1] = pi_axis(c, 1, e1);
+}
+
+/* n (a + b) in Q7.8 for the kinematics' dphi2, and n u for T^T u: with n a whole number
+ * (OMB_N_Q8 a multiple of 256) these are exact products, no rounding needed. */
+#if OMB_N_Q8 % 256 == 0
+#define OMB_N_INT (OMB_N_Q8 / 256)
+OMB_INLINE int16_t omb_n_times(int16_t a, int16_t b)
+{
+    return omb_sat16(((int32_t)a + (int32_t)b) * OMB_N_INT);
+}
+
+OMB_INLINE int32_t omb_n_u(int16_t u)
+{
+    return (int32_t)u * OMB_N_INT;
+}
+#else
+OMB_INLINE int16_t omb_n_times(int16_t a, int16_t b)
+{
+    return omb_shr_round_sat16(((int32_t)a + (int32_t)b) * OMB_N_Q8, 8);
+}
+
+OMB_INLINE int32_t omb_n_u(int16_t u)
+{
+    return omb_shr_round32(omb_mul16(u, OMB_N_Q8), 8);
+}
+#endif
+
+/* step 8 for motor i: tau (Q5.10 N m) -> goal units within +-lim -> MX-64 word */
+OMB_INLINE void torque_axis(const omb_core_t *c, omb_output_t *out, int16_t tau, int16_t lim,
+                            uint8_t i)
+{
+    int16_t units = omb_clamp16(omb_shr_round_sat16(omb_mul16(tau, OMB_TAU_MUL), OMB_TAU_SHIFT),
+                                (int16_t)-lim, lim);
+    out->goal_torque[i] = goal_torque_word16(omb_beta_to_servo(units, c->cfg.motor_dir[i]));
+    /* the torque actually commanded, back in Q5.10 N m */
+    out->tau[i] =
+        omb_shr_round_sat16(omb_mul16(units, OMB_GOAL_TO_TAU_MUL), OMB_GOAL_TO_TAU_SHIFT);
 }
 
 static void torque_off(omb_output_t *out)
@@ -244,7 +344,7 @@ static void torque_off(omb_output_t *out)
     out->torque_on = 0;
 }
 
-static uint8_t supervise(const omb_core_t *c, const omb_sensors_t *s)
+OMB_INLINE uint8_t supervise(const omb_core_t *c, const omb_sensors_t *s)
 {
     if (omb_abs16(s->theta[0]) > (uint16_t)c->cfg.fall_limit) {
         return OMB_FAULT_FALL_PITCH;
@@ -268,7 +368,6 @@ void omb_core_step(omb_core_t *c, const omb_sensors_t *s, omb_output_t *out)
     uint8_t fault;
     int32_t tau0;
     int32_t tau1;
-    int32_t units;
 
     c->imu_age = imu_fresh ? 0 : (uint8_t)(c->imu_age < 255 ? c->imu_age + 1 : 255);
     c->enc_age = enc_fresh ? 0 : (uint8_t)(c->enc_age < 255 ? c->enc_age + 1 : 255);
@@ -302,28 +401,18 @@ void omb_core_step(omb_core_t *c, const omb_sensors_t *s, omb_output_t *out)
     c->x[3] = s->dtheta[1];
     c->x[4] = c->w[0]; /* dphi1 = beta1-dot */
     /* dphi2 = n (beta1-dot + beta2-dot); |sum| <= 2^16, times n_q8 < 2^15: below 2^31 */
-    c->x[5] = omb_shr_round_sat16(((int32_t)c->w[0] + (int32_t)c->w[1]) * OMB_N_Q8, 8);
-    omb_law(&c->cfg, c->x, c->theta_corr, c->psidot_ref, out->u);
+    c->x[5] = omb_n_times(c->w[0], c->w[1]);
+    law(&c->cfg, c->x, c->theta_corr, c->psidot_ref, out->u);
 
     /* tau = T^T u, Q5.10 N m; |n u2| < 2^15 * 2^15 / 2^8 fits */
-    tau1 = omb_shr_round32(omb_mul16(out->u[1], OMB_N_Q8), 8);
+    tau1 = omb_n_u(out->u[1]);
     tau0 = (int32_t)out->u[0] + tau1;
     {
-        int32_t t[2];
-        uint8_t i;
-        t[0] = tau0;
-        t[1] = tau1;
-        for (i = 0; i < 2; i++) {
-            int32_t lim = c->cfg.torque_limit;
-            /* |t| < 2^17, times OMB_TAU_MUL < 2^14: below 2^31 */
-            units = omb_shr_round32(t[i] * OMB_TAU_MUL, OMB_TAU_SHIFT);
-            units = omb_clamp32(units, -lim, lim);
-            out->goal_torque[i] =
-                omb_goal_torque_word(omb_beta_to_servo(units, c->cfg.motor_dir[i]),
-                                     c->cfg.torque_limit);
-            /* the torque actually commanded, back in Q5.10 N m */
-            out->tau[i] = omb_shr_round_sat16(units * OMB_GOAL_TO_TAU_MUL, OMB_GOAL_TO_TAU_SHIFT);
-        }
+        int16_t lim = omb_clamp16(c->cfg.torque_limit, 0, 1023); /* addr 71: 10 bits */
+        /* Saturating tau to +-32 N m first changes no result: 32767 LSB is 5064 goal units,
+         * beyond any limit (<= 1023), and keeps the product below in 16 x 16 bits. */
+        torque_axis(c, out, omb_sat16(tau0), lim, 0);
+        torque_axis(c, out, omb_sat16(tau1), lim, 1);
     }
     out->torque_on = 1;
     out->mode = c->mode;

@@ -91,7 +91,7 @@ typedef struct {
     uint8_t enc_valid;        /* 0 until the first reading after reset/arm */
     uint16_t enc_raw[2];      /* last present position */
     int32_t enc_count[2];     /* unwrapped beta counts (4096 per revolution) */
-    int32_t enc_delta[2];     /* beta counts moved in the last period */
+    int16_t enc_delta[2];     /* beta counts moved in the last period, |.| <= 2048 */
     int32_t pos_err[2];       /* phi position error (reference - measured), 2^-8 counts */
     int32_t pi_iterm[2];      /* integral term, theta_corr LSB times 2^OMB_PI_I_FRAC */
     int16_t theta_corr[2];    /* PI output, Q2.13 rad */

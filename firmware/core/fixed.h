@@ -82,25 +82,105 @@ OMB_INLINE int16_t omb_sub_sat16(int16_t a, int16_t b)
     return omb_sat16((int32_t)a - (int32_t)b);
 }
 
-/* The full 32-bit product of two int16 (exact: |a b| <= 2^30). */
+/* The full 32-bit product of two int16 (exact: |a b| <= 2^30).
+ *
+ * On the ATmega2560 avr-gcc makes every such product a call of libgcc's __mulhisi3, which
+ * calls __umulhisi3 in turn: about 55 cycles, most of them in two call/ret pairs (5 cycles
+ * each with the 2560's 3-byte return address). The law needs ~20 products per step, so there
+ * the product is the textbook sequence of Atmel's application note AVR201 ("Using the AVR
+ * hardware multiplier", muls16x16_32) inline: four 2-cycle multiplies, ~20 cycles. The same
+ * 32-bit result as the C expression, bit for bit (tests/test_core_avr.py and
+ * tests/test_fixed_props.py run both and compare). -DOMB_PORTABLE_MUL keeps the C. */
+#if defined(__AVR__) && defined(__AVR_HAVE_MUL__) && !defined(OMB_PORTABLE_MUL)
+OMB_INLINE int32_t omb_mul16(int16_t a, int16_t b)
+{
+    int32_t p;
+    uint8_t zero;
+    __asm__("clr %[z]"                    "\n\t"
+            "mul %A[a], %A[b]"            "\n\t" /* aL bL, unsigned: bytes 0-1 */
+            "movw %A[p], r0"              "\n\t"
+            "muls %B[a], %B[b]"           "\n\t" /* aH bH, signed: bytes 2-3 */
+            "movw %C[p], r0"              "\n\t"
+            "mulsu %B[b], %A[a]"          "\n\t" /* bH aL, signed x unsigned: bytes 1-3 */
+            "sbc %D[p], %[z]"             "\n\t" /* C = sign of the partial product */
+            "add %B[p], r0"               "\n\t"
+            "adc %C[p], r1"               "\n\t"
+            "adc %D[p], %[z]"             "\n\t"
+            "mulsu %B[a], %A[b]"          "\n\t" /* aH bL */
+            "sbc %D[p], %[z]"             "\n\t"
+            "add %B[p], r0"               "\n\t"
+            "adc %C[p], r1"               "\n\t"
+            "adc %D[p], %[z]"             "\n\t"
+            "clr r1"                      /* avr-gcc's zero register */
+            : [p] "=&r"(p), [z] "=&r"(zero)
+            : [a] "a"(a), [b] "a"(b)); /* "a": r16..r23, what muls and mulsu accept */
+    return p;
+}
+#else
 OMB_INLINE int32_t omb_mul16(int16_t a, int16_t b)
 {
     return (int32_t)a * (int32_t)b;
 }
+#endif
 
-/* acc + a b, saturated (multiply-accumulate). */
+/* acc + a b, saturated (multiply-accumulate). |a b| <= 2^30, so while acc lies in
+ * [-2^30, 2^30) the plain sum cannot overflow; that test reads acc's top byte only (its two
+ * top bits equal), a few cycles against the full 32-bit comparisons of omb_add_sat32. */
 OMB_INLINE int32_t omb_mac_sat(int32_t acc, int16_t a, int16_t b)
 {
-    return omb_add_sat32(acc, omb_mul16(a, b));
+    int32_t p = omb_mul16(a, b);
+    uint8_t top = (uint8_t)((uint32_t)acc >> 24);
+    if ((uint8_t)(top + 0x40u) < 0x80u) {
+        return acc + p;
+    }
+    return omb_add_sat32(acc, p);
 }
 
 /*
- * round(v / 2^s), ties towards +infinity, for 1 <= s <= 30, without shifting a negative
- * value: v + 2^31 (computed modulo 2^32 in uint32, i.e. offset binary) is non-negative,
- * shifted right, and the offset 2^(31-s) removed again. The rounding half is added in the
- * unsigned domain; near INT32_MAX that addition could carry out, so it is clamped first.
- * The result always fits in int32 (|v / 2^s| < 2^30).
+ * Scaling down by 2^s, rounded half up (ties towards +infinity). No shift of a negative value
+ * anywhere: v + 2^31 is formed in uint32 (offset binary: (uint32_t)v ^ 2^31), shifted as an
+ * unsigned number, and the offset taken off again. The shift count s is always a constant at
+ * the call site; these helpers are always inlined, so each `if (s ...)` below is decided at
+ * compile time and only one branch is emitted.
+ *
+ * Why the branches: the ATmega2560 shifts one bit per instruction and avr-gcc 5.4 turns every
+ * 32-bit shift whose count is not a multiple of 8 into a loop of 7 cycles per bit (measured:
+ * tests/bench/bench_avr_step.py). A shift by 8 or 16 is a register move. So omb_shr16_of
+ * reaches the 16-bit quotient of w / 2^s (known to fit 16 bits) the short way round: right
+ * by s for s < 8, a byte move for 8, left by 16 - s and the high word for 9..16, the high word
+ * then a 16-bit shift (2 cycles per bit) above 16. Plain C: gcc and avr-gcc give the same
+ * numbers, which tests/c/fixed_props.c checks against 64-bit arithmetic for every s.
  */
+
+/* w >> s for 1 <= s <= 30, when the result is known to be below 2^16 (w < 2^(s+16)). */
+OMB_INLINE uint16_t omb_shr16_of(uint32_t w, uint8_t s)
+{
+    if (s < 8u) {
+        return (uint16_t)(w >> s);
+    }
+    if (s == 8u) {
+        return (uint16_t)(w >> 8);
+    }
+    if (s <= 16u) {
+        return (uint16_t)((w << (16u - s)) >> 16); /* w < 2^(s+16): nothing is lost */
+    }
+    return (uint16_t)((uint16_t)(w >> 16) >> (s - 16u));
+}
+
+/* w >> s for 1 <= s <= 30, any w: a 32-bit result. */
+OMB_INLINE uint32_t omb_shr32_of(uint32_t w, uint8_t s)
+{
+    if (s == 8u || s == 16u || s == 24u || s < 8u) {
+        return w >> s;
+    }
+    if (s < 16u) { /* the high word moved down, the low word's top bits below it */
+        return ((uint32_t)(uint16_t)(w >> 16) << (16u - s)) | (uint16_t)((uint16_t)w >> s);
+    }
+    return (uint32_t)(uint16_t)((uint16_t)(w >> 16) >> (s - 16u));
+}
+
+/* round(v / 2^s) for 1 <= s <= 30. The result always fits int32 (|v / 2^s| < 2^30); the
+ * rounding half is added in the unsigned domain, clamped so that it cannot carry out. */
 OMB_INLINE int32_t omb_shr_round32(int32_t v, uint8_t s)
 {
     uint32_t off = (uint32_t)v ^ UINT32_C(0x80000000); /* == v + 2^31 as unsigned */
@@ -108,14 +188,40 @@ OMB_INLINE int32_t omb_shr_round32(int32_t v, uint8_t s)
     if (off > UINT32_MAX - half) {
         off = UINT32_MAX - half;
     }
-    off = (off + half) >> s;
+    off = omb_shr32_of(off + half, s);
     return (int32_t)off - (int32_t)(UINT32_C(0x80000000) >> s);
 }
 
-/* round(v / 2^s) saturated to int16. */
+/* round(v / 2^s) saturated to int16, 1 <= s <= 30: equal to omb_sat16(omb_shr_round32(v, s)),
+ * but the range test comes first so that the shift only ever produces 16 bits. */
 OMB_INLINE int16_t omb_shr_round_sat16(int32_t v, uint8_t s)
 {
-    return omb_sat16(omb_shr_round32(v, s));
+    uint32_t off = (uint32_t)v ^ UINT32_C(0x80000000); /* v + 2^31 */
+    uint32_t half = UINT32_C(1) << (s - 1u);
+    uint32_t w;
+    if (s <= 16u) {
+        /* round(v / 2^s) >= 2^15  <=>  v + half >= 2^(s+15) */
+        if (off >= UINT32_C(0x80000000) + (UINT32_C(1) << (s + 15u)) - half) {
+            return INT16_MAX;
+        }
+        if (s < 16u) {
+            /* round(v / 2^s) < -2^15  <=>  v + half < -2^(s+15); for s = 16 never */
+            uint32_t lo = UINT32_C(0x80000000) - (UINT32_C(1) << ((s + 15u) & 31u)) - half;
+            if (off < lo) {
+                return INT16_MIN;
+            }
+            w = off - lo; /* v + half + 2^(s+15), in [0, 2^(s+16)) */
+        } else {
+            w = off + half; /* v + half + 2^31, in [0, 2^32) */
+        }
+        return (int16_t)((int32_t)omb_shr16_of(w, s) - INT32_C(32768));
+    }
+    /* s > 16: |round(v / 2^s)| <= 2^14, nothing to saturate */
+    if (off > UINT32_MAX - half) {
+        off = UINT32_MAX - half;
+    }
+    return (int16_t)((int32_t)omb_shr16_of(off + half, s) -
+                     (int32_t)(UINT32_C(0x80000000) >> s));
 }
 
 /* |v| as uint16 (INT16_MIN gives 32768, no overflow). */
