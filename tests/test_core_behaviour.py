@@ -161,20 +161,45 @@ def test_motor_direction_is_applied_in_one_place() -> None:
     assert m[1] == p[1]
 
 
-@given(st.floats(allow_nan=True, allow_infinity=True, width=32))
-def test_imu_float_conversion(v: float) -> None:
+@given(st.floats(allow_nan=True, allow_infinity=True, width=32), st.sampled_from([11, 13]))
+def test_imu_float_conversion(v: float, frac: int) -> None:
+    # The conversion works on the binary32 bits in integers (imu_input.c); v x 2^frac is exact
+    # in a Python float (a float32 times a power of two), so the expected value is the
+    # exact one, rounded half away from zero: no tolerance.
     out = ffi.new("int16_t *", 1234)
-    status = lib.omb_imu_angle_from_float(v, out)
+    status = lib.omb_fix16_from_float(v, frac, out)
     if math.isnan(v) or math.isinf(v):
         assert status == lib.OMB_FIX_REJECTED and out[0] == 1234  # untouched
         return
-    exact = v * 8192
-    if exact >= 32767.5 or exact < -32768.5:
+    exact = v * 2**frac
+    rounded = int(math.copysign(math.floor(abs(exact) + 0.5), exact))
+    if not -32768 <= rounded <= 32767:
         assert status == lib.OMB_FIX_SATURATED
         assert out[0] == (32767 if v > 0 else -32768)
     else:
         assert status == lib.OMB_FIX_OK
-        assert abs(out[0] - exact) <= 0.5  # rounded to the nearest LSB
+        assert out[0] == rounded
+
+
+@pytest.mark.parametrize(
+    ("v", "want"),
+    [
+        (0.5 / 8192, 1),  # a tie rounds away from zero
+        (-0.5 / 8192, -1),
+        (0.49999997 / 8192, 0),  # just below the tie (software float rounded it up)
+        (-4.0, -32768),  # exactly the most negative Q2.13 value: not saturated
+        (32767.5 / 8192, None),  # rounds to 32768: saturated
+        (1e-45, 0),  # subnormal
+        (-0.0, 0),
+    ],
+)
+def test_imu_float_conversion_edges(v: float, want: int | None) -> None:
+    out = ffi.new("int16_t *")
+    status = lib.omb_imu_angle_from_float(v, out)
+    if want is None:
+        assert status == lib.OMB_FIX_SATURATED and out[0] == 32767
+    else:
+        assert status == lib.OMB_FIX_OK and out[0] == want
 
 
 def test_imu_rate_format() -> None:

@@ -14,6 +14,7 @@ answer fails too. The record table is generated here into build/protocol-avr/.
 from __future__ import annotations
 
 import json
+import math
 import random
 import struct
 from collections.abc import Callable
@@ -180,24 +181,23 @@ def f32_of(bits: int) -> np.float32:
 
 
 def fix16_model(bits: int, frac: int) -> tuple[int, int]:
-    """omb_fix16_from_float (imu_input.c) in IEEE-754 single with numpy: (status, value).
+    """omb_fix16_from_float (imu_input.c): (status, value).
 
-    Each float operation of the C is one correctly rounded numpy float32 operation, so the
-    result must be exact, not within a tolerance: x86-64 SSE and avr-libc must agree with it.
+    The C works on the binary32 fields in integers and rounds the exact value v x 2^frac half
+    away from zero; in a Python float (binary64) v x 2^frac is exact for every float32 and
+    frac <= 14, and so is |x| + 0.5 below 2^52 (larger values saturate either way). So the
+    result must be equal, not within a tolerance, on x86-64 and on the AVR.
     """
-    v = f32_of(bits)
-    if not np.isfinite(v):
+    v = float(f32_of(bits))
+    if not math.isfinite(v):
         return 2, UNCHANGED
-    frac = min(frac, 14)
-    with np.errstate(over="ignore"):
-        scaled = np.float32(v * np.float32(1 << frac))
-    if scaled >= np.float32(32767.0):
-        return (1 if scaled >= np.float32(32767.5) else 0), 0x7FFF
-    if scaled <= np.float32(-32768.0):
-        return (1 if scaled < np.float32(-32768.5) else 0), 0x8000
-    half = np.float32(0.5)
-    r = np.float32(scaled + half) if scaled >= 0 else np.float32(scaled - half)
-    return 0, int(r) & 0xFFFF  # the C's (int32_t) conversion truncates toward zero
+    x = v * 2 ** min(frac, 14)
+    rounded = int(math.copysign(math.floor(abs(x) + 0.5), x))
+    if rounded > 32767:
+        return 1, 0x7FFF
+    if rounded < -32768:
+        return 1, 0x8000
+    return 0, rounded & 0xFFFF
 
 
 SPECIAL = [
