@@ -239,6 +239,10 @@ OMB_INLINE void trapezoid(omb_core_t *c)
 {
     ramp_axis(c, 0);
     ramp_axis(c, 1);
+}
+
+OMB_INLINE void psidot_reference(omb_core_t *c)
+{
     /* psidot_ref = J^-1 v at upright: [vx / R, vy / r] */
     c->psidot_ref[0] = omb_shr_round_sat16(omb_mul16(c->vel_ref[0], OMB_VX_MUL), OMB_VX_SHIFT);
     c->psidot_ref[1] = omb_shr_round_sat16(omb_mul16(c->vel_ref[1], OMB_VY_MUL), OMB_VY_SHIFT);
@@ -361,39 +365,12 @@ OMB_INLINE uint8_t supervise(const omb_core_t *c, const omb_sensors_t *s)
     return OMB_FAULT_NONE;
 }
 
-void omb_core_step(omb_core_t *c, const omb_sensors_t *s, omb_output_t *out)
+/* Steps 4-8 in fixed point: the firmware's law. */
+OMB_INLINE void fixed_law(omb_core_t *c, const omb_sensors_t *s, omb_output_t *out)
 {
-    uint8_t imu_fresh = (uint8_t)((s->flags & OMB_IMU_FRESH) != 0);
-    uint8_t enc_fresh = (uint8_t)((s->flags & OMB_ENC_FRESH) != 0);
-    uint8_t fault;
     int32_t tau0;
     int32_t tau1;
-
-    c->imu_age = imu_fresh ? 0 : (uint8_t)(c->imu_age < 255 ? c->imu_age + 1 : 255);
-    c->enc_age = enc_fresh ? 0 : (uint8_t)(c->enc_age < 255 ? c->enc_age + 1 : 255);
-    if (enc_fresh) {
-        unwrap_encoders(c, s);
-    } else {
-        c->enc_delta[0] = 0;
-        c->enc_delta[1] = 0;
-    }
-    motor_speeds(c, s, enc_fresh);
-
-    if (c->mode == OMB_MODE_RUNNING) {
-        fault = supervise(c, s);
-        if (fault != OMB_FAULT_NONE) {
-            c->fault = fault;
-            c->mode = OMB_MODE_FAULT;
-        }
-    }
-    out->fault = c->fault;
-    if (c->mode != OMB_MODE_RUNNING) {
-        torque_off(out);
-        out->mode = c->mode;
-        return;
-    }
-
-    trapezoid(c);
+    psidot_reference(c);
     position_pi(c);
     c->x[0] = s->theta[0];
     c->x[1] = s->theta[1];
@@ -414,6 +391,179 @@ void omb_core_step(omb_core_t *c, const omb_sensors_t *s, omb_output_t *out)
         torque_axis(c, out, omb_sat16(tau0), lim, 0);
         torque_axis(c, out, omb_sat16(tau1), lim, 1);
     }
+}
+
+#ifdef OMB_FLOAT_LAW
+/*
+ * The same law in float (make firmware FLOAT_LAW=1), for comparison only: cycles on the AVR
+ * (tests/bench/bench_avr_step.py) and outputs within a few goal units of the fixed law
+ * (tests/test_core_float_law.py). Every fixed-point operation of steps 4-8 becomes the float
+ * operation on the same quantity in the same LSB units, without intermediate rounding or
+ * saturation; the limits (corr_max, integral, torque) are the same. The PI state is float:
+ * pos_err and pi_iterm hold the bits of a float in this build (both are 4 bytes).
+ */
+#define OMB_F_SCALE(mul, shift) ((float)(mul) / (float)(UINT32_C(1) << (shift)))
+#define OMB_F_N ((float)OMB_N_Q8 / 256.0f)
+
+static float f_load(const int32_t *bits)
+{
+    float f;
+    memcpy(&f, bits, sizeof(f));
+    return f;
+}
+
+static void f_store(int32_t *bits, float f)
+{
+    memcpy(bits, &f, sizeof(f));
+}
+
+static float f_clamp(float v, float lim)
+{
+    return v > lim ? lim : (v < -lim ? -lim : v);
+}
+
+/* round half away from zero, saturated (for the int16 fields the caller reads) */
+static int16_t f_round16(float v)
+{
+    v = v >= 0.0f ? v + 0.5f : v - 0.5f;
+    if (v >= 32767.0f) {
+        return INT16_MAX;
+    }
+    if (v <= -32768.0f) {
+        return INT16_MIN;
+    }
+    return (int16_t)v;
+}
+
+static float f_motor_speed(omb_core_t *c, const omb_sensors_t *s, uint8_t enc_fresh, uint8_t i)
+{
+    float w = (float)c->w[i];
+    if (c->cfg.speed_from_servo) {
+        w = (float)omb_servo_to_beta(signmag_to_int(s->enc_speed[i]), c->cfg.motor_dir[i]) *
+            OMB_F_SCALE(OMB_SPEED_MUL, OMB_SPEED_SHIFT);
+    } else if (enc_fresh) {
+        w = (float)c->enc_delta[i] * OMB_F_SCALE(OMB_DIFF_MUL, OMB_DIFF_SHIFT);
+    }
+    c->w[i] = f_round16(w);
+    return w;
+}
+
+/* PI of one axis in float: position error (2^-8 counts) -> theta_corr (Q2.13 LSB) */
+static float f_pi_axis(omb_core_t *c, uint8_t i, float psidot, float meas, float err_max,
+                       float eshift)
+{
+    float lim = (float)c->cfg.corr_max;
+    float ilim = lim > (float)OMB_PI_ILIM_MAX_LSB ? (float)OMB_PI_ILIM_MAX_LSB : lim;
+    float e = f_clamp(f_load(&c->pos_err[i]) +
+                          psidot * OMB_F_SCALE(OMB_REFINC_MUL, OMB_REFINC_SHIFT) - meas,
+                      err_max);
+    float e16 = e / eshift;
+    float p = (float)c->cfg.pi_kp[i] * e16 / (float)(UINT32_C(1) << OMB_PI_P_FRAC);
+    float inc = (float)c->cfg.pi_ki[i] * e16 / (float)(UINT32_C(1) << OMB_PI_I_FRAC);
+    float iterm = f_load(&c->pi_iterm[i]);
+    float corr = p + iterm;
+    f_store(&c->pos_err[i], e);
+    if (!((corr >= lim && inc > 0.0f) || (corr <= -lim && inc < 0.0f))) {
+        iterm = f_clamp(iterm + inc, ilim < 0.0f ? 0.0f : ilim);
+        f_store(&c->pi_iterm[i], iterm);
+        corr = p + iterm;
+    }
+    return f_clamp(corr, lim < 0.0f ? 0.0f : lim);
+}
+
+static void float_law(omb_core_t *c, const omb_sensors_t *s, uint8_t enc_fresh,
+                      omb_output_t *out)
+{
+    float v[8];
+    float u[2];
+    float tau[2];
+    float lim = (float)omb_clamp16(c->cfg.torque_limit, 0, 1023);
+    float psidot0 = (float)c->vel_ref[0] * OMB_F_SCALE(OMB_VX_MUL, OMB_VX_SHIFT);
+    float psidot1 = (float)c->vel_ref[1] * OMB_F_SCALE(OMB_VY_MUL, OMB_VY_SHIFT);
+    float w0 = f_motor_speed(c, s, enc_fresh, 0);
+    float w1 = f_motor_speed(c, s, enc_fresh, 1);
+    float corr0 = f_pi_axis(c, 0, psidot0, (float)c->enc_delta[0] * 256.0f,
+                            (float)OMB_POS_ERR_MAX_X, (float)(1u << OMB_PI_ESHIFT_X));
+    float corr1 = f_pi_axis(c, 1, psidot1,
+                            ((float)c->enc_delta[0] + (float)c->enc_delta[1]) * OMB_N_Q8,
+                            (float)OMB_POS_ERR_MAX_Y, (float)(1u << OMB_PI_ESHIFT_Y));
+    uint8_t i;
+    uint8_t j;
+    v[0] = (float)s->theta[0] - corr0;
+    v[1] = (float)s->theta[1] - corr1;
+    v[2] = (float)s->dtheta[0];
+    v[3] = (float)s->dtheta[1];
+    v[4] = w0;
+    v[5] = OMB_F_N * (w0 + w1);
+    v[6] = psidot0;
+    v[7] = psidot1;
+    for (i = 0; i < 2; i++) {
+        float acc = 0.0f;
+        for (j = 0; j < 8; j++) {
+            acc += (float)c->cfg.gain[i][j] * v[j];
+        }
+        u[i] = acc / (float)(UINT32_C(1) << OMB_GAIN_FRAC);
+        out->u[i] = f_round16(u[i]);
+    }
+    tau[1] = OMB_F_N * u[1];
+    tau[0] = u[0] + tau[1];
+    for (i = 0; i < 2; i++) {
+        int16_t units = f_round16(f_clamp(tau[i] * OMB_F_SCALE(OMB_TAU_MUL, OMB_TAU_SHIFT), lim));
+        out->goal_torque[i] = goal_torque_word16(omb_beta_to_servo(units, c->cfg.motor_dir[i]));
+        out->tau[i] = f_round16((float)units * OMB_F_SCALE(OMB_GOAL_TO_TAU_MUL,
+                                                           OMB_GOAL_TO_TAU_SHIFT));
+    }
+    /* the int16 fields the caller reads, as the fixed law leaves them */
+    c->psidot_ref[0] = f_round16(psidot0);
+    c->psidot_ref[1] = f_round16(psidot1);
+    c->theta_corr[0] = f_round16(corr0);
+    c->theta_corr[1] = f_round16(corr1);
+    for (j = 0; j < 4; j++) {
+        c->x[j] = j < 2 ? s->theta[j] : s->dtheta[j - 2];
+    }
+    c->x[4] = c->w[0];
+    c->x[5] = f_round16(v[5]);
+}
+#endif
+
+void omb_core_step(omb_core_t *c, const omb_sensors_t *s, omb_output_t *out)
+{
+    uint8_t imu_fresh = (uint8_t)((s->flags & OMB_IMU_FRESH) != 0);
+    uint8_t enc_fresh = (uint8_t)((s->flags & OMB_ENC_FRESH) != 0);
+    uint8_t fault;
+
+    c->imu_age = imu_fresh ? 0 : (uint8_t)(c->imu_age < 255 ? c->imu_age + 1 : 255);
+    c->enc_age = enc_fresh ? 0 : (uint8_t)(c->enc_age < 255 ? c->enc_age + 1 : 255);
+    if (enc_fresh) {
+        unwrap_encoders(c, s);
+    } else {
+        c->enc_delta[0] = 0;
+        c->enc_delta[1] = 0;
+    }
+#ifndef OMB_FLOAT_LAW
+    motor_speeds(c, s, enc_fresh);
+#endif
+
+    if (c->mode == OMB_MODE_RUNNING) {
+        fault = supervise(c, s);
+        if (fault != OMB_FAULT_NONE) {
+            c->fault = fault;
+            c->mode = OMB_MODE_FAULT;
+        }
+    }
+    out->fault = c->fault;
+    if (c->mode != OMB_MODE_RUNNING) {
+        torque_off(out);
+        out->mode = c->mode;
+        return;
+    }
+
+    trapezoid(c);
+#ifdef OMB_FLOAT_LAW
+    float_law(c, s, enc_fresh, out);
+#else
+    fixed_law(c, s, out);
+#endif
     out->torque_on = 1;
     out->mode = c->mode;
 }

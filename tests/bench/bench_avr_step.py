@@ -1,8 +1,10 @@
-"""Cycles of one control step on the simulated ATmega2560 (target: at most 2,000).
+"""Cycles of one control step on the simulated ATmega2560 (target: at most 2,000, and at
+least 2x fewer than the float build of the same law measured the same way).
 
-Builds tests/c/core_cycles.c with avr-gcc (-Os, as `make firmware`) and runs it in the
-libsimavr harness (sim_hw/avr.py), reading the GPIOR0 markers around omb_core_step_raw and
-around one float-to-fixed conversion of an IMU angle.
+Builds tests/c/core_cycles.c with avr-gcc (-Os, as `make firmware`) twice, the fixed-point
+core and its float build (-DOMB_FLOAT_LAW, `make firmware FLOAT_LAW=1`), and runs each in
+the libsimavr harness (sim_hw/avr.py), reading the GPIOR0 markers around omb_core_step_raw
+and around one float-to-fixed conversion of an IMU angle.
 """
 
 from __future__ import annotations
@@ -20,12 +22,13 @@ FW = ROOT / "firmware"
 OPT = "-Os"  # as make firmware
 
 
-def main() -> None:
+def measure(defines: list[str]) -> tuple[np.ndarray, np.ndarray]:
+    """(cycles of each step, cycles of each conversion) of core_cycles.c built with defines."""
     with tempfile.TemporaryDirectory() as tmp:
         elf = Path(tmp) / "core_cycles.elf"
         subprocess.run(
             ["avr-gcc", "-mmcu=atmega2560", "-std=c99", OPT, "-Wall", "-Wextra", "-Werror",
-             "-DF_CPU=16000000UL", f"-I{FW}", str(ROOT / "tests/c/core_cycles.c"),
+             "-DF_CPU=16000000UL", *defines, f"-I{FW}", str(ROOT / "tests/c/core_cycles.c"),
              str(FW / "core/controller.c"), str(FW / "core/imu_input.c"), "-o", str(elf)],
             check=True,
         )  # fmt: skip
@@ -37,17 +40,26 @@ def main() -> None:
         marks: dict[int, list[int]] = {1: [], 2: [], 3: []}
         for cycle, value in target.markers():
             marks[value].append(cycle)
-    step = np.array(marks[2]) - np.array(marks[1])
-    conv = np.array(marks[3]) - np.array(marks[2])
+    return np.array(marks[2]) - np.array(marks[1]), np.array(marks[3]) - np.array(marks[2])
+
+
+def main() -> None:
+    step, conv = measure([])
+    fstep, _ = measure(["-DOMB_FLOAT_LAW"])
+    ratio = np.median(fstep) / np.median(step)
     print("### Control step on the simulated ATmega2560 (tests/c/core_cycles.c)")
     print()
     print("| metric | value | unit | target | note |")
     print("|---|---|---|---|---|")
     us = np.median(step) / F_CPU * 1e6
+    met = "met" if np.median(step) <= 2000 else "not met"
     print(f"| core step (omb_core_step_raw), median | {np.median(step):.0f} | cycles | <= 2000 |"
-          f" {us:.0f} us of the 8 ms period; max {step.max()} |")  # fmt: skip
+          f" {us:.0f} us of the 8 ms period; max {step.max()}; {met} |")  # fmt: skip
+    print(f"| same law in float (-DOMB_FLOAT_LAW), median | {np.median(fstep):.0f} | cycles | - |"
+          f" avr-libc software float; max {fstep.max()} |")  # fmt: skip
+    print(f"| float / fixed | {ratio:.1f} | x | >= 2 | same program, same run |")
     print(f"| IMU angle float to Q2.13 | {np.median(conv):.0f} | cycles | - |"
-          " the app does 4 per step |")  # fmt: skip
+          " integer work on the binary32 fields; the app does 4 per IMU sample |")  # fmt: skip
 
 
 if __name__ == "__main__":
