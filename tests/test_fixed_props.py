@@ -22,7 +22,7 @@ def check_lines(lines: list[str]) -> None:
     assert lines[-1] == "E" and len(lines) == SHIFTS + 2
     tag, count, bad = lines[0].split()
     assert tag == "M" and int(count, 16) > 2000  # 13 x 13 x 11 edge cases, 250 random
-    assert bad == "00", f"omb_mul16 / omb_mac_sat bits {bad} disagree with int64"
+    assert bad == "00", f"products / saturating sums: bits {bad} disagree with int64"
     for k, line in enumerate(lines[1:-1], start=1):
         tag, s, count, bad = line.split()
         assert (tag, int(s, 16)) == ("F", k)

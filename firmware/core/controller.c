@@ -11,7 +11,11 @@
 #define OMB_ENC_COUNTS 4096
 #define OMB_ENC_HALF 2048
 
-/* Largest position error kept, per axis: the PI input must fit int16 after its shift. */
+/* Largest position error kept, per axis: the PI input must fit int16 after its shift. At
+ * most 2^22, so that adding a period's advance (< 2^23) cannot overflow int32. */
+#if OMB_PI_ESHIFT_X > 7 || OMB_PI_ESHIFT_Y > 7
+#error "OMB_PI_ESHIFT_X/Y above 7: position_pi's unsaturated sums assume |pos_err| <= 2^22"
+#endif
 #define OMB_POS_ERR_MAX_X ((int32_t)INT16_MAX * ((int32_t)1 << OMB_PI_ESHIFT_X))
 #define OMB_POS_ERR_MAX_Y ((int32_t)INT16_MAX * ((int32_t)1 << OMB_PI_ESHIFT_Y))
 
@@ -199,7 +203,7 @@ OMB_INLINE void unwrap_axis(omb_core_t *c, const omb_sensors_t *s, uint8_t i)
     }
     c->enc_raw[i] = raw;
     c->enc_delta[i] = d;
-    c->enc_count[i] = omb_add_sat32(c->enc_count[i], d);
+    c->enc_count[i] = omb_add_sat32_small(c->enc_count[i], d);
 }
 
 OMB_INLINE void unwrap_encoders(omb_core_t *c, const omb_sensors_t *s)
@@ -273,7 +277,7 @@ OMB_INLINE int16_t pi_axis(omb_core_t *c, uint8_t i, int16_t e16)
     ilim = (int32_t)((uint32_t)(uint16_t)(ilim16 << (OMB_PI_I_FRAC - 16)) << 16);
     /* anti-windup: stop integrating while the output is saturated in the same direction */
     if (!((out >= lim && inc > 0) || (out <= -lim && inc < 0))) {
-        c->pi_iterm[i] = omb_clamp32(omb_add_sat32(c->pi_iterm[i], inc), -ilim, ilim);
+        c->pi_iterm[i] = omb_clamp32(omb_add_sat32_small(c->pi_iterm[i], inc), -ilim, ilim);
         out = omb_add_sat16(p, omb_shr_round_sat16(c->pi_iterm[i], OMB_PI_I_FRAC));
     }
     return omb_clamp16(out, (int16_t)-lim, lim);
@@ -290,9 +294,10 @@ OMB_INLINE void position_pi(omb_core_t *c)
     int32_t meas1 = omb_mul16((int16_t)(c->enc_delta[0] + c->enc_delta[1]), OMB_N_Q8);
     int16_t e0;
     int16_t e1;
-    c->pos_err[0] = omb_clamp32(omb_add_sat32(c->pos_err[0], ref0 - meas0), -OMB_POS_ERR_MAX_X,
+    /* |pos_err| <= 2^(15+ESHIFT) and |ref - meas| < 2^23: the sums cannot overflow */
+    c->pos_err[0] = omb_clamp32(c->pos_err[0] + (ref0 - meas0), -OMB_POS_ERR_MAX_X,
                                 OMB_POS_ERR_MAX_X);
-    c->pos_err[1] = omb_clamp32(omb_add_sat32(c->pos_err[1], ref1 - meas1), -OMB_POS_ERR_MAX_Y,
+    c->pos_err[1] = omb_clamp32(c->pos_err[1] + (ref1 - meas1), -OMB_POS_ERR_MAX_Y,
                                 OMB_POS_ERR_MAX_Y);
     e0 = omb_shr_round_sat16(c->pos_err[0], OMB_PI_ESHIFT_X);
     e1 = omb_shr_round_sat16(c->pos_err[1], OMB_PI_ESHIFT_Y);

@@ -70,17 +70,38 @@ OMB_INLINE int32_t omb_add_sat32(int32_t a, int32_t b)
     return a + b;
 }
 
-/* a + b, saturated to int16. */
+/* a + b and a - b, saturated to int16. GCC (5 and later) and clang have checked 16-bit
+ * arithmetic built in: on the AVR a 16-bit add and a test of the overflow flag, half the
+ * cycles of the same in 32 bits; other compilers get the 32-bit form. Equal results. */
+#if defined(__GNUC__) && (__GNUC__ >= 5 || defined(__clang__))
+OMB_INLINE int16_t omb_add_sat16(int16_t a, int16_t b)
+{
+    int16_t r;
+    if (__builtin_add_overflow(a, b, &r)) {
+        return a < 0 ? INT16_MIN : INT16_MAX;
+    }
+    return r;
+}
+
+OMB_INLINE int16_t omb_sub_sat16(int16_t a, int16_t b)
+{
+    int16_t r;
+    if (__builtin_sub_overflow(a, b, &r)) {
+        return a < 0 ? INT16_MIN : INT16_MAX;
+    }
+    return r;
+}
+#else
 OMB_INLINE int16_t omb_add_sat16(int16_t a, int16_t b)
 {
     return omb_sat16((int32_t)a + (int32_t)b);
 }
 
-/* a - b, saturated to int16. */
 OMB_INLINE int16_t omb_sub_sat16(int16_t a, int16_t b)
 {
     return omb_sat16((int32_t)a - (int32_t)b);
 }
+#endif
 
 /* The full 32-bit product of two int16 (exact: |a b| <= 2^30).
  *
@@ -123,17 +144,22 @@ OMB_INLINE int32_t omb_mul16(int16_t a, int16_t b)
 }
 #endif
 
-/* acc + a b, saturated (multiply-accumulate). |a b| <= 2^30, so while acc lies in
- * [-2^30, 2^30) the plain sum cannot overflow; that test reads acc's top byte only (its two
- * top bits equal), a few cycles against the full 32-bit comparisons of omb_add_sat32. */
-OMB_INLINE int32_t omb_mac_sat(int32_t acc, int16_t a, int16_t b)
+/* acc + p saturated, for |p| <= 2^30: while acc lies in [-2^30, 2^30) the plain sum cannot
+ * overflow, and that test reads acc's top byte only (its two top bits equal), a few cycles
+ * against the full 32-bit comparisons of omb_add_sat32. Same result as omb_add_sat32. */
+OMB_INLINE int32_t omb_add_sat32_small(int32_t acc, int32_t p)
 {
-    int32_t p = omb_mul16(a, b);
     uint8_t top = (uint8_t)((uint32_t)acc >> 24);
     if ((uint8_t)(top + 0x40u) < 0x80u) {
         return acc + p;
     }
     return omb_add_sat32(acc, p);
+}
+
+/* acc + a b, saturated (multiply-accumulate); |a b| <= 2^30. */
+OMB_INLINE int32_t omb_mac_sat(int32_t acc, int16_t a, int16_t b)
+{
+    return omb_add_sat32_small(acc, omb_mul16(a, b));
 }
 
 /*

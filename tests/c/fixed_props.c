@@ -67,8 +67,9 @@ static int32_t ref_mac_sat(int32_t acc, int16_t a, int16_t b)
     return r > INT32_MAX ? INT32_MAX : (r < INT32_MIN ? INT32_MIN : (int32_t)r);
 }
 
-/* omb_mul16 (inline hardware multiply on the AVR) and omb_mac_sat (its fast path for
- * |acc| < 2^30) over edge operands and accumulators, then pseudo-random ones. */
+/* omb_mul16 (inline hardware multiply on the AVR), omb_mac_sat and omb_add_sat32_small
+ * (their fast path for |acc| < 2^30) and the 16-bit saturating add and subtract (compiler
+ * built-ins) over edge operands and accumulators, then pseudo-random ones. */
 static void check_products(void)
 {
     static const int16_t edge[] = {INT16_MIN, INT16_MIN + 1, -256, -255, -1, 0, 1, 127, 128,
@@ -84,7 +85,11 @@ static void check_products(void)
     uint8_t k;
     for (i = 0; i < sizeof(edge) / sizeof(edge[0]); i++) {
         for (j = 0; j < sizeof(edge) / sizeof(edge[0]); j++) {
+            int32_t sum = (int32_t)edge[i] + edge[j];
+            int32_t dif = (int32_t)edge[i] - edge[j];
             if (omb_mul16(edge[i], edge[j]) != (int32_t)((int64_t)edge[i] * edge[j])) bad |= 1;
+            if (omb_add_sat16(edge[i], edge[j]) != ref_sat16(sum)) bad |= 4;
+            if (omb_sub_sat16(edge[i], edge[j]) != ref_sat16(dif)) bad |= 4;
             for (k = 0; k < sizeof(accs) / sizeof(accs[0]); k++) {
                 if (omb_mac_sat(accs[k], edge[i], edge[j]) !=
                     ref_mac_sat(accs[k], edge[i], edge[j])) {
@@ -101,6 +106,10 @@ static void check_products(void)
         int32_t acc = to_s32(lcg(&seed));
         if (omb_mul16(a, b) != (int32_t)((int64_t)a * b)) bad |= 1;
         if (omb_mac_sat(acc, a, b) != ref_mac_sat(acc, a, b)) bad |= 2;
+        if (omb_add_sat16(a, b) != ref_sat16((int32_t)a + b)) bad |= 4;
+        if (omb_sub_sat16(a, b) != ref_sat16((int32_t)a - b)) bad |= 4;
+        /* omb_add_sat32_small: any acc, |p| <= 2^30 */
+        if (omb_add_sat32_small(acc, omb_mul16(a, b)) != ref_mac_sat(acc, a, b)) bad |= 8;
         n++;
     }
     vp_str("M ");
