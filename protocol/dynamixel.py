@@ -511,3 +511,54 @@ class StreamDecoder:
             self.skipped += 1
             del buf[:1]
         return out
+
+
+# --- fast paths: what the simulated servos do every control period
+
+
+def build_status_fast(id_: int, error: int = 0, params: bytes = b"") -> bytes:
+    """``build_status`` by hand: the same bytes (the construct Frame stays the reference,
+    tests/test_protocol_fast.py); anything it would refuse goes to it, which raises."""
+    if not (
+        isinstance(id_, int)
+        and isinstance(error, int)
+        and 0 <= id_ <= BROADCAST_ID
+        and 0 <= error <= 0xFF
+        and len(params) <= MAX_PARAMS
+    ):
+        return build_status(id_, error, params)
+    body = bytes((id_, len(params) + 2, int(error))) + bytes(params)
+    return HEADER + body + bytes((checksum(body),))
+
+
+def decode_instruction_fast(data: bytes) -> InstructionPacket:
+    """``decode_instruction`` without construct for well-formed SYNC_WRITE and BULK_READ
+    packets (a controller's every period); everything else, errors included, goes to the
+    reference, so results and raised errors are the same (tests/test_protocol_fast.py)."""
+    data = bytes(data)
+    n = len(data)
+    if (
+        n < 6
+        or data[0] != 0xFF
+        or data[1] != 0xFF
+        or data[2] == 0xFF
+        or data[3] + 4 != n
+        or data[-1] != checksum(data[2:-1])
+    ):
+        return decode_instruction(data)
+    code, params = data[4], data[5:-1]
+    m = n - 6
+    command: Command
+    if code == Instruction.SYNC_WRITE and m >= 4 and params[1] and not (m - 2) % (params[1] + 1):
+        size = params[1]
+        entries = tuple((params[i], params[i + 1 : i + 1 + size]) for i in range(2, m, size + 1))
+        command = SyncWrite(params[0], size, entries)
+    elif code == Instruction.BULK_READ and m >= 4 and not (m - 1) % 3 and params[0] == 0:
+        command = BulkRead(
+            tuple(BulkReadRequest(params[i + 1], params[i + 2], params[i]) for i in range(1, m, 3))
+        )
+    else:
+        return decode_instruction(data)
+    packet = InstructionPacket(data[2], Instruction(code), params)
+    packet.__dict__["command"] = command  # the cached_property's slot
+    return packet

@@ -707,3 +707,58 @@ class StreamDecoder:
             self.skipped += 1  # resume at the byte after the bad packet's 0x75
             del buf[:1]
         return out
+
+
+# --- fast path: the data packets a simulated GX4 streams (hundreds a second)
+
+_VECTOR_FIELDS = {  # (set, descriptor) -> it carries a valid flag after the 3 floats
+    (0x80, ImuField.SCALED_ACCEL): False,
+    (0x80, ImuField.SCALED_GYRO): False,
+    (0x80, ImuField.EULER_ANGLES): False,
+    (0x82, FilterField.EULER_ANGLES): True,
+    (0x82, FilterField.COMP_ANGULAR_RATE): True,
+}
+_F3_FAST = struct.Struct(">3f")
+_F3_VALID_FAST = struct.Struct(">3fH")
+
+
+def vector_data_packet(
+    descriptor_set: int, fields: Sequence[tuple[int, Sequence[float]]], valid: int = 1
+) -> bytes:
+    """A data packet of three-float fields (0x80 04/05/0C, 0x82 05/0E, the latter with
+    ``valid``) packed by hand: the same bytes as ``build_packet`` of ``build_field_data``
+    (the construct codecs stay the reference: tests/test_protocol_fast.py), or, for
+    anything else, what they give or raise."""
+    out = bytearray(SYNC)
+    out.append(descriptor_set)
+    out.append(0)
+    try:
+        for desc, vec in fields:
+            has_valid = _VECTOR_FIELDS[(descriptor_set, desc)]
+            if has_valid:
+                data = _F3_VALID_FAST.pack(*vec, valid)
+            else:
+                data = _F3_FAST.pack(*vec)
+            out.append(len(data) + 2)
+            out.append(desc)
+            out += data
+    except (KeyError, TypeError, OverflowError, struct.error):
+        return _vector_data_packet_reference(descriptor_set, fields, valid)
+    out[3] = len(out) - 4
+    out += fletcher(out)
+    return bytes(out)
+
+
+def _vector_data_packet_reference(
+    descriptor_set: int, fields: Sequence[tuple[int, Sequence[float]]], valid: int = 1
+) -> bytes:
+    built = []
+    for desc, vec in fields:
+        spec = field_spec(descriptor_set, desc)
+        if spec is None or (descriptor_set, desc) not in _VECTOR_FIELDS:
+            raise ValueError(f"field (0x{descriptor_set:02X}, 0x{desc:02X}): not three floats")
+        values: dict[str, Any] = {spec.keys[0]: [float(x) for x in vec]}
+        if len(spec.keys) > 1:
+            values[spec.keys[1]] = valid
+        built.append((desc, build_field_data(descriptor_set, desc, values)))
+    return build_packet(descriptor_set, built)
