@@ -87,3 +87,185 @@ singular:
     if (report != NULL) report->singular = 1;
     return -1;
 }
+
+/* ---- The engine's grid step (plant.h). Every expression follows the Python reference
+ * operation by operation (same order, same libm calls), so a stretch run here gives the
+ * numbers the Python step gives; where Python's builtins differ from C's (min/max with
+ * their argument order, round half to even, floor modulo) they are spelt out. */
+
+#define SIM_PI 3.14159265358979323846 /* math.pi */
+#define PY_MAX(a, b) ((b) > (a) ? (b) : (a)) /* Python max(a, b) */
+#define PY_MIN(a, b) ((b) < (a) ? (b) : (a)) /* Python min(a, b) */
+
+static long floor_mod(long a, long m) {
+    long r = a % m;
+    return r < 0 ? r + m : r;
+}
+
+/* sim_hw/devices/motor.py: MotorModel.limit; cap < 0 means no cap (None). */
+static double motor_limit(const servo_law_t *s, double tau, double omega, int capped) {
+    double avail;
+    if (tau * omega > 0.0) {
+        avail = PY_MAX(0.0, s->stall * (1.0 - fabs(omega) / s->no_load_speed));
+    } else {
+        avail = s->stall;
+    }
+    if (capped) avail = PY_MIN(avail, s->cap);
+    return PY_MAX(-avail, PY_MIN(avail, tau));
+}
+
+/* sim_hw/devices/motor.py: position_counts (round() is half to even: nearbyint). */
+static long position_counts(double beta) {
+    return floor_mod(2048 + (long)nearbyint(beta * 4096.0 / (2.0 * SIM_PI)), 4096);
+}
+
+/* sim_hw/devices/mx64.py: Mx64Servo.step with the law fixed at the stretch's start. */
+static double servo_step(servo_law_t *s, double beta, double omega) {
+    if (s->overheat_cut && s->mode != SERVO_OFF && s->temperature > s->temperature_limit) {
+        s->mode = SERVO_OFF; /* Shutdown: Torque Enable := 0 */
+        s->cut = 1;
+    }
+    double tau = 0.0;
+    switch (s->mode) {
+    case SERVO_TORQUE:
+        tau = motor_limit(s, s->tau_goal, omega, 0);
+        break;
+    case SERVO_WHEEL:
+        tau = motor_limit(s, s->k_wheel * (s->w_goal - omega), omega, 1);
+        break;
+    case SERVO_POSITION: {
+        long err_counts = floor_mod(s->goal_counts - position_counts(beta) + 2048, 4096) - 2048;
+        double err = (double)err_counts * 2.0 * SIM_PI / 4096;
+        tau = motor_limit(s, s->kp * err - s->kd * omega, omega, 1);
+        break;
+    }
+    default:
+        break;
+    }
+    s->tau = tau;
+    s->current = tau / s->k_t;
+    double target = s->ambient + s->r_thermal * pow(s->current, 2) * s->winding_r;
+    s->temperature = s->temperature + (target - s->temperature) * s->heat_decay;
+    return tau;
+}
+
+/* Python's (a + pi) % (2 pi) - pi (sensors._wrap). */
+static double wrap_angle(double a) {
+    double w = 2.0 * SIM_PI;
+    double m = fmod(a + SIM_PI, w);
+    if (m != 0.0) {
+        if (m < 0.0) m += w;
+    } else {
+        m = 0.0;
+    }
+    return m - SIM_PI;
+}
+
+/* sensors.ImuSensor._lag */
+static void lag3(double prev[3], const double x[3], int lag, double k, int has, int angles) {
+    for (int i = 0; i < 3; ++i) {
+        if (!has || !lag) {
+            prev[i] = x[i];
+            continue;
+        }
+        double d = x[i] - prev[i];
+        if (angles) d = wrap_angle(d);
+        double out = prev[i] + k * d;
+        prev[i] = angles ? wrap_angle(out) : out;
+    }
+}
+
+static void matmul3(const double a[9], const double b[9], double out[9]) {
+    for (int i = 0; i < 3; ++i)
+        for (int j = 0; j < 3; ++j)
+            out[3 * i + j] = a[3 * i] * b[j] + a[3 * i + 1] * b[3 + j] + a[3 * i + 2] * b[6 + j];
+}
+
+/* sensors.ImuSensor.sample: true_euler, body_rates, specific_force_g, lags, noise. */
+static void imu_sample(imu_model_t *m, const double s[8], const double accel[3],
+                       const double noise[12], double r[15]) {
+    const double *a = m->ned_ground;
+    double p = s[0] + SIM_PI;
+    double c = cos(p), sn = sin(p);
+    double c2 = cos(s[1]), s2 = sin(s[1]);
+    double b00 = c, b01 = 0.0, b02 = sn;
+    double b10 = -s2 * sn, b11 = c2, b12 = s2 * c;
+    double b20 = -c2 * sn, b21 = -s2, b22 = c2 * c;
+    double r00 = a[0] * b00 + a[1] * b10 + a[2] * b20;
+    double r10 = a[3] * b00 + a[4] * b10 + a[5] * b20;
+    double r20 = a[6] * b00 + a[7] * b10 + a[8] * b20;
+    double r21 = a[6] * b01 + a[7] * b11 + a[8] * b21;
+    double r22 = a[6] * b02 + a[7] * b12 + a[8] * b22;
+    double euler[3] = {atan2(r21, r22), -asin(PY_MAX(-1.0, PY_MIN(1.0, r20))), atan2(r10, r00)};
+    euler[0] += m->angle_bias[0];
+    euler[1] += m->angle_bias[1];
+    double rate[3] = {s[5] * cos(s[0]), s[4], s[5] * sin(s[0])};
+    /* specific force: (R_gb R_bi)^T (a + g up) / g0, R_gb = Rx(-theta2) Ry(theta1) */
+    double cx = cos(-s[1]), sx = sin(-s[1]), cy = cos(s[0]), sy = sin(s[0]);
+    const double rx[9] = {1.0, 0.0, 0.0, 0.0, cx, -sx, 0.0, sx, cx};
+    const double ry[9] = {cy, 0.0, sy, 0.0, 1.0, 0.0, -sy, 0.0, cy};
+    double gb[9], mi[9];
+    matmul3(rx, ry, gb);
+    matmul3(gb, m->r_body_imu, mi);
+    double f[3];
+    for (int i = 0; i < 3; ++i) f[i] = accel[i] + m->g * m->up[i];
+    double force[3];
+    for (int j = 0; j < 3; ++j)
+        force[j] = (mi[j] * f[0] + mi[3 + j] * f[1] + mi[6 + j] * f[2]) / m->g0;
+    lag3(m->imu_euler, euler, m->lag_imu_euler, m->k_imu_euler, m->has_lag, 1);
+    lag3(m->filter_euler, euler, m->lag_filter, m->k_filter, m->has_lag, 1);
+    lag3(m->filter_rate, rate, m->lag_filter, m->k_filter, m->has_lag, 0);
+    m->has_lag = 1;
+    for (int i = 0; i < 3; ++i) {
+        r[i] = force[i] + m->accel_noise * noise[i];
+        r[3 + i] = rate[i] + m->gyro_bias[i] + m->gyro_noise * noise[3 + i];
+        r[6 + i] = m->imu_euler[i] + m->euler_noise * noise[6 + i];
+        r[9 + i] = m->filter_euler[i] + m->euler_noise * noise[9 + i];
+        r[12 + i] = m->filter_rate[i] + m->gyro_noise * noise[3 + i];
+    }
+}
+
+/* sim_hw/devices/engine.py: Engine._step_reference, nsteps times. */
+void sim_grid_steps(const plant_params_t *p, sim_grid_t *s, servo_law_t servo[2],
+                    imu_model_t *imu, const double f_body[3], const double *noise, double dt,
+                    int nsteps) {
+    double *x = s->state;
+    for (int step = 0; step < nsteps; ++step) {
+        /* kinematics.beta_from_phi: beta = [phi1, phi2 / n - phi1] */
+        double beta[2] = {x[2], x[3] / s->n - x[2]};
+        double omega[2] = {x[6], x[7] / s->n - x[6]};
+        for (int i = 0; i < 2; ++i) s->tau[i] = servo_step(&servo[i], beta[i], omega[i]);
+        /* kinematics.u_from_motor_torques: u = [tau1 - tau2, tau2 / n] */
+        s->u[0] = s->tau[0] - s->tau[1];
+        s->u[1] = s->tau[1] / s->n;
+        if (!s->fallen) {
+            plant_report_t rep;
+            if (plant_rk4(p, x, s->u, f_body, dt, 1, &rep) != 0) {
+                s->fallen = 1;
+            } else {
+                s->contact = rep;
+                s->has_contact = 1;
+            }
+            if (PY_MAX(fabs(x[0]), fabs(x[1])) > s->fall_angle) s->fallen = 1;
+            if (s->fallen)
+                for (int i = 4; i < 8; ++i) x[i] = 0.0;
+        }
+        double roller[3], wheel[3], body[3];
+        plant_positions(p, x, roller, wheel, body);
+        if (s->n_body == 3) {
+            for (int i = 0; i < 2; ++i)
+                for (int k = 0; k < 3; ++k) s->body[i][k] = s->body[i + 1][k];
+            s->n_body = 2;
+        }
+        for (int k = 0; k < 3; ++k) s->body[s->n_body][k] = body[k];
+        s->n_body += 1;
+        if (s->n_body == 3 && !s->fallen) {
+            for (int k = 0; k < 3; ++k)
+                s->accel[k] =
+                    (s->body[2][k] - 2.0 * s->body[1][k] + s->body[0][k]) / pow(dt, 2);
+        } else if (s->fallen) {
+            for (int k = 0; k < 3; ++k) s->accel[k] = 0.0;
+        }
+        imu_sample(imu, x, s->accel, noise + 12 * step, s->reading);
+    }
+}

@@ -46,6 +46,64 @@ int plant_accelerations(const plant_params_t *p, const double state[8], const do
  * hold, as the controller's output is). Fills report (may be NULL). Returns 0 or -1. */
 int plant_rk4(const plant_params_t *p, double state[8], const double u[2],
               const double f_body[3], double dt, int nsteps, plant_report_t *report);
+/* ---- The engine's 1 kHz grid step in C (sim_hw/devices/engine.py, Engine._step_batch).
+ * Between two bus or IMU-command events nothing the devices hold changes but the motors'
+ * state, so the engine runs that stretch of grid steps here in one call: each step takes
+ * the servos' torques (servo_law_t, the torque law of Mx64Servo.step in
+ * sim_hw/devices/mx64.py), integrates the plant one RK4 step, differentiates the body's
+ * position and samples the IMU (imu_model_t, the ImuSensor of sim_hw/sensors.py). The
+ * Python versions stay the reference: tests/test_sim_hw_batch.py runs both. */
+
+enum { SERVO_OFF = 0, SERVO_TORQUE = 1, SERVO_WHEEL = 2, SERVO_POSITION = 3 };
+
+typedef struct {
+    int mode;             /* SERVO_*, from the control table at the start of the stretch */
+    double tau_goal;      /* SERVO_TORQUE: k_t x the Goal Torque current (N m), unlimited */
+    double w_goal;        /* SERVO_WHEEL: Moving Speed (rad/s) */
+    double k_wheel;       /* SERVO_WHEEL: N m s/rad */
+    double kp, kd;        /* SERVO_POSITION: N m/rad, N m s/rad */
+    int goal_counts;      /* SERVO_POSITION: Goal Position */
+    double cap;           /* SERVO_WHEEL, SERVO_POSITION: Torque Limit (N m) */
+    int overheat_cut;     /* Shutdown (18) holds Overheating: torque off once too hot */
+    double temperature_limit; /* deg C (register 11) */
+    double stall, no_load_speed, k_t;           /* motor */
+    double ambient, r_thermal, winding_r, heat_decay; /* heat_decay = 1 - exp(-dt / tau) */
+    double temperature;   /* in and out */
+    double tau, current;  /* out: the last step's torque (N m) and current (A) */
+    int cut;              /* out: 1 if overheating cut the torque in this stretch */
+} servo_law_t;
+
+typedef struct {
+    double ned_ground[9]; /* Rx(pi) R_wg, row-major (sensors.true_euler) */
+    double up[3];         /* world up in the ground frame */
+    double r_body_imu[9]; /* the mounting, row-major (sensors.R_BODY_IMU) */
+    double g, g0;         /* gravity (m/s^2), m/s^2 per g */
+    double angle_bias[2], gyro_bias[3];
+    double accel_noise, gyro_noise, euler_noise;
+    int lag_imu_euler, lag_filter; /* 1 if that first-order lag's time constant is > 0 */
+    double k_imu_euler, k_filter;  /* its gain per step, 1 - exp(-dt / time constant) */
+    int has_lag;          /* 0 before the first sample */
+    double imu_euler[3], filter_euler[3], filter_rate[3]; /* lag states */
+} imu_model_t;
+
+typedef struct {
+    double state[8];
+    double tau[2], u[2];  /* the last step's motor torques and generalized forces */
+    double n;             /* the rollers' gear ratio (kinematics: phi2 = n (beta1 + beta2)) */
+    double fall_angle;    /* rad: beyond it the body lies on the ground */
+    int fallen;
+    int has_contact;      /* contact holds the last step's report */
+    plant_report_t contact;
+    double body[3][3];    /* the body's last positions, oldest first */
+    int n_body;
+    double accel[3];      /* the body's acceleration (second difference, 1 ms behind) */
+    double reading[15];   /* the last sample: accel g, gyro, Euler, filter Euler, filter rate */
+} sim_grid_t;
+
+/* nsteps grid steps of dt with f_body held; noise: 12 standard normals per step. */
+void sim_grid_steps(const plant_params_t *p, sim_grid_t *s, servo_law_t servo[2],
+                    imu_model_t *imu, const double f_body[3], const double *noise, double dt,
+                    int nsteps);
 // @cffi-end
 
 #endif

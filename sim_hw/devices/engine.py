@@ -28,13 +28,24 @@ import numpy as np
 
 from omburo.protocol import mx64
 
-from .. import kinematics
+from .. import kinematics, sensors
+from .._plant import ffi, lib
 from ..params import PAPER, PlantParams
 from ..plant import FLAT, ContactReport, Incline, Plant
-from ..sensors import ImuModel, ImuSensor
+from ..sensors import ImuModel, ImuReading, ImuSensor
 from .gx4 import Gx4, Gx4Config
 from .motor import MotorModel
-from .mx64 import ALARM_BITS, Measured, Mx64Bus, Mx64Servo
+from .mx64 import (
+    ALARM_BITS,
+    POSITION_KD_NM_S_PER_RAD,
+    REG,
+    WHEEL_MODE_K_NM_S_PER_RAD,
+    E,
+    Measured,
+    Mx64Bus,
+    Mx64Servo,
+    ServoMode,
+)
 from .wire import ByteFaults, Link
 
 DeviceFaultKind = Literal[
@@ -51,6 +62,9 @@ DeviceFaultKind = Literal[
     "imu_sane",
 ]
 SERVO_FAULTS = {"servo_mute", "servo_unmute", "servo_overload", "servo_overheat", "servo_clear"}
+# Sensor noise is drawn this many grid steps at a time (12 normals a step): the same numbers
+# as 12 at every step, as a numpy Generator's draws do not depend on how they are batched.
+NOISE_BLOCK_STEPS = 4096
 IMU_FAULTS = {
     "imu_mute",
     "imu_unmute",
@@ -163,7 +177,10 @@ class Engine:
         dxl_rng, imu_rng, sensor_rng = root.spawn(3)
         self.plant = Plant(cfg.params, cfg.incline)
         self.dt = self.plant.dt
-        self.state = np.array(cfg.initial_state, dtype=np.float64)
+        # the grid's state lives in C (sim_grid_t); self.state is a view of its numbers
+        self._grid = ffi.new("sim_grid_t *")
+        self.state = np.frombuffer(ffi.buffer(self._grid.state), dtype=np.float64)
+        self.state[:] = cfg.initial_state
         self.k = 0  # grid index: plant time = k * dt
         self.t = 0.0
         self.dxl_link = Link("dxl", cfg.dxl_baud, cfg.dxl_rx_faults, cfg.dxl_tx_faults, dxl_rng)
@@ -178,14 +195,15 @@ class Engine:
         self.imu = Gx4(
             self.imu_link, Gx4Config(cfg.imu_baud, stream_at_startup=cfg.imu_stream_at_startup)
         )
-        self.sensor = ImuSensor(cfg.imu, sensor_rng, cfg.incline, cfg.params.g)
+        self.sensor_rng = sensor_rng
         self.tau = np.zeros(2)
         self.u = np.zeros(2)
         self.contact: ContactReport | None = None
         self.fallen = False
         self._faults = sorted(cfg.device_faults, key=lambda f: f.t)
-        self._body: list[np.ndarray] = [self._body_position()]
-        self._accel = np.zeros(3)
+        # push boundaries: the force on the body changes only at these times
+        self._push_edges = sorted({e for p in cfg.pushes for e in (p.t, p.t + p.duration_s)})
+        self._init_grid()
         for s in self.servos:
             s.refresh(self._measure(s), 0.0)
 
@@ -221,14 +239,18 @@ class Engine:
             self._events_until(min(t, g_next))
             if g_next > t:
                 break
-            self._step()
+            self._steps(self._stretch(t))
         self.t = t
 
     def advance_until_output(self, t_max: float) -> float:
         """Advance until some device output has fully arrived, then to the end of that
         burst (its bytes back to back on the wire), or to ``t_max``; returns the time
         reached. A lockstep client calls its firmware at exactly the moments bytes arrive,
-        without stepping through the quiet time in between."""
+        without stepping through the quiet time in between.
+
+        Time moves in hops to the next grid point, output byte or input byte, whichever
+        is first, and stops at the first hop where output has arrived; a run of hops
+        that are grid points with nothing else due is one stretch of grid steps."""
         if not t_max >= self.t:
             raise ValueError(f"advance_until_output({t_max}): time runs forward only")
         links = (self.dxl_link, self.imu_link)
@@ -238,8 +260,67 @@ class Engine:
                 end = max(link.burst_end() for link in arrived)
                 self.advance_to(min(max(end, self.t), t_max))
                 return self.t
-            self.advance_to(min(self.next_event_time(), t_max))
+            out = min(self.dxl_link.next_output_time(), self.imu_link.next_output_time())
+            g_next = (self.k + 1) * self.dt
+            t_in = min(self.dxl_link.next_input_time(), self.imu_link.next_input_time())
+            if t_in < g_next and t_in <= out and t_in <= t_max:
+                self._input_hops(g_next, min(out, t_max))
+                continue
+            hop = min(g_next, out, t_in, t_max)
+            self._events_until(hop)
+            if g_next <= hop:
+                self._steps(self._stretch(min(out, t_max)))
+                hop = self.k * self.dt
+            self.t = hop
         return self.t
+
+    def _input_hops(self, g_next: float, bound: float) -> None:
+        """advance_until_output's hops to host bytes, one after another, while each next
+        byte comes before the next grid point and no later than ``bound`` (the first
+        output's arrival, t_max) and no output has arrived: the same hops, less looping."""
+        links = (self.dxl_link, self.imu_link)
+        while True:
+            t_in = min(links[0].next_input_time(), links[1].next_input_time())
+            if not (t_in < g_next and t_in <= bound):
+                return
+            self._events_until(t_in)
+            self.t = t_in
+            out = min(links[0].next_output_time(), links[1].next_output_time())
+            if out <= t_in:
+                return
+            bound = min(bound, out)
+
+    def _grid_index(self, t: float, strict: bool) -> int:
+        """The largest grid index j with j dt <= t (j dt < t if strict), t >= 0."""
+        if t == math.inf:
+            return 1 << 62
+        dt = self.dt
+        j = int(t / dt)
+        while (j + 1) * dt < t or (not strict and (j + 1) * dt == t):
+            j += 1
+        while j > 0 and (j * dt > t or (strict and j * dt == t)):
+            j -= 1
+        return j
+
+    def _stretch(self, limit: float) -> int:
+        """How many grid steps from now run with nothing between them: the first is due;
+        each further one needs its grid point at or before ``limit``, no fault or host byte
+        at or before it (they come before the step), the same push force over it, and no
+        IMU packet due before it (the packet takes the step's sample)."""
+        k = self.k
+        events = min(
+            self._faults[0].t if self._faults else math.inf,
+            self.dxl_link.next_input_time(),
+            self.imu_link.next_input_time(),
+        )
+        n = min(self._grid_index(limit, False), self._grid_index(events, True)) - k
+        t0 = k * self.dt
+        edge = next((e for e in self._push_edges if e > t0), math.inf)
+        n = min(n, self._grid_index(edge, True) - k + 1)  # steps starting before the edge
+        emit = self.imu.next_emission(k)
+        if emit is not None:
+            n = min(n, emit - k)
+        return max(1, n)
 
     def _events_until(self, limit: float) -> None:
         while self._faults and self._faults[0].t <= limit:
@@ -298,12 +379,148 @@ class Engine:
         )
 
     def _measure(self, s: Mx64Servo) -> Measured:
-        i = self.servos.index(s)
-        beta, omega = self.beta()
-        return Measured(float(beta[i]), float(omega[i]))
+        # kinematics.beta_from_phi in scalars: beta = [phi1, phi2 / n - phi1]
+        x = self.state
+        if s is self.servos[0]:
+            return Measured(float(x[2]), float(x[6]))
+        n = self.config.params.n
+        return Measured(float(x[3] / n - x[2]), float(x[7] / n - x[6]))
 
     def _body_position(self) -> np.ndarray:
         return self.plant.positions(self.state[:4])["body"]
+
+    def _force(self) -> tuple[float, float, float] | None:
+        """The push on the body over the step that starts now (the last one listed wins)."""
+        t0 = self.k * self.dt
+        force = None
+        for push in self.config.pushes:
+            if push.t <= t0 < push.t + push.duration_s:
+                force = push.force_N
+        return force
+
+    # -- the grid steps in C (sim_grid_steps in sim_hw/csrc/plant.c)
+    def _init_grid(self) -> None:
+        cfg = self.config
+        g = self._grid
+        g.n = cfg.params.n
+        g.fall_angle = cfg.fall_angle_rad
+        g.n_body = 1
+        for k, v in enumerate(self._body_position()):
+            g.body[0][k] = v
+        self._laws = ffi.new("servo_law_t[2]")
+        for law, s in zip(self._laws, self.servos, strict=True):
+            m = s.model
+            th = m.thermal
+            law.stall, law.no_load_speed, law.k_t = m.stall_torque, m.no_load_speed, m.k_t
+            law.ambient, law.r_thermal = th.ambient_C, th.resistance_K_per_W
+            law.winding_r = m.winding_resistance
+            law.heat_decay = 1.0 - math.exp(-self.dt / th.time_constant_s)  # MotorModel.heat
+            law.k_wheel = WHEEL_MODE_K_NM_S_PER_RAD
+            law.kd = POSITION_KD_NM_S_PER_RAD
+        imu = self._imu_model = ffi.new("imu_model_t *")
+        model = cfg.imu
+        ned = sensors._ned_ground(cfg.incline.gamma, cfg.incline.beta)
+        for i in range(3):
+            for j in range(3):
+                imu.ned_ground[3 * i + j] = ned[i][j]
+                imu.r_body_imu[3 * i + j] = sensors.R_BODY_IMU[i, j]
+        up = sensors.ground_in_world(cfg.incline).T @ np.array([0.0, 0.0, 1.0])
+        for i in range(3):
+            imu.up[i] = up[i]
+            imu.gyro_bias[i] = model.gyro_bias_rad_s[i]
+        imu.g, imu.g0 = cfg.params.g, sensors.G0
+        imu.angle_bias[0], imu.angle_bias[1] = model.angle_bias_rad
+        imu.accel_noise, imu.gyro_noise = model.accel_noise_g, model.gyro_noise_rad_s
+        imu.euler_noise = model.euler_noise_rad
+        for name, lag in (("imu_euler", model.imu_euler_lag_s), ("filter", model.filter_lag_s)):
+            setattr(imu, f"lag_{name}", int(lag > 0.0))  # sensors.ImuSensor._lag
+            setattr(imu, f"k_{name}", 1.0 - math.exp(-self.dt / lag) if lag > 0.0 else 0.0)
+        self._law_keys: list[tuple[bytes, int] | None] = [None, None]
+        self._f_body = ffi.new("double[3]")
+        self._noise = np.empty(0)
+        self._noise_at = 0
+
+    def _steps(self, n: int) -> None:
+        """n grid steps (a stretch with nothing due between them, see _stretch)."""
+        if self._noise_at == len(self._noise):
+            self._noise = self.sensor_rng.standard_normal(12 * NOISE_BLOCK_STEPS)
+            self._noise_at = 0
+        n = min(n, (len(self._noise) - self._noise_at) // 12)
+        for i, (law, s) in enumerate(zip(self._laws, self.servos, strict=True)):
+            # the law follows from the control table and the forced alarms: only a bus
+            # write or a fault changes them, so it is worked out again only then
+            key = (bytes(s.image), s.forced_alarm)
+            if key != self._law_keys[i]:
+                if s.steady_alarm_bits() & s.get("shutdown"):  # as Mx64Servo.step does
+                    s._set(REG["torque_enable"], 0)
+                    key = (bytes(s.image), s.forced_alarm)
+                rule = s.law()
+                law.mode = int(rule.mode)
+                law.tau_goal, law.w_goal, law.kp = rule.tau_goal, rule.w_goal, rule.kp
+                law.goal_counts, law.cap = rule.goal_counts, rule.cap
+                law.overheat_cut = int(bool(s.get("shutdown") & E.OVERHEATING))
+                law.temperature_limit = s.get("temperature_limit")
+                self._law_keys[i] = key
+            law.temperature = s.temperature
+            law.cut = 0
+        f = self._force() or (0.0, 0.0, 0.0)
+        self._f_body[0], self._f_body[1], self._f_body[2] = f
+        noise = ffi.from_buffer("double[]", self._noise)
+        g = self._grid
+        lib.sim_grid_steps(self.plant._p, g, self._laws, self._imu_model, self._f_body,
+                           noise + self._noise_at, self.dt, n)  # fmt: skip
+        self._noise_at += 12 * n
+        self.k += n
+        for i, (law, s) in enumerate(zip(self._laws, self.servos, strict=True)):
+            s.temperature, s.tau, s.current_A = law.temperature, law.tau, law.current
+            if law.cut:
+                s._set(REG["torque_enable"], 0)
+                law.mode = int(ServoMode.OFF)
+                self._law_keys[i] = (bytes(s.image), s.forced_alarm)
+            self.tau[i], self.u[i] = g.tau[i], g.u[i]
+        self.fallen = bool(g.fallen)
+        if g.has_contact:  # as Plant.advance reports it
+            c = g.contact
+            slipped = c.max_friction_ratio > self.plant.friction_coefficient
+            self.contact = ContactReport(
+                c.min_normal_force, c.max_friction_ratio, c.min_normal_force < 0.0, slipped
+            )
+        if self.imu.next_emission(self.k - 1) == self.k:
+            r = g.reading
+            self.imu.tick(self.k, self.k * self.dt, ImuReading(
+                *(np.array([r[i], r[i + 1], r[i + 2]]) for i in range(0, 15, 3))))  # fmt: skip
+
+    def snapshot(self) -> dict[str, Any]:
+        """The plant state and what drives it (for logs and the lockstep answers)."""
+        beta, omega = self.beta()
+        return {
+            "t": self.t,
+            "state": [float(x) for x in self.state],
+            "tau": [float(x) for x in self.tau],
+            "u": [float(x) for x in self.u],
+            "beta": [float(x) for x in beta],
+            "omega": [float(x) for x in omega],
+            "wheel_xy": list(self.plant.wheel_xy(self.state)),
+            "fallen": self.fallen,
+            "lifted_off": bool(self.contact.lifted_off) if self.contact else False,
+            "slipped": bool(self.contact.slipped) if self.contact else False,
+        }
+
+
+class ReferenceEngine(Engine):
+    """The engine with its grid step in Python: the plant through Plant.advance, the servos'
+    Mx64Servo.step, the IMU's ImuSensor.sample, one step at a time. Slower; the C stretch of
+    Engine must give the same run (tests/test_sim_hw_batch.py)."""
+
+    def _init_grid(self) -> None:
+        cfg = self.config
+        self.sensor = ImuSensor(cfg.imu, self.sensor_rng, cfg.incline, cfg.params.g)
+        self._body: list[np.ndarray] = [self._body_position()]
+        self._accel = np.zeros(3)
+
+    def _steps(self, n: int) -> None:
+        for _ in range(n):
+            self._step()
 
     def _step(self) -> None:
         dt = self.dt
@@ -311,11 +528,7 @@ class Engine:
         for i, s in enumerate(self.servos):
             self.tau[i] = s.step(Measured(float(beta[i]), float(omega[i])), dt)
         self.u = kinematics.u_from_motor_torques(self.config.params, self.tau)
-        t0 = self.k * dt
-        force = None
-        for push in self.config.pushes:
-            if push.t <= t0 < push.t + push.duration_s:
-                force = push.force_N
+        force = self._force()
         if not self.fallen:
             try:
                 self.contact = self.plant.advance(self.state, self.u, dt, f_body=force)
@@ -337,19 +550,3 @@ class Engine:
             self._accel = np.zeros(3)
         reading = self.sensor.sample(self.state, self._accel, dt)
         self.imu.tick(self.k, t, reading)
-
-    def snapshot(self) -> dict[str, Any]:
-        """The plant state and what drives it (for logs and the lockstep answers)."""
-        beta, omega = self.beta()
-        return {
-            "t": self.t,
-            "state": [float(x) for x in self.state],
-            "tau": [float(x) for x in self.tau],
-            "u": [float(x) for x in self.u],
-            "beta": [float(x) for x in beta],
-            "omega": [float(x) for x in omega],
-            "wheel_xy": list(self.plant.wheel_xy(self.state)),
-            "fallen": self.fallen,
-            "lifted_off": bool(self.contact.lifted_off) if self.contact else False,
-            "slipped": bool(self.contact.slipped) if self.contact else False,
-        }

@@ -312,6 +312,20 @@ class Gx4:
     def streaming(self) -> bool:
         return not (self.idle or self.muted or self.stream_stopped)
 
+    def next_emission(self, k: int) -> int | None:
+        """The first base-rate tick after k at which a packet is due with the present
+        settings (None: nothing streams). Only commands and faults change it."""
+        if not self.streaming:
+            return None
+        cur = self.current
+        periods: list[int] = []
+        if cur.imu_stream:
+            periods += [n for _, n in cur.imu_format]
+        if cur.filter_stream:
+            per = IMU_BASE_RATE_HZ // FILTER_BASE_RATE_HZ
+            periods += [per * n for _, n in cur.filter_format]
+        return min(((k // n + 1) * n for n in periods), default=None)
+
     def tick(self, k: int, t: float, reading: ImuReading) -> None:
         """IMU base-rate tick k (at t = k / 1000 s): send the fields that are due."""
         if not self.streaming:
@@ -334,9 +348,9 @@ class Gx4:
         if self.nan_values:
             nan = np.full(3, np.nan)
             r = ImuReading(nan, nan, nan, nan, nan)
-        fields = [(d, _data_field(dset, d, r)) for d in due]
+        fields = [(d, _vector(dset, d, r)) for d in due]
         start = max(t, self.link.tx_free)
-        end = self.link.send(mip.build_packet(dset, fields), t)
+        end = self.link.send(mip.vector_data_packet(dset, fields), t)
         if dset == 0x80:
             self.stats.imu_packets += 1
         else:
@@ -345,17 +359,13 @@ class Gx4:
             self.on_packet(dset, start, end)
 
 
-def _data_field(dset: int, d: int, r: ImuReading) -> bytes:
-    values: dict[str, object]
+def _vector(dset: int, d: int, r: ImuReading) -> list[float]:
+    """The reading a field carries (the 0x82 fields with valid flag 1)."""
     if dset == 0x80:
         vec = {0x04: r.accel_g, 0x05: r.gyro_rad_s, 0x0C: r.euler_rpy_rad}[d]
-        key = mip.DATA_FIELDS[(0x80, d)].name
-        values = {key: [float(x) for x in vec]}
     else:
         vec = {0x05: r.filter_euler_rpy_rad, 0x0E: r.filter_rate_rad_s}[d]
-        spec = mip.DATA_FIELDS[(0x82, d)]
-        values = {spec.keys[0]: [float(x) for x in vec], spec.keys[1]: 1}
-    return mip.build_field_data(dset, d, values)
+    return [float(x) for x in vec]
 
 
 def _raw_fields(packet: bytes) -> list[mip.MipField]:

@@ -27,6 +27,7 @@ Punch, Goal Acceleration, multi-turn counting.
 
 from __future__ import annotations
 
+import enum
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -67,6 +68,43 @@ class Measured:
 
     beta: float = 0.0  # rad, CCW positive
     omega: float = 0.0  # rad/s
+
+
+class ServoMode(enum.IntEnum):
+    """What drives the motor (SERVO_* in sim_hw/csrc/plant.h)."""
+
+    OFF = 0  # Torque Enable (24) = 0
+    TORQUE = 1  # Torque Control Mode Enable (70) = 1: Goal Torque (71)
+    WHEEL = 2  # CW and CCW Angle Limits 0: Moving Speed (32)
+    POSITION = 3  # Goal Position (30)
+
+
+@dataclass(frozen=True)
+class TorqueLaw:
+    """How a servo turns what it measures into torque while its control table holds:
+    torque off, torque control (Goal Torque), wheel mode (a speed loop), position mode
+    (a PD stand-in). sim_hw/csrc/plant.c (servo_step) runs the same law in C."""
+
+    mode: ServoMode
+    tau_goal: float = 0.0  # TORQUE: k_t x the Goal Torque current, before the limit (N m)
+    w_goal: float = 0.0  # WHEEL: rad/s
+    kp: float = 0.0  # POSITION: N m/rad
+    goal_counts: int = 0  # POSITION: Goal Position (30)
+    cap: float = 0.0  # WHEEL, POSITION: Torque Limit (N m)
+
+    def torque(self, model: MotorModel, m: Measured) -> float:
+        match self.mode:
+            case ServoMode.TORQUE:
+                return model.limit(self.tau_goal, m.omega, None)
+            case ServoMode.WHEEL:
+                tau = WHEEL_MODE_K_NM_S_PER_RAD * (self.w_goal - m.omega)
+            case ServoMode.POSITION:
+                err_counts = (self.goal_counts - position_counts(m.beta) + 2048) % 4096 - 2048
+                err = err_counts * 2.0 * math.pi / 4096
+                tau = self.kp * err - POSITION_KD_NM_S_PER_RAD * m.omega
+            case _:
+                return 0.0
+        return model.limit(tau, m.omega, self.cap)
 
 
 @dataclass
@@ -118,9 +156,15 @@ class Mx64Servo:
         return bool(self.get("torque_enable"))
 
     def alarm_bits(self) -> int:
-        bits = self.forced_alarm
+        bits = self.steady_alarm_bits()
         if self.temperature > self.get("temperature_limit"):
             bits |= E.OVERHEATING
+        return bits & ALARM_BITS
+
+    def steady_alarm_bits(self) -> int:
+        """The alarm bits that only a bus write or a fault changes (all but the
+        temperature's, which the motor's heating moves every step)."""
+        bits = self.forced_alarm
         v10 = round(self.voltage_V * 10)
         if not self.get("min_voltage_limit") <= v10 <= self.get("max_voltage_limit"):
             bits |= E.INPUT_VOLTAGE
@@ -147,32 +191,30 @@ class Mx64Servo:
         """Update the motor over dt with the present commands; returns the output torque."""
         if self.alarm_bits() & self.get("shutdown"):
             self._set(REG["torque_enable"], 0)
-        stall = self.model.stall_torque
-        cap = stall * self.get("torque_limit") / TORQUE_LIMIT_FULL_SCALE
-        tau = 0.0
-        if self.torque_on:
-            if self.get("torque_control_mode_enable"):
-                raw = self.get("goal_torque")
-                mag = min(raw & 0x3FF, self.get("torque_limit"))
-                sign = -1.0 if raw & 0x400 else 1.0
-                tau = self.model.torque_for_current(sign * mag * GOAL_TORQUE_UNIT_A)
-                cap_mode = None  # the cap is already in the goal (raw comparison)
-            elif self.get("cw_angle_limit") == 0 and self.get("ccw_angle_limit") == 0:
-                w_goal = from_sign_magnitude(self.get("moving_speed")) * SPEED_UNIT_RAD_S
-                tau = WHEEL_MODE_K_NM_S_PER_RAD * (w_goal - m.omega)
-                cap_mode = cap
-            else:
-                goal = self.get("goal_position")
-                err_counts = (goal - position_counts(m.beta) + 2048) % 4096 - 2048
-                err = err_counts * 2.0 * math.pi / 4096
-                kp = POSITION_KP_NM_PER_RAD * self.get("p_gain") / 32.0
-                tau = kp * err - POSITION_KD_NM_S_PER_RAD * m.omega
-                cap_mode = cap
-            tau = self.model.limit(tau, m.omega, cap_mode)
+        tau = self.law().torque(self.model, m)
         self.tau = tau
         self.current_A = tau / self.model.k_t
         self.temperature = self.model.heat(self.temperature, self.current_A, dt)
         return tau
+
+    def law(self) -> TorqueLaw:
+        """The torque law the control table sets now (Torque Enable, the mode, goals)."""
+        if not self.torque_on:
+            return TorqueLaw(ServoMode.OFF)
+        stall = self.model.stall_torque
+        cap = stall * self.get("torque_limit") / TORQUE_LIMIT_FULL_SCALE
+        if self.get("torque_control_mode_enable"):
+            raw = self.get("goal_torque")
+            mag = min(raw & 0x3FF, self.get("torque_limit"))
+            sign = -1.0 if raw & 0x400 else 1.0
+            # the cap is already in the goal (raw comparison)
+            return TorqueLaw(ServoMode.TORQUE, tau_goal=self.model.torque_for_current(
+                sign * mag * GOAL_TORQUE_UNIT_A))  # fmt: skip
+        if self.get("cw_angle_limit") == 0 and self.get("ccw_angle_limit") == 0:
+            w_goal = from_sign_magnitude(self.get("moving_speed")) * SPEED_UNIT_RAD_S
+            return TorqueLaw(ServoMode.WHEEL, w_goal=w_goal, cap=cap)
+        kp = POSITION_KP_NM_PER_RAD * self.get("p_gain") / 32.0
+        return TorqueLaw(ServoMode.POSITION, kp=kp, goal_counts=self.get("goal_position"), cap=cap)
 
     # -- instructions
     def read(self, address: int, length: int) -> tuple[int, bytes]:
@@ -301,7 +343,7 @@ class Mx64Bus:
 
     def _status(self, s: Mx64Servo, t_req: float, error: int, params: bytes = b"") -> float:
         delay = s.get("return_delay_time") * 2e-6
-        frame = dxl.build_status(s.id, (error | s.alarm_bits()) & 0x7F, params)
+        frame = dxl.build_status_fast(s.id, (error | s.alarm_bits()) & 0x7F, params)
         start = max(t_req + delay, self.link.tx_free)
         end = self.link.send(frame, start)
         self.stats.statuses += 1
@@ -322,7 +364,7 @@ class Mx64Bus:
         sid, code = packet[2], packet[4] if len(packet) > 4 else 0
         target = self.by_id(sid) if sid != dxl.BROADCAST_ID else None
         try:
-            ip = dxl.decode_instruction(packet)
+            ip = dxl.decode_instruction_fast(packet)
         except DynamixelError as exc:
             if exc.reason == "checksum":
                 self.stats.checksum_errors += 1

@@ -13,6 +13,8 @@ on a real line) at the given per-byte rates.
 
 from __future__ import annotations
 
+import bisect
+import itertools
 import math
 from collections import deque
 from dataclasses import dataclass, fields
@@ -124,7 +126,10 @@ class Link:
         self.tx_faults = FaultInjector(tx_faults or ByteFaults(), tx_rng)
         self._in: deque[tuple[float, int]] = deque()
         self._in_end = -math.inf  # arrival time of the last received byte
-        self._out: deque[tuple[float, int]] = deque()
+        # output queue: arrival times (non-decreasing) and bytes from index _out_head on
+        self._out_t: list[float] = []
+        self._out_b = bytearray()
+        self._out_head = 0
         self.tx_free = 0.0  # when the device's transmitter is free again
         self.bytes_in = 0
         self.bytes_out = 0
@@ -168,12 +173,22 @@ class Link:
     def send(self, data: bytes, earliest: float) -> float:
         """Queue ``data`` to start no earlier than ``earliest``; returns its end time."""
         bt = self.byte_time
-        t = max(earliest, self.tx_free)
-        for b, gap in self.tx_faults.apply(bytes(data)):
-            t += gap + bt
-            self._out.append((t, b))
+        t0 = max(earliest, self.tx_free)
+        t = t0
+        if self.tx_faults.faults.active:
+            for b, gap in self.tx_faults.apply(bytes(data)):
+                t += gap + bt
+                self._out_t.append(t)
+                self._out_b.append(b)
+        elif data:
+            # the same running sum as above with no gaps (t += 0.0 + bt, byte by byte)
+            times = list(itertools.accumulate(itertools.repeat(0.0 + bt, len(data)), initial=t))
+            del times[0]
+            self._out_t += times
+            self._out_b += data
+            t = times[-1]
         # the transmitter is busy for the bytes it meant to send (drops are line losses)
-        self.tx_free = max(t, max(earliest, self.tx_free) + len(data) * bt)
+        self.tx_free = max(t, t0 + len(data) * bt)
         self.bytes_out += len(data)
         return self.tx_free
 
@@ -182,17 +197,19 @@ class Link:
         return max(0.0, self.tx_free - now)
 
     def next_output_time(self) -> float:
-        return self._out[0][0] if self._out else math.inf
+        h = self._out_head
+        return self._out_t[h] if h < len(self._out_t) else math.inf
 
     def burst_end(self) -> float:
         """Arrival time of the last byte of the run of output that starts with the next
         byte and goes on back to back (each byte ends within 1.5 byte times of the one
         before: the line idles less than half a byte between them)."""
-        if not self._out:
+        times, h = self._out_t, self._out_head
+        if h >= len(times):
             return math.inf
         limit = 1.5 * self.byte_time
-        end = self._out[0][0]
-        for t, _ in self._out:
+        end = times[h]
+        for t in itertools.islice(times, h, None):
             if t - end > limit:
                 break
             end = t
@@ -200,10 +217,18 @@ class Link:
 
     def take_output(self, until: float) -> tuple[bytes, list[float]]:
         """The output bytes that have fully arrived by ``until``, and their arrival times."""
-        data = bytearray()
-        times: list[float] = []
-        while self._out and self._out[0][0] <= until:
-            t, b = self._out.popleft()
-            data.append(b)
-            times.append(t)
-        return bytes(data), times
+        times, h = self._out_t, self._out_head
+        j = bisect.bisect_right(times, until, h)
+        if j == h:
+            return b"", []
+        data, arrived = bytes(self._out_b[h:j]), times[h:j]
+        if j == len(times):
+            times.clear()
+            self._out_b.clear()
+            j = 0
+        elif j > 4096:  # drop what was taken now and then
+            del times[:j]
+            del self._out_b[:j]
+            j = 0
+        self._out_head = j
+        return data, arrived
