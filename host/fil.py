@@ -33,7 +33,7 @@ import serial
 
 from omburo.sim_hw.params import PAPER, PlantParams
 from omburo.sim_hw.sensors import true_euler
-from omburo.sim_hw.server import LockstepClient, SimHwProcess
+from omburo.sim_hw.server import LockstepClient, SimHwProcess, wait_readable
 
 from .experiments import Run, Scenario
 from .firmware_app import PORT_DXL, PORT_IMU, PORT_TELEMETRY, FirmwareApp
@@ -89,10 +89,15 @@ def _open_port(path: str) -> serial.Serial:
 
 
 def _read_exactly(port: serial.Serial, n: int) -> bytes:
-    data = port.read(n) if n else b""
-    if len(data) != n:
-        raise TimeoutError(f"{port.port}: {len(data)} of {n} bytes from the device process")
-    return data
+    """n bytes the device process announced; polls first (server.wait_readable)."""
+    data = bytearray()
+    deadline = time.monotonic() + READ_TIMEOUT_S
+    while len(data) < n:
+        left = deadline - time.monotonic()
+        if left <= 0 or not wait_readable([port.fileno()], left):
+            raise TimeoutError(f"{port.port}: {len(data)} of {n} bytes from the device process")
+        data += port.read(min(n - len(data), max(1, port.in_waiting)))
+    return bytes(data)
 
 
 def run_fil(
@@ -190,6 +195,7 @@ def _lockstep(
                 dxl=[[t_us * 1e-6, len(out_dxl)]],
                 imu=[[t_us * 1e-6, len(out_imu)]],
                 until_output=True,
+                state="at_t",  # the log needs it at the ticks
             )
             # the device process's clock is exact; the firmware's is in whole microseconds
             t_us = max(t_us, math.ceil(rep["t"] * 1e6 - 1e-3))
@@ -197,6 +203,8 @@ def _lockstep(
             got_imu = _read_exactly(imu, rep["imu"])
             out_dxl, out_imu, ticked = board.run(t_us, got_dxl, got_imu)
             if ticked:
+                if "state" not in rep:  # stopped for output within a microsecond of t
+                    rep["state"] = client.request(op="state")["state"]
                 state = rep["state"]["state"]
                 log.t.append(t_us * 1e-6)
                 log.state.append(state)

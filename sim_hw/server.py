@@ -59,6 +59,28 @@ from .sensors import ImuModel
 
 MAX_PENDING = 1 << 16  # bytes kept for a host that does not read (then dropped)
 LOCKSTEP_READ_TIMEOUT_S = 5.0
+# Lockstep waits poll this long before they sleep. The two processes take turns, each
+# waiting for the other's answer for a few hundred microseconds: on a virtual machine
+# whose idle vCPUs halt (this one's haltpoll idles with guest_halt_poll_ns=0), waking a
+# process that slept in select(), and the kernel worker that carries pty bytes, costs
+# 40-60 us each time; polling keeps the vCPUs awake and the hand-over takes ~10 us.
+SPIN_S = 0.002
+
+
+def wait_readable(fds: Sequence[int], timeout: float | None, spin_s: float = SPIN_S) -> list[int]:
+    """The fds of ``fds`` ready to read, as select() gives them; it polls (no sleep) for
+    up to ``spin_s`` before it sleeps for the rest of ``timeout`` (None: no limit)."""
+    start = time.monotonic()
+    while True:
+        r, _, _ = select.select(fds, [], [], 0)
+        if r:
+            return r
+        now = time.monotonic()
+        if now - start >= spin_s:
+            break
+    left = None if timeout is None else max(0.0, timeout - (now - start))
+    r, _, _ = select.select(fds, [], [], left)
+    return r
 
 
 @dataclass
@@ -97,8 +119,7 @@ class PtyEnd:
             left = deadline - time.monotonic()
             if left <= 0:
                 raise TimeoutError(f"{self.path}: {len(buf)} of {n} announced bytes arrived")
-            r, _, _ = select.select([self.master], [], [], left)
-            if r:
+            if wait_readable([self.master], left):
                 try:
                     buf += os.read(self.master, n - len(buf))
                 except BlockingIOError:
@@ -246,7 +267,7 @@ class SimHwServer:
         """Answer one client's requests; True when told to stop."""
         buf = b""
         while True:
-            r, _, _ = select.select([conn, self._stop_r], [], [])
+            r = wait_readable([conn.fileno(), self._stop_r], None)
             if self._stop_r in r:
                 return True
             chunk = conn.recv(65536)
@@ -306,7 +327,10 @@ class SimHwServer:
             reply[key] = len(data)
             if req.get("times"):
                 reply[f"{key}_times"] = times
-        reply["state"] = eng.snapshot()
+        # "state": "at_t": only when the advance reached T (a client that stops early
+        # for output does not need it then, and the snapshot is most of the answer)
+        if req.get("state", "always") != "at_t" or t == float(req["t"]):
+            reply["state"] = eng.snapshot()
         return reply
 
     def _stats(self) -> dict[str, Any]:
@@ -583,6 +607,8 @@ class LockstepClient:
     def request(self, **req: Any) -> dict[str, Any]:
         self.sock.sendall((json.dumps(req) + "\n").encode())
         while b"\n" not in self._buf:
+            if not wait_readable([self.sock.fileno()], self.sock.gettimeout()):
+                raise TimeoutError("sim-hw did not answer on the control channel")
             chunk = self.sock.recv(65536)
             if not chunk:
                 raise ConnectionError("sim-hw closed the control channel")
@@ -594,14 +620,26 @@ class LockstepClient:
         return reply
 
     def advance(
-        self, t: float, dxl: Any = 0, imu: Any = 0, times: bool = False, until_output: bool = False
+        self,
+        t: float,
+        dxl: Any = 0,
+        imu: Any = 0,
+        times: bool = False,
+        until_output: bool = False,
+        state: str = "always",
     ):
         """Move time to t (or, with until_output, to the end of the first burst of device
         output before t); dxl/imu: bytes written since the last call, as a count (stamped
-        at the present time) or [[t_start, n], ...]."""
-        return self.request(
-            op="advance", t=t, dxl=dxl, imu=imu, times=times, until_output=until_output
-        )
+        at the present time) or [[t_start, n], ...]. state "at_t": the answer holds the
+        plant's state only when time reached t."""
+        req: dict[str, Any] = {"op": "advance", "t": t, "dxl": dxl, "imu": imu}
+        if times:
+            req["times"] = True
+        if until_output:
+            req["until_output"] = True
+        if state != "always":
+            req["state"] = state
+        return self.request(**req)
 
     def close(self) -> None:
         self.sock.close()
