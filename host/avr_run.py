@@ -22,6 +22,8 @@ from pathlib import Path
 
 import numpy as np
 
+from omburo.protocol.dynamixel import BROADCAST_ID, HEADER, Instruction
+from omburo.protocol.mx64 import BY_KEY
 from omburo.sim_hw.avr import F_CPU, AvrTarget
 from omburo.sim_hw.devices.engine import Engine, EngineConfig, Push
 from omburo.sim_hw.params import PAPER, PlantParams
@@ -67,17 +69,44 @@ def _to_chip(target: AvrTarget, uart: int, data: bytes, times: list[float], baud
         target.uart_send(uart, bytes([b]), max(target.cycle, round((t - start) * F_CPU)))
 
 
+# the torque command: SYNC WRITE (Protocol 1.0) to all servos from Goal Torque (addr 71)
+_TORQUE_COMMAND = HEADER + bytes([BROADCAST_ID])
+_GOAL_TORQUE = BY_KEY["goal_torque"].address
+
+
+def _torque_commands(sent: list[tuple[int, int]]) -> list[float]:
+    """When the chip wrote the first byte of each goal-torque sync write: FF FF FE, LEN,
+    0x83, 71 in the bus bytes it sent (cycle of each byte's UDR write)."""
+    data = bytes(b for _, b in sent)
+    out = []
+    i = data.find(_TORQUE_COMMAND)
+    while 0 <= i < len(data) - 5:
+        if data[i + 4] == Instruction.SYNC_WRITE and data[i + 5] == _GOAL_TORQUE:
+            out.append(sent[i][0] / F_CPU)
+        i = data.find(_TORQUE_COMMAND, i + 1)
+    return out
+
+
 def _latencies(imu_times: list[float], dxl_starts: list[float], byte_s: float) -> list[float]:
-    """From the last byte of each IMU packet (a byte followed by a gap of more than half a
-    byte) to the first byte the chip put on the bus next: the torque command, since the
-    step runs on the IMU packet."""
+    """From the last byte of each IMU packet reaching the chip (a byte followed by a gap of
+    more than 1.5 bytes) to the first byte of the torque command that answers it (the step
+    runs on the IMU packet): the first one before the next IMU byte arrives. A packet that
+    starts no step (during boot, after a fault) has none and is left out.
+
+    The arrival is taken on the chip's side: one simavr byte time after the harness handed
+    the byte to simavr's receiver (its stop bit is in then: tests/test_avr_board.py), not the
+    device's wire time. The feed spaces bytes by simavr's 11-bit byte time, so over a 38-byte
+    packet the chip gets the last byte ~4,000 cycles after the wire's (10-bit) end, a lag of
+    the simulator that is no part of the firmware's latency."""
     out = []
     starts = np.array(dxl_starts)
     times = np.array(imu_times)
-    gaps = np.diff(times, append=np.inf)
-    for e in times[gaps > 1.5 * byte_s]:
-        later = starts[starts > e]
-        if len(later) and later[0] - e < PERIOD_S:
+    nxt = np.append(times[1:], np.inf)
+    for e, following in zip(times, nxt, strict=True):
+        if following - e <= 1.5 * byte_s:
+            continue  # not the last byte of a packet
+        later = starts[(starts > e) & (starts < following)]
+        if len(later):
             out.append(float(later[0] - e))
     return out
 
@@ -96,8 +125,6 @@ def run_simavr(
     rows_t, rows_s, rows_imu, rows_v, rows_att = [], [], [], [], []
     frames = []
     busy_until = 0.0
-    imu_times: list[float] = []  # when each IMU byte reached the chip
-    dxl_starts: list[float] = []  # when the chip wrote the first byte of a bus burst
     t = 0.0
     while t < end:
         # 1. device output due in the next slice goes onto the chip's wires first
@@ -121,7 +148,6 @@ def run_simavr(
                 feed(bytes([b]), start=max(cycle / F_CPU, eng.t))
             if out and uart == UART_DXL:
                 busy_until = t_next + 2e-3  # requests out: answers within ~0.5 ms
-                dxl_starts.append(out[0][0] / F_CPU)
         tel = target.uart_received(UART_TELEMETRY, sent[UART_TELEMETRY])
         sent[UART_TELEMETRY] += len(tel)
         frames += telemetry.feed(bytes(b for _, b in tel))
@@ -131,8 +157,6 @@ def run_simavr(
             data, times = link.take_output(t_next + IDLE_SLICE_S)
             if data:
                 _to_chip(target, uart, data, times, link.baud)
-                if uart == UART_IMU:
-                    imu_times += times
         t = t_next
         if t >= next_log - 1e-12:
             next_log += PERIOD_S
@@ -148,6 +172,7 @@ def run_simavr(
             if eng.fallen:
                 break
     state = np.array(rows_s)
+    imu_byte = target.uart_cycles_per_byte(UART_IMU)
     xy = np.column_stack(
         [params.R * (state[:, 0] + state[:, 2]), params.r * (state[:, 1] + state[:, 3])]
     )
@@ -165,6 +190,10 @@ def run_simavr(
             "app_state": last.state_name if last else "no telemetry",
             "telemetry_frames": len(frames),
             "telemetry_errors": dict(telemetry.errors),
-            "imu_to_torque_latency_s": _latencies(imu_times, dxl_starts, 10.0 / eng.imu_link.baud),
+            "imu_to_torque_latency_s": _latencies(
+                [(c + imu_byte) / F_CPU for c, _ in target.uart_delivered(UART_IMU)],
+                _torque_commands(target.uart_received(UART_DXL)),
+                imu_byte / F_CPU,
+            ),
         },
     )

@@ -155,6 +155,13 @@ class AvrTarget:
         return self._copy(count - start, lambda c, v, m: self._lib.omb_avr_uart_copy(
             self._h, n, start, c, v, m))  # fmt: skip
 
+    def uart_delivered(self, n: int, start: int = 0) -> list[tuple[int, int]]:
+        """Bytes handed to USART ``n``'s receiver as (cycle simavr received it, byte): when
+        they arrived at the chip, after the feed spaced them by simavr's byte time."""
+        count = int(self._lib.omb_avr_uart_in_count(self._h, n))
+        return self._copy(count - start, lambda c, v, m: self._lib.omb_avr_uart_in_copy(
+            self._h, n, start, c, v, m))  # fmt: skip
+
     def uart_bytes(self, n: int) -> bytes:
         return bytes(b for _, b in self.uart_received(n))
 

@@ -98,6 +98,13 @@ def test_echo_at_the_ports_baud(selftests: dict[str, Path], port: str) -> None:
     t.run_until(start + (len(payload) + 4) * max(cpb, 700) + 5000)
     echoed = t.uart_received(usart)
     assert bytes(b for _, b in echoed) == payload
+    # handed to simavr's receiver back to back, one (simavr) byte time apart; its cycle
+    # timer fires at the next instruction boundary (an instruction, an interrupt entry: a
+    # few cycles late, never early, and the lateness does not add up)
+    delivered = t.uart_delivered(usart)
+    assert bytes(b for _, b in delivered) == payload
+    for k, (cycle, _) in enumerate(delivered):
+        assert 0 <= cycle - (start + k * cpb) < 16
     for k, (cycle, _) in enumerate(echoed):
         arrived = start + (k + 1) * cpb  # its stop bit is in
         assert cycle > arrived  # nothing is echoed before it was received

@@ -41,6 +41,7 @@ typedef struct {
     avr_uart_t *uart; /* simavr's UART module, for its byte time */
     avr_irq_t *irq_base;
     log_t out;
+    log_t in;         /* bytes handed to the chip, with the cycle of that */
     pending_t *queue; /* ring of bytes to receive */
     size_t q_head, q_count, q_cap;
     uint64_t next_free; /* earliest cycle the next byte may be fed (back-to-back spacing) */
@@ -134,6 +135,7 @@ static avr_cycle_count_t feed_uart(avr_t *avr, avr_cycle_count_t when, void *par
         u->q_head = (u->q_head + 1) % u->q_cap;
         u->q_count--;
         u->next_free = due + u->uart->cycles_per_byte;
+        (void)log_push(&u->in, avr->cycle, byte);
         avr_raise_irq(u->irq_base + UART_IRQ_INPUT, byte); /* may call on_xoff */
     }
     u->timer_armed = 0;
@@ -359,6 +361,7 @@ void omb_avr_free(omb_avr_t *h) {
     if (!h) return;
     for (int i = 0; i < OMB_AVR_UARTS; ++i) {
         log_free(&h->uart[i].out);
+        log_free(&h->uart[i].in);
         free(h->uart[i].queue);
     }
     for (int i = 0; i < h->npins; ++i) log_free(&h->pins[i].log);
@@ -425,6 +428,16 @@ size_t omb_avr_uart_copy(omb_avr_t *h, int uart, size_t start, uint64_t *cycles,
                          uint8_t *bytes, size_t max) {
     if (uart < 0 || uart >= OMB_AVR_UARTS) return 0;
     return log_copy(&h->uart[uart].out, start, cycles, bytes, max);
+}
+
+size_t omb_avr_uart_in_count(omb_avr_t *h, int uart) {
+    return uart >= 0 && uart < OMB_AVR_UARTS ? h->uart[uart].in.count : 0;
+}
+
+size_t omb_avr_uart_in_copy(omb_avr_t *h, int uart, size_t start, uint64_t *cycles,
+                            uint8_t *bytes, size_t max) {
+    if (uart < 0 || uart >= OMB_AVR_UARTS) return 0;
+    return log_copy(&h->uart[uart].in, start, cycles, bytes, max);
 }
 
 size_t omb_avr_marker_count(omb_avr_t *h) { return h->markers.count; }

@@ -43,6 +43,11 @@ uint64_t omb_avr_uart_cycles_per_byte(omb_avr_t *h, int uart);
 size_t omb_avr_uart_count(omb_avr_t *h, int uart);
 size_t omb_avr_uart_copy(omb_avr_t *h, int uart, size_t start, uint64_t *cycles,
                          uint8_t *bytes, size_t max);
+/* Bytes handed to the chip's receiver so far (the cycle simavr got each one: the chip's
+ * arrival time, after the feed's spacing); copy entries [start, start + max) out. */
+size_t omb_avr_uart_in_count(omb_avr_t *h, int uart);
+size_t omb_avr_uart_in_copy(omb_avr_t *h, int uart, size_t start, uint64_t *cycles,
+                            uint8_t *bytes, size_t max);
 
 size_t omb_avr_marker_count(omb_avr_t *h);
 size_t omb_avr_marker_copy(omb_avr_t *h, size_t start, uint64_t *cycles, uint8_t *values,
