@@ -420,24 +420,35 @@ uint64_t omb_avr_uart_cycles_per_byte(omb_avr_t *h, int uart) {
     return uart >= 0 && uart < OMB_AVR_UARTS ? h->uart[uart].uart->cycles_per_byte : 0;
 }
 
-size_t omb_avr_uart_count(omb_avr_t *h, int uart) {
-    return uart >= 0 && uart < OMB_AVR_UARTS ? h->uart[uart].out.count : 0;
+/* A UART's log of transmitted (out) or received (in) bytes; NULL for no such UART. */
+static const log_t *uart_log(omb_avr_t *h, int uart, int received) {
+    if (uart < 0 || uart >= OMB_AVR_UARTS) return NULL;
+    return received ? &h->uart[uart].in : &h->uart[uart].out;
 }
+
+static size_t uart_log_count(omb_avr_t *h, int uart, int received) {
+    const log_t *l = uart_log(h, uart, received);
+    return l ? l->count : 0;
+}
+
+static size_t uart_log_copy(omb_avr_t *h, int uart, int received, size_t start,
+                            uint64_t *cycles, uint8_t *bytes, size_t max) {
+    const log_t *l = uart_log(h, uart, received);
+    return l ? log_copy(l, start, cycles, bytes, max) : 0;
+}
+
+size_t omb_avr_uart_count(omb_avr_t *h, int uart) { return uart_log_count(h, uart, 0); }
 
 size_t omb_avr_uart_copy(omb_avr_t *h, int uart, size_t start, uint64_t *cycles,
                          uint8_t *bytes, size_t max) {
-    if (uart < 0 || uart >= OMB_AVR_UARTS) return 0;
-    return log_copy(&h->uart[uart].out, start, cycles, bytes, max);
+    return uart_log_copy(h, uart, 0, start, cycles, bytes, max);
 }
 
-size_t omb_avr_uart_in_count(omb_avr_t *h, int uart) {
-    return uart >= 0 && uart < OMB_AVR_UARTS ? h->uart[uart].in.count : 0;
-}
+size_t omb_avr_uart_in_count(omb_avr_t *h, int uart) { return uart_log_count(h, uart, 1); }
 
 size_t omb_avr_uart_in_copy(omb_avr_t *h, int uart, size_t start, uint64_t *cycles,
                             uint8_t *bytes, size_t max) {
-    if (uart < 0 || uart >= OMB_AVR_UARTS) return 0;
-    return log_copy(&h->uart[uart].in, start, cycles, bytes, max);
+    return uart_log_copy(h, uart, 1, start, cycles, bytes, max);
 }
 
 size_t omb_avr_marker_count(omb_avr_t *h) { return h->markers.count; }
