@@ -198,6 +198,8 @@ static void shift(mip_parser *p, uint8_t k)
         memmove(p->win, p->win + k, p->len);
     }
     p->scan = 0;
+    p->ck_a = 0;
+    p->ck_b = 0;
 }
 
 static void discard_first(mip_parser *p)
@@ -232,8 +234,10 @@ static uint8_t vec3(float *dst, const uint8_t *src)
     uint8_t k;
     uint8_t nonfinite = 0;
     for (k = 0; k < 3u; k++) {
-        dst[k] = mip_get_f32(src + 4u * k);
-        nonfinite = (uint8_t)(nonfinite | mip_f32_bits_nonfinite(src + 4u * k));
+        uint32_t bits = get_u32(src + 4u * k);
+        memcpy(&dst[k], &bits, sizeof(bits));
+        /* exponent all ones: infinity or NaN (as mip_f32_bits_nonfinite) */
+        nonfinite = (uint8_t)(nonfinite | ((bits & 0x7F800000UL) == 0x7F800000UL));
     }
     return nonfinite;
 }
@@ -373,10 +377,15 @@ uint8_t mip_parser_poll(mip_parser *p)
             return fail(p, MIP_EV_ERR_OVERFLOW);
         }
         p->scan++;
+        /* the checksum runs with the scan (the same sums as mip_checksum over the header
+         * and payload), so the last byte only compares; shift() restarts it */
+        if (pos <= OFF_LEN || pos < (uint8_t)(p->win[OFF_LEN] + OFF_PAYLOAD)) {
+            p->ck_a = (uint8_t)(p->ck_a + b);
+            p->ck_b = (uint8_t)(p->ck_b + p->ck_a);
+        }
         if (p->scan > OFF_LEN && p->scan == (uint8_t)(p->win[OFF_LEN] + OVERHEAD)) {
-            uint16_t body = (uint16_t)(p->scan - 2u);
-            uint16_t ck = mip_checksum(p->win, body);
-            if ((uint8_t)(ck >> 8) != p->win[body] || (uint8_t)(ck & 0xFFu) != p->win[body + 1u]) {
+            uint8_t body = (uint8_t)(p->scan - 2u);
+            if (p->ck_a != p->win[body] || p->ck_b != p->win[body + 1u]) {
                 return fail(p, MIP_EV_ERR_CHECKSUM);
             }
             return accept(p);

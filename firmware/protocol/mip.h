@@ -131,10 +131,14 @@ typedef struct {
 } mip_values;
 
 typedef struct {
-    uint8_t win[MIP_WINDOW];
+    /* the per-byte state first: on the AVR a field within 63 bytes of the struct's address
+     * is one load with displacement, one beyond the 261-byte window needs address math */
     uint8_t len;
     uint8_t scan;
     uint8_t last_event;
+    uint8_t ck_a;      /* Fletcher sums of win[0 .. scan) up to the checksum bytes */
+    uint8_t ck_b;
+    uint8_t win[MIP_WINDOW];
     mip_packet last;   /* the last good packet, raw payload and flags */
     mip_values values; /* latest value of each kind (kept until a packet brings a new one) */
     uint32_t n_bytes;
