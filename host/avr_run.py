@@ -16,8 +16,10 @@ us late; otherwise it runs up to the next device output (an IMU packet) or 1 ms.
 
 from __future__ import annotations
 
+import itertools
 import math
 import subprocess
+import time
 from pathlib import Path
 
 import numpy as np
@@ -37,6 +39,11 @@ ELF = ROOT / "build" / "avr" / "omburo.elf"
 UART_TELEMETRY, UART_DXL, UART_IMU = 0, 1, 2  # firmware/board/avr/pins.h
 PERIOD_S = 0.008
 BUSY_SLICE_S = 50e-6
+# After an IMU packet the chip answers with the torque command and a bulk read, and the
+# servos reply: slices stay fine from the packet's end for this long, so that the devices
+# hear the requests within a slice (the chip gets the packet's last byte up to ~0.3 ms after
+# the wire's end, simavr's 11-bit bytes; the step and the requests take ~0.6 ms more).
+AFTER_IMU_S = 2.5e-3
 IDLE_SLICE_S = 1e-3
 
 
@@ -111,6 +118,20 @@ def _latencies(imu_times: list[float], dxl_starts: list[float], byte_s: float) -
     return out
 
 
+def _bus_times(commands: list[float], replies: list[float]) -> list[float]:
+    """Bus time of each control period: from the first byte of its torque command to the
+    last reply byte that reached the chip before the next command (the sync write, the bulk
+    read and both statuses, with the servos' return delay and simavr's 11-bit bytes). The
+    first period is left out: the end of the boot's servo set-up shares it."""
+    out = []
+    arrived = np.array(replies)
+    for start, stop in itertools.pairwise([*commands[1:], np.inf]):
+        within = arrived[(arrived > start) & (arrived < stop)]
+        if len(within):
+            out.append(float(within[-1] - start))
+    return out
+
+
 def run_simavr(
     sc: Scenario, seed: int = 0, elf: Path | None = None, params: PlantParams = PAPER
 ) -> Run:
@@ -125,11 +146,16 @@ def run_simavr(
     rows_t, rows_s, rows_imu, rows_v, rows_att = [], [], [], [], []
     frames = []
     busy_until = 0.0
+    imu_quiet_from = math.inf  # the last IMU byte queued for the chip arrives then
+    wall_start = time.perf_counter()
     t = 0.0
     while t < end:
         # 1. device output due in the next slice goes onto the chip's wires first
-        slice_s = BUSY_SLICE_S if t < busy_until else IDLE_SLICE_S
+        busy = t < busy_until or imu_quiet_from <= t < imu_quiet_from + AFTER_IMU_S
+        slice_s = BUSY_SLICE_S if busy else IDLE_SLICE_S
         t_next = min(t + slice_s, end, next_log)
+        if t < imu_quiet_from < t_next:
+            t_next = imu_quiet_from  # the fine slices start where the IMU packet ends
         nxt = min(eng.dxl_link.next_output_time(), eng.imu_link.next_output_time())
         if nxt < t_next:
             t_next = max(nxt, t + 1e-6)
@@ -157,6 +183,8 @@ def run_simavr(
             data, times = link.take_output(t_next + IDLE_SLICE_S)
             if data:
                 _to_chip(target, uart, data, times, link.baud)
+                if uart == UART_IMU:
+                    imu_quiet_from = times[-1]
         t = t_next
         if t >= next_log - 1e-12:
             next_log += PERIOD_S
@@ -172,7 +200,10 @@ def run_simavr(
             if eng.fallen:
                 break
     state = np.array(rows_s)
+    wall_s = time.perf_counter() - wall_start
     imu_byte = target.uart_cycles_per_byte(UART_IMU)
+    dxl_byte = target.uart_cycles_per_byte(UART_DXL)
+    commands = _torque_commands(target.uart_received(UART_DXL))
     xy = np.column_stack(
         [params.R * (state[:, 0] + state[:, 2]), params.r * (state[:, 1] + state[:, 3])]
     )
@@ -192,8 +223,13 @@ def run_simavr(
             "telemetry_errors": dict(telemetry.errors),
             "imu_to_torque_latency_s": _latencies(
                 [(c + imu_byte) / F_CPU for c, _ in target.uart_delivered(UART_IMU)],
-                _torque_commands(target.uart_received(UART_DXL)),
+                commands,
                 imu_byte / F_CPU,
             ),
+            "bus_time_per_period_s": _bus_times(
+                commands, [(c + dxl_byte) / F_CPU for c, _ in target.uart_delivered(UART_DXL)]
+            ),
+            "stack_high_water_bytes": target.stack_high_water(),
+            "simulated_s_per_wall_s": (rows_t[-1] if rows_t else 0.0) / max(wall_s, 1e-9),
         },
     )

@@ -133,10 +133,11 @@ def run_experiment(
         m = run.metrics()
         m["scenario"] = sc.name
         extra = {k: v for k, v in run.extra.items() if k not in ("tick_periods_s",)}
-        lat = extra.pop("imu_to_torque_latency_s", None)
-        if lat:
-            extra["imu_to_torque_latency_max_s"] = max(lat)
-            extra["imu_to_torque_latency_median_s"] = float(np.median(lat))
+        for key in ("imu_to_torque_latency", "bus_time_per_period"):  # simavr: per period
+            values = extra.pop(f"{key}_s", None)
+            if values:
+                extra[f"{key}_max_s"] = max(values)
+                extra[f"{key}_median_s"] = float(np.median(values))
         m.update(extra)
         if plot is not None:
             m["plot"] = str(plot_run(_suffix(plot, sc.name, many), f"{target}: {sc.name}", run, m))

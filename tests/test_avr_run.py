@@ -34,3 +34,10 @@ def test_the_avr_binary_balances_the_simulated_robot_and_repeats_bit_for_bit() -
     assert np.array_equal(a.state, b.state)
     # every IMU packet leads to a torque command (the step runs on the IMU packet)
     assert len(a.extra["imu_to_torque_latency_s"]) > 0.9 * 125 * 4
+    # the bus of one period (sync write 14 B, bulk read 13 B, two 10-byte statuses, return
+    # delay 0) is 47 bytes: 0.52 ms at simavr's 11-bit bytes; the harness must deliver the
+    # requests to the servos within a fine slice, or the replies come up to 1 ms late
+    bus = np.array(a.extra["bus_time_per_period_s"])
+    assert len(bus) > 0.9 * 125 * 4
+    assert 0.5e-3 < bus.min() and bus.max() < 0.6e-3
+    assert 0 < a.extra["stack_high_water_bytes"] < 1024

@@ -1,0 +1,61 @@
+"""The real ELF in simavr against the simulated robot for a whole experiment (issue 7's
+chip-side figures): the station-keeping experiment as `omburo run station-keeping --target
+simavr` runs it (its whole duration: the circle is measured over the last 10 s).
+
+IMU-to-torque latency and bus time per period are taken on the chip's side of the harness
+(host/avr_run.py says how); the stack is the painted high-water mark over the whole run.
+"""
+
+from __future__ import annotations
+
+import re
+import subprocess
+from pathlib import Path
+
+import numpy as np
+
+from omburo.host.avr_run import run_simavr
+from omburo.host.experiments import PAPER, station_keeping
+
+ROOT = Path(__file__).resolve().parent.parent.parent
+
+
+def static_ram() -> int:
+    out = subprocess.run(["make", "--no-print-directory", "firmware"], cwd=ROOT,
+                         capture_output=True, text=True, check=True).stdout  # fmt: skip
+    m = re.search(r"RAM (\d+) of", out)
+    assert m, out
+    return int(m[1])
+
+
+def main() -> None:
+    ram = static_ram()
+    sc = station_keeping()
+    run = run_simavr(sc)
+    m, e = run.metrics(), run.extra
+    lat = np.array(e["imu_to_torque_latency_s"]) * 1e3
+    bus = np.array(e["bus_time_per_period_s"]) * 1e3
+    stack = int(e["stack_high_water_bytes"])
+    circle = m["circle_diameter_m"] * 100
+    paper = PAPER["circle_diameter_m"] * 100
+    print(f"### The firmware ELF in simavr, {sc.duration_s:.0f} s of station keeping "
+          "(host/avr_run.py)")  # fmt: skip
+    print()
+    print("| metric | value | unit | target | note |")
+    print("|---|---|---|---|---|")
+    print(f"| station keeping circle | {circle:.2f} | cm | <= {paper:.1f} | fell: {m['fell']};"
+          " the same metric as the host build |")  # fmt: skip
+    print(f"| IMU packet's last byte to the torque command, median / worst | {np.median(lat):.3f}"
+          f" / {lat.max():.3f} | ms | < 0.5 worst | {len(lat)} packets; arrival on the chip's"
+          " side (simavr's 11-bit bytes lag the wire by ~0.26 ms over a packet) |")  # fmt: skip
+    print(f"| bus time per period at 1 Mbps, median / worst | {np.median(bus):.3f} /"
+          f" {bus.max():.3f} | ms | < 1 of 8 | torque sync write, bulk read, 2 statuses, return"
+          " delay 0; simavr's bytes are 11 bits (0.47 ms at 10 bits) |")  # fmt: skip
+    print(f"| stack high-water over the run | {stack} | bytes | - | painted RAM |")
+    print(f"| static RAM + stack | {ram + stack} | bytes | < 2048 | {ram} static |")
+    print(f"| simavr speed | {e['simulated_s_per_wall_s']:.1f} | simulated s per wall s | - |"
+          " chip, harness and the Python device models together |")  # fmt: skip
+
+
+if __name__ == "__main__":
+    main()
