@@ -230,6 +230,24 @@ class Engine:
             self.imu_link.next_input_time(),
         )
 
+    def quiet_until(self) -> float:
+        """No device output arrives before this time unless the host sends more bytes (a
+        lower bound): the output queued now, and the first byte of the IMU's next packet
+        (its grid point, behind what the link still sends). Host bytes already received
+        or a pending fault may bring output: their times bound it too."""
+        t = min(
+            self.dxl_link.next_output_time(),
+            self.imu_link.next_output_time(),
+            self.dxl_link.next_input_time(),
+            self.imu_link.next_input_time(),
+            self._faults[0].t if self._faults else math.inf,
+        )
+        k = self.imu.next_emission(self.k)
+        if k is not None:  # faults on the link only delay or drop bytes after this
+            link = self.imu_link
+            t = min(t, max(k * self.dt, link.tx_free) + link.byte_time)
+        return t
+
     # -- the clock
     def advance_to(self, t: float) -> None:
         if not t >= self.t:
@@ -277,15 +295,31 @@ class Engine:
     def _input_hops(self, g_next: float, bound: float) -> None:
         """advance_until_output's hops to host bytes, one after another, while each next
         byte comes before the next grid point and no later than ``bound`` (the first
-        output's arrival, t_max) and no output has arrived: the same hops, less looping."""
-        links = (self.dxl_link, self.imu_link)
+        output's arrival, t_max) and no output has arrived: the same hops, less looping.
+        A run of bus bytes with nothing else due before them (no fault, no IMU byte) goes
+        straight to the bus, byte by byte, checking for output after each packet."""
+        dxl, imu = self.dxl_link, self.imu_link
         while True:
-            t_in = min(links[0].next_input_time(), links[1].next_input_time())
+            t_dxl, t_imu = dxl.next_input_time(), imu.next_input_time()
+            t_in = min(t_dxl, t_imu)
             if not (t_in < g_next and t_in <= bound):
                 return
+            t_fault = self._faults[0].t if self._faults else math.inf
+            if t_dxl < t_imu and t_dxl < t_fault:
+                hard = min(g_next, t_imu, t_fault)
+                on_byte, measure = self.bus.on_byte, self._measure
+                while (t := dxl.next_input_time()) < hard and t <= bound:
+                    _, b = dxl.pop_input(t)  # type: ignore[misc]
+                    self.t = t
+                    if on_byte(t, b, measure):
+                        out = min(dxl.next_output_time(), imu.next_output_time())
+                        if out <= t:
+                            return
+                        bound = min(bound, out)
+                continue
             self._events_until(t_in)
             self.t = t_in
-            out = min(links[0].next_output_time(), links[1].next_output_time())
+            out = min(dxl.next_output_time(), imu.next_output_time())
             if out <= t_in:
                 return
             bound = min(bound, out)
@@ -435,7 +469,7 @@ class Engine:
         for name, lag in (("imu_euler", model.imu_euler_lag_s), ("filter", model.filter_lag_s)):
             setattr(imu, f"lag_{name}", int(lag > 0.0))  # sensors.ImuSensor._lag
             setattr(imu, f"k_{name}", 1.0 - math.exp(-self.dt / lag) if lag > 0.0 else 0.0)
-        self._law_keys: list[tuple[bytes, int] | None] = [None, None]
+        self._law_keys: list[bytes | None] = [None, None]
         self._f_body = ffi.new("double[3]")
         self._noise = np.empty(0)
         self._noise_at = 0
@@ -449,11 +483,11 @@ class Engine:
         for i, (law, s) in enumerate(zip(self._laws, self.servos, strict=True)):
             # the law follows from the control table and the forced alarms: only a bus
             # write or a fault changes them, so it is worked out again only then
-            key = (bytes(s.image), s.forced_alarm)
+            key = s.law_inputs()
             if key != self._law_keys[i]:
                 if s.steady_alarm_bits() & s.get("shutdown"):  # as Mx64Servo.step does
                     s._set(REG["torque_enable"], 0)
-                    key = (bytes(s.image), s.forced_alarm)
+                    key = s.law_inputs()
                 rule = s.law()
                 law.mode = int(rule.mode)
                 law.tau_goal, law.w_goal, law.kp = rule.tau_goal, rule.w_goal, rule.kp
@@ -476,7 +510,7 @@ class Engine:
             if law.cut:
                 s._set(REG["torque_enable"], 0)
                 law.mode = int(ServoMode.OFF)
-                self._law_keys[i] = (bytes(s.image), s.forced_alarm)
+                self._law_keys[i] = s.law_inputs()
             self.tau[i], self.u[i] = g.tau[i], g.u[i]
         self.fallen = bool(g.fallen)
         if g.has_contact:  # as Plant.advance reports it
@@ -492,15 +526,17 @@ class Engine:
 
     def snapshot(self) -> dict[str, Any]:
         """The plant state and what drives it (for logs and the lockstep answers)."""
-        beta, omega = self.beta()
+        p = self.config.params
+        s = self.state.tolist()
+        # beta(), plant.wheel_xy() in scalars (the same operations, the same numbers)
         return {
             "t": self.t,
-            "state": [float(x) for x in self.state],
+            "state": s,
             "tau": [float(x) for x in self.tau],
             "u": [float(x) for x in self.u],
-            "beta": [float(x) for x in beta],
-            "omega": [float(x) for x in omega],
-            "wheel_xy": list(self.plant.wheel_xy(self.state)),
+            "beta": [s[2], s[3] / p.n - s[2]],
+            "omega": [s[6], s[7] / p.n - s[6]],
+            "wheel_xy": [p.R * (s[0] + s[2]), p.r * (s[1] + s[3])],
             "fallen": self.fallen,
             "lifted_off": bool(self.contact.lifted_off) if self.contact else False,
             "slipped": bool(self.contact.slipped) if self.contact else False,

@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import enum
 import math
+import struct
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
@@ -55,6 +56,9 @@ REG = mx64.BY_KEY
 ADDR_OWNER: dict[int, mx64.Register] = {
     a: r for r in mx64.CONTROL_TABLE for a in range(r.address, r.address + r.size)
 }
+_PRESENT = struct.Struct("<HHHBBB")  # registers 36, 38, 40, 42, 43, 44 (control table)
+_U16 = struct.Struct("<H")
+assert [r.address for r in mx64.CONTROL_TABLE if 36 <= r.address <= 44] == [36, 38, 40, 42, 43, 44]
 # Alarm bits a servo can raise by itself (not per-instruction ones).
 ALARM_BITS = E.INPUT_VOLTAGE | E.OVERHEATING | E.OVERLOAD
 POSITION_KP_NM_PER_RAD = 20.0  # position mode stand-in at P gain 32 (assumed, not the PID)
@@ -172,20 +176,32 @@ class Mx64Servo:
 
     # -- live registers from the plant and the motor model
     def refresh(self, m: Measured, t: float) -> None:
-        self._set(REG["present_position"], position_counts(m.beta))
-        self._set(REG["present_speed"], speed_register(m.omega))
+        # Present Position (36), Speed (38), Load (40), Voltage (42), Temperature (43),
+        # Registered (44) are one run of bytes: packed at once (this runs at every packet)
         load = self.tau / self.model.stall_torque * LOAD_FULL_SCALE
-        self._set(REG["present_load"], to_sign_magnitude(load))
         current = CURRENT_OFFSET + round(self.current_A / GOAL_TORQUE_UNIT_A)
-        self._set(REG["current"], max(0, min(4095, current)))
-        self._set(REG["present_temperature"], max(0, min(255, round(self.temperature))))
-        self._set(REG["present_voltage"], round(self.voltage_V * 10))
-        self._set(REG["realtime_tick"], int(t * 1000.0) % 32768)
-        self._set(REG["registered"], int(self.registered is not None))
-        self._set(REG["moving"], int(abs(m.omega) > SPEED_UNIT_RAD_S))
+        counts = position_counts(m.beta)
+        _PRESENT.pack_into(self.image, REG["present_position"].address, counts,
+                           speed_register(m.omega), to_sign_magnitude(load),
+                           round(self.voltage_V * 10),
+                           max(0, min(255, round(self.temperature))),
+                           int(self.registered is not None))  # fmt: skip
+        self.image[REG["moving"].address] = int(abs(m.omega) > SPEED_UNIT_RAD_S)
+        _U16.pack_into(self.image, REG["realtime_tick"].address, int(t * 1000.0) % 32768)
+        _U16.pack_into(self.image, REG["current"].address, max(0, min(4095, current)))
         if not self.goal_initialised:  # Goal Position's initial value: the present position
-            self._set(REG["goal_position"], position_counts(m.beta))
+            self._set(REG["goal_position"], counts)
             self.goal_initialised = True
+
+    def law_inputs(self) -> bytes:
+        """What the torque law and the steady alarms depend on: the table below Present
+        Position (EEPROM, Torque Enable, goals, Torque Limit), Torque Control Mode and
+        Goal Torque, the forced alarm bits (the present values do not enter)."""
+        img = self.image
+        return bytes(img[: REG["present_position"].address]) + bytes(
+            (*img[REG["torque_control_mode_enable"].address : REG["goal_acceleration"].address],
+             self.forced_alarm)
+        )  # fmt: skip
 
     def step(self, m: Measured, dt: float) -> float:
         """Update the motor over dt with the present commands; returns the output torque."""
@@ -336,10 +352,13 @@ class Mx64Bus:
         bps = mx64.baud_rate_bps(s.get("baud_rate"))
         return abs(bps - self.link.baud) <= 0.03 * self.link.baud
 
-    def on_byte(self, t: float, b: int, measure: Callable[[Mx64Servo], Measured]) -> None:
+    def on_byte(self, t: float, b: int, measure: Callable[[Mx64Servo], Measured]) -> bool:
+        """One host byte; True if it ended a packet (which may have queued statuses)."""
         packet = self.framer.feed(t, b)
-        if packet is not None:
-            self._handle(packet, t, measure)
+        if packet is None:
+            return False
+        self._handle(packet, t, measure)
+        return True
 
     def _status(self, s: Mx64Servo, t_req: float, error: int, params: bytes = b"") -> float:
         delay = s.get("return_delay_time") * 2e-6
