@@ -37,7 +37,7 @@ from omburo.sim_hw.server import LockstepClient, SimHwProcess, wait_readable
 
 from .experiments import Run, Scenario
 from .firmware_app import PORT_DXL, PORT_IMU, PORT_TELEMETRY, FirmwareApp
-from .telemetry import TelemetryStream, velocity_command
+from .telemetry import FRAME_SIZE, LENGTH, SYNC, VERSION, fletcher, velocity_command
 
 PERIOD_US = 8000  # 125 Hz (Section II-D)
 ANGLE_LSB = 2.0**-13  # the core's theta format, Q2.13 rad (docs/fixed-point.md)
@@ -68,6 +68,26 @@ def sim_hw_args(sc: Scenario, seed: int, params: PlantParams = PAPER) -> list[st
     for link, spec in sc.byte_faults:
         args.append(f"--{link.replace('_', '-')}-faults={spec}")
     return args
+
+
+def good_frames(stream: bytes) -> int:
+    """The telemetry frames in a byte stream with the right sync, length, version and
+    checksum: what TelemetryStream decodes, scanned the way it scans (a bad candidate
+    skips one byte), without building each frame with construct (~90 us a frame, more
+    than the rest of the runner's work in a period)."""
+    n, i, end = 0, 0, len(stream) - FRAME_SIZE
+    while (i := stream.find(SYNC, i)) >= 0 and i <= end:
+        frame = stream[i : i + FRAME_SIZE]
+        if (
+            frame[2] == LENGTH
+            and frame[3] == VERSION
+            and int.from_bytes(frame[-2:], "big") == fletcher(frame[:-2])
+        ):
+            n += 1
+            i += FRAME_SIZE
+        else:
+            i += 1
+    return n
 
 
 @dataclass
@@ -131,8 +151,7 @@ class _Board:
     def __init__(self, sc: Scenario) -> None:
         self.sc = sc
         self.fw = FirmwareApp()
-        self.telemetry = TelemetryStream()
-        self.frames = 0
+        self.telemetry = bytearray()  # what the engineer's PC received, counted at the end
         self.v_cmd = (0.0, 0.0)
         self.next_tick_us = PERIOD_US
         self.faults: set[int] = set()
@@ -155,7 +174,7 @@ class _Board:
                     fw.push(PORT_TELEMETRY, velocity_command(*v))
                     self.v_cmd = v
         fw.poll()
-        self.frames += len(self.telemetry.feed(fw.pop(PORT_TELEMETRY)))
+        self.telemetry += fw.pop(PORT_TELEMETRY)
         app = fw.app
         if app.fault:
             self.faults.add(int(app.fault) * 16 + int(app.core.fault))
@@ -183,6 +202,28 @@ def _lockstep(
     out_dxl = out_imu = b""
     lifted = False
     slip_periods = 0
+    # A tick the runner ran before the device process got there: when an answer's
+    # "quiet" says no output arrives before the next tick and the firmware sent nothing,
+    # the advance to the tick would only bring the plant's state there. The firmware
+    # ticks at once; the next request asks for that state on its way (state_at): one
+    # round trip a period fewer, the same run.
+    ahead: tuple[float, tuple[float, float], tuple[float, float]] | None = None
+
+    def row(t_s: float, seen: tuple[float, float], v_cmd: tuple[float, float], snap) -> bool:
+        nonlocal lifted, slip_periods
+        state = snap["state"]
+        log.t.append(t_s)
+        log.state.append(state)
+        log.imu.append(seen)
+        log.v_cmd.append(v_cmd)
+        roll, pitch, _ = true_euler(np.array(state), sc.incline)
+        log.attitude.append((pitch, roll))
+        lifted |= bool(snap["lifted_off"])
+        slip_periods += bool(snap["slipped"])
+        if progress is not None and len(log.t) % 125 == 0:
+            progress(t_s)
+        return bool(snap["fallen"])
+
     with LockstepClient(proc.info["control"]) as client:
         while t_us < end_us:
             target = min(board.next_tick_us, end_us)
@@ -196,7 +237,12 @@ def _lockstep(
                 imu=[[t_us * 1e-6, len(out_imu)]],
                 until_output=True,
                 state="at_t",  # the log needs it at the ticks
+                state_at=None if ahead is None else ahead[0],
             )
+            if ahead is not None:
+                if row(*ahead, rep["state_at"]):
+                    break
+                ahead = None
             # the device process's clock is exact; the firmware's is in whole microseconds
             t_us = max(t_us, math.ceil(rep["t"] * 1e6 - 1e-3))
             got_dxl = _read_exactly(dxl, rep["dxl"])
@@ -205,19 +251,18 @@ def _lockstep(
             if ticked:
                 if "state" not in rep:  # stopped for output within a microsecond of t
                     rep["state"] = client.request(op="state")["state"]
-                state = rep["state"]["state"]
-                log.t.append(t_us * 1e-6)
-                log.state.append(state)
-                log.imu.append(board.imu_seen())
-                log.v_cmd.append(board.v_cmd)
-                roll, pitch, _ = true_euler(np.array(state), sc.incline)
-                log.attitude.append((pitch, roll))
-                lifted |= bool(rep["state"]["lifted_off"])
-                slip_periods += bool(rep["state"]["slipped"])
-                if progress is not None and len(log.t) % 125 == 0:
-                    progress(t_us * 1e-6)
-                if rep["state"]["fallen"]:
+                if row(t_us * 1e-6, board.imu_seen(), board.v_cmd, rep["state"]):
                     break
+            elif (
+                not (out_dxl or out_imu)
+                and target < end_us
+                and rep["quiet"] > target * 1e-6
+                and math.ceil(target * 1e-6 * 1e6 - 1e-3) == target
+            ):
+                t_us = target
+                out_dxl, out_imu, ticked = board.run(t_us, b"", b"")
+                assert ticked
+                ahead = (t_us * 1e-6, board.imu_seen(), board.v_cmd)
         final = client.request(op="state")["state"]
         client.request(op="stop")
     run = _run(sc, log, board, params, lifted, slip_periods)
@@ -315,7 +360,7 @@ def _run(
         extra={
             "app_state": board.fw.state,
             "app_fault": board.fw.fault,
-            "telemetry_frames": board.frames,
+            "telemetry_frames": good_frames(board.telemetry),
             "torque_off_s": None if board.torque_off_us is None else board.torque_off_us * 1e-6,
             "counters": {
                 "imu_missed": int(app.cnt.imu_missed),

@@ -59,17 +59,22 @@ from .sensors import ImuModel
 
 MAX_PENDING = 1 << 16  # bytes kept for a host that does not read (then dropped)
 LOCKSTEP_READ_TIMEOUT_S = 5.0
-# Lockstep waits poll this long before they sleep. The two processes take turns, each
-# waiting for the other's answer for a few hundred microseconds: on a virtual machine
-# whose idle vCPUs halt (this one's haltpoll idles with guest_halt_poll_ns=0), waking a
-# process that slept in select(), and the kernel worker that carries pty bytes, costs
-# 40-60 us each time; polling keeps the vCPUs awake and the hand-over takes ~10 us.
-SPIN_S = 0.002
+# Lockstep waits poll this long before they sleep (OMBURO_SPIN_S overrides; 0: never).
+# The two processes take turns, each waiting a few hundred microseconds for the other's
+# answer: on a virtual machine whose idle vCPUs halt (this one idles with haltpoll and
+# guest_halt_poll_ns=0), waking a process that slept in select(), and the kernel worker
+# that carries pty bytes, costs 40-60 us each time; polling keeps the vCPUs awake and a
+# pty write reaches the reader in ~10 us. The poll yields the CPU between tries: with
+# both processes polling on two vCPUs the pty's worker would otherwise wait for a slice.
+SPIN_S = float(os.environ.get("OMBURO_SPIN_S", "0.002"))
 
 
-def wait_readable(fds: Sequence[int], timeout: float | None, spin_s: float = SPIN_S) -> list[int]:
+def wait_readable(
+    fds: Sequence[int], timeout: float | None, spin_s: float | None = None
+) -> list[int]:
     """The fds of ``fds`` ready to read, as select() gives them; it polls (no sleep) for
     up to ``spin_s`` before it sleeps for the rest of ``timeout`` (None: no limit)."""
+    spin_s = SPIN_S if spin_s is None else spin_s
     start = time.monotonic()
     while True:
         r, _, _ = select.select(fds, [], [], 0)
@@ -78,6 +83,7 @@ def wait_readable(fds: Sequence[int], timeout: float | None, spin_s: float = SPI
         now = time.monotonic()
         if now - start >= spin_s:
             break
+        os.sched_yield()  # whatever else waits for this CPU (the pty's kernel worker) runs
     left = None if timeout is None else max(0.0, timeout - (now - start))
     r, _, _ = select.select(fds, [], [], left)
     return r
@@ -302,6 +308,19 @@ class SimHwServer:
         t = float(req["t"])
         if not (math.isfinite(t) and t >= eng.t):
             raise ValueError(f"t = {t}: must be >= the present time {eng.t}")
+        reply: dict[str, Any] = {"ok": True}
+        if req.get("state_at") is not None:
+            # the client ran its firmware at state_at without asking first (an earlier
+            # answer's "quiet" said no output comes before it): get there, as an advance
+            # until output to state_at would, and give the state there
+            t_at = float(req["state_at"])
+            if not eng.t <= t_at <= t:
+                raise ValueError(f"state_at = {t_at}: must be in [{eng.t}, {t}]")
+            if eng.advance_until_output(t_at) != t_at or eng.quiet_until() <= t_at:
+                raise ValueError(f"state_at = {t_at}: device output arrives before it")
+            reply["state_at"] = eng.snapshot()
+            if eng.fallen:  # the client stops there: nothing more happens
+                return {**reply, "t": t_at, "dxl": 0, "imu": 0, "stopped": True}
         for key, end, feed in (
             ("dxl", self.dxl, eng.feed_dxl),
             ("imu", self.imu, eng.feed_imu),
@@ -317,7 +336,7 @@ class SimHwServer:
             t = eng.advance_until_output(t)
         else:
             eng.advance_to(t)
-        reply: dict[str, Any] = {"ok": True, "t": t}
+        reply["t"] = t
         for key, end, link in (
             ("dxl", self.dxl, eng.dxl_link),
             ("imu", self.imu, eng.imu_link),
@@ -331,6 +350,7 @@ class SimHwServer:
         # for output does not need it then, and the snapshot is most of the answer)
         if req.get("state", "always") != "at_t" or t == float(req["t"]):
             reply["state"] = eng.snapshot()
+        reply["quiet"] = eng.quiet_until()
         return reply
 
     def _stats(self) -> dict[str, Any]:
@@ -627,12 +647,16 @@ class LockstepClient:
         times: bool = False,
         until_output: bool = False,
         state: str = "always",
+        state_at: float | None = None,
     ):
         """Move time to t (or, with until_output, to the end of the first burst of device
         output before t); dxl/imu: bytes written since the last call, as a count (stamped
         at the present time) or [[t_start, n], ...]. state "at_t": the answer holds the
-        plant's state only when time reached t."""
+        plant's state only when time reached t. state_at: first get to that time (no
+        output may arrive before it: see the answers' "quiet") and answer its state too."""
         req: dict[str, Any] = {"op": "advance", "t": t, "dxl": dxl, "imu": imu}
+        if state_at is not None:
+            req["state_at"] = state_at
         if times:
             req["times"] = True
         if until_output:

@@ -85,3 +85,34 @@ def test_cli_run_json_on_the_host_target(tmp_path) -> None:
     assert png.stat().st_size > 10_000
     rows = (tmp_path / "sk.csv").read_text().splitlines()
     assert len(rows) > 300 and rows[0].startswith("t_s,theta1")
+
+
+def test_frames_are_counted_as_the_telemetry_decoder_counts_them() -> None:
+    """The runner counts the good frames it received without decoding each one
+    (host/fil.py good_frames); the count is TelemetryStream's, through garbage, partial
+    frames, damaged bytes and stray sync bytes."""
+    import random
+
+    from omburo.host.fil import good_frames
+    from omburo.host.telemetry import COUNTER_NAMES, TelemetryFrame, TelemetryStream, encode_frame
+
+    rnd = random.Random(3)
+    for _ in range(30):
+        stream = bytearray()
+        for k in range(40):
+            f = TelemetryFrame(k, rnd.randrange(2**32), (1, -1), (2, -2), (3, 4), (5, 6),
+                               (7, 8), (9, -9), 8, 1, 6, 21, 1, 0, 0, 0, 0, (0, 0),
+                               dict.fromkeys(COUNTER_NAMES, k))  # fmt: skip
+            frame = bytearray(encode_frame(f))
+            match rnd.randrange(6):
+                case 0:
+                    frame[rnd.randrange(len(frame))] ^= 1 << rnd.randrange(8)
+                case 1:
+                    frame = frame[: rnd.randrange(len(frame))]
+                case 2:
+                    stream += bytes(rnd.randrange(256) for _ in range(rnd.randrange(10)))
+                case 3:
+                    stream += b"\xa5\x5a"
+            stream += frame
+        want = len(TelemetryStream().feed(bytes(stream)))
+        assert good_frames(bytes(stream)) == want

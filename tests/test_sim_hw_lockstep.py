@@ -98,3 +98,71 @@ def test_lockstep_matches_the_in_process_engine() -> None:
     e.advance_to(0.004)
     data, times = e.dxl_link.take_output(0.004)
     assert got == data and rep["dxl_times"] == pytest.approx(times, abs=1e-12)
+
+
+def _stream_filter(fd: int, client: LockstepClient) -> None:
+    """Filter packets at 125 Hz (decimation 4 of 500 Hz), as the firmware sets the GX4."""
+    cmds = mip.filter_message_format([(0x05, 4), (0x0E, 4)])
+    cmds += mip.stream_enable(mip.StreamDevice.FILTER) + mip.resume()
+    os.write(fd, cmds)
+    rep = client.advance(0.02, imu=[[0.0, len(cmds)]])
+    read_n(fd, rep["imu"])
+
+
+def test_state_at_is_the_advance_it_stands_for() -> None:
+    """A client may skip an advance that would bring nothing but the state (the answers'
+    "quiet" says when output can come next): the next request's state_at gets there on
+    the way, and every byte and number is the same as with the advance made."""
+    runs = []
+    for merged in (False, True):
+        with SimHwProcess(["--lockstep", "--seed", "2", "--theta0-deg", "1,0"]) as p:
+            fd_d, fd_i = open_raw(p.info["dynamixel"]), open_raw(p.info["imu"])
+            with LockstepClient(p.info["control"]) as client:
+                _stream_filter(fd_i, client)
+                rep = client.advance(0.03, until_output=True)  # the first filter packet
+                got = read_n(fd_i, rep["imu"])
+                assert got and rep["quiet"] > 0.032  # the next one starts at 0.032
+                req = dxl.read(1, 36, 4)
+                if merged:
+                    os.write(fd_d, req)
+                    rep = client.advance(0.04, dxl=[[0.032, len(req)]], state_at=0.032)
+                    at = rep["state_at"]
+                else:
+                    at = client.advance(0.032, until_output=True)["state"]
+                    os.write(fd_d, req)
+                    rep = client.advance(0.04, dxl=[[0.032, len(req)]])
+                runs.append((at, read_n(fd_d, rep["dxl"]), read_n(fd_i, rep["imu"]), rep["state"]))
+                client.request(op="stop")
+            os.close(fd_d)
+            os.close(fd_i)
+    assert runs[0] == runs[1]
+    assert len(runs[0][1]) == 10 and len(runs[0][2]) > 0
+
+
+def test_state_at_refuses_a_time_after_output() -> None:
+    with SimHwProcess(["--lockstep"]) as p:
+        fd = open_raw(p.info["dynamixel"])
+        with LockstepClient(p.info["control"]) as client:
+            os.write(fd, dxl.ping(1))
+            client.advance(0.0, dxl=[[0.0, 6]])  # the status arrives at ~0.6 ms
+            with pytest.raises(RuntimeError, match="output arrives before"):
+                client.advance(0.01, state_at=0.005)
+        os.close(fd)
+
+
+def test_quiet_is_a_lower_bound_on_the_next_output() -> None:
+    e = Engine(EngineConfig(seed=1))
+    for cmd in (mip.filter_message_format([(0x05, 3)]), mip.stream_enable(0x03), mip.resume()):
+        e.feed_imu(cmd, start=e.t)
+        e.advance_to(e.t + 0.005)
+    for k in range(200):
+        if k % 7 == 0:
+            e.feed_dxl(dxl.bulk_read([(1, 36, 2), (2, 36, 2)]), start=e.t)
+        e.take_dxl(), e.take_imu()
+        quiet = e.quiet_until()
+        assert quiet > e.t
+        t = e.advance_until_output(e.t + 0.01)
+        if e.dxl_link.next_output_time() <= t or e.imu_link.next_output_time() <= t:
+            first = min(e.dxl_link.next_output_time(), e.imu_link.next_output_time())
+            assert first >= quiet
+        e.advance_to(t + (k % 3) * 1e-4)
