@@ -219,10 +219,12 @@ OMB_INLINE void motor_speed_axis(omb_core_t *c, const omb_sensors_t *s, uint8_t 
     if (c->cfg.speed_from_servo) {
         /* |units| <= 1023 (10-bit magnitude) */
         int16_t units = omb_servo_to_beta(signmag_to_int(s->enc_speed[i]), c->cfg.motor_dir[i]);
-        c->w[i] = omb_shr_round_sat16(omb_mul16(units, OMB_SPEED_MUL), OMB_SPEED_SHIFT);
+        c->w[i] = omb_shr_round16_bounded(omb_mul16(units, OMB_SPEED_MUL), OMB_SPEED_SHIFT,
+                                          UINT32_C(1023) * OMB_SPEED_MUL);
     } else if (enc_fresh) {
         /* |delta| <= 2048 counts: the product stays below 2^27 */
-        c->w[i] = omb_shr_round_sat16(omb_mul16(c->enc_delta[i], OMB_DIFF_MUL), OMB_DIFF_SHIFT);
+        c->w[i] = omb_shr_round16_bounded(omb_mul16(c->enc_delta[i], OMB_DIFF_MUL),
+                                          OMB_DIFF_SHIFT, UINT32_C(2048) * OMB_DIFF_MUL);
     }
 }
 
@@ -248,8 +250,11 @@ OMB_INLINE void trapezoid(omb_core_t *c)
 OMB_INLINE void psidot_reference(omb_core_t *c)
 {
     /* psidot_ref = J^-1 v at upright: [vx / R, vy / r] */
-    c->psidot_ref[0] = omb_shr_round_sat16(omb_mul16(c->vel_ref[0], OMB_VX_MUL), OMB_VX_SHIFT);
-    c->psidot_ref[1] = omb_shr_round_sat16(omb_mul16(c->vel_ref[1], OMB_VY_MUL), OMB_VY_SHIFT);
+    /* |v| <= 2^15 and |MUL| < 2^15: the products are within 2^15 |MUL| */
+    c->psidot_ref[0] = omb_shr_round16_bounded(omb_mul16(c->vel_ref[0], OMB_VX_MUL), OMB_VX_SHIFT,
+                                               UINT32_C(32768) * OMB_VX_MUL);
+    c->psidot_ref[1] = omb_shr_round16_bounded(omb_mul16(c->vel_ref[1], OMB_VY_MUL), OMB_VY_SHIFT,
+                                               UINT32_C(32768) * OMB_VY_MUL);
 }
 
 /* One axis of the PI compensator; e16 is the position error scaled to int16. The P and I
@@ -261,6 +266,7 @@ OMB_INLINE void psidot_reference(omb_core_t *c)
 /* The integral limit lim x 2^OMB_PI_I_FRAC, which must fit int32: at I_FRAC 19 that is a
  * theta_corr of 4095 LSB (0.5 rad), so a larger corr_max keeps the integral at that. */
 #define OMB_PI_ILIM_MAX_LSB ((uint16_t)(INT16_MAX >> (OMB_PI_I_FRAC - 16)))
+#define OMB_PI_ILIM_MAX ((uint32_t)OMB_PI_ILIM_MAX_LSB << OMB_PI_I_FRAC) /* |pi_iterm| bound */
 
 OMB_INLINE int16_t pi_axis(omb_core_t *c, uint8_t i, int16_t e16)
 {
@@ -268,8 +274,11 @@ OMB_INLINE int16_t pi_axis(omb_core_t *c, uint8_t i, int16_t e16)
     uint16_t ilim16 = lim <= 0 ? 0u : (uint16_t)lim;
     int32_t ilim;
     int32_t inc = omb_mul16(c->cfg.pi_ki[i], e16);
-    int16_t p = omb_shr_round_sat16(omb_mul16(c->cfg.pi_kp[i], e16), OMB_PI_P_FRAC);
-    int16_t out = omb_add_sat16(p, omb_shr_round_sat16(c->pi_iterm[i], OMB_PI_I_FRAC));
+    /* |kp e16| <= 2^30; |pi_iterm| <= ilim < 2^31 (clamped below) */
+    int16_t p = omb_shr_round16_bounded(omb_mul16(c->cfg.pi_kp[i], e16), OMB_PI_P_FRAC,
+                                        UINT32_C(1) << 30);
+    int16_t out = omb_add_sat16(p, omb_shr_round16_bounded(c->pi_iterm[i], OMB_PI_I_FRAC,
+                                                           OMB_PI_ILIM_MAX));
     if (ilim16 > OMB_PI_ILIM_MAX_LSB) {
         ilim16 = OMB_PI_ILIM_MAX_LSB;
     }
@@ -278,7 +287,8 @@ OMB_INLINE int16_t pi_axis(omb_core_t *c, uint8_t i, int16_t e16)
     /* anti-windup: stop integrating while the output is saturated in the same direction */
     if (!((out >= lim && inc > 0) || (out <= -lim && inc < 0))) {
         c->pi_iterm[i] = omb_clamp32(omb_add_sat32_small(c->pi_iterm[i], inc), -ilim, ilim);
-        out = omb_add_sat16(p, omb_shr_round_sat16(c->pi_iterm[i], OMB_PI_I_FRAC));
+        out = omb_add_sat16(p, omb_shr_round16_bounded(c->pi_iterm[i], OMB_PI_I_FRAC,
+                                                       OMB_PI_ILIM_MAX));
     }
     return omb_clamp16(out, (int16_t)-lim, lim);
 }
@@ -299,8 +309,9 @@ OMB_INLINE void position_pi(omb_core_t *c)
                                 OMB_POS_ERR_MAX_X);
     c->pos_err[1] = omb_clamp32(c->pos_err[1] + (ref1 - meas1), -OMB_POS_ERR_MAX_Y,
                                 OMB_POS_ERR_MAX_Y);
-    e0 = omb_shr_round_sat16(c->pos_err[0], OMB_PI_ESHIFT_X);
-    e1 = omb_shr_round_sat16(c->pos_err[1], OMB_PI_ESHIFT_Y);
+    /* clamped just above to 32767 x 2^ESHIFT: the rounded quotient is at most 32767 */
+    e0 = omb_shr_round16_bounded(c->pos_err[0], OMB_PI_ESHIFT_X, (uint32_t)OMB_POS_ERR_MAX_X);
+    e1 = omb_shr_round16_bounded(c->pos_err[1], OMB_PI_ESHIFT_Y, (uint32_t)OMB_POS_ERR_MAX_Y);
     c->theta_corr[0] = pi_axis(c, 0, e0);
     c->theta_corr[1] = pi_axis(c, 1, e1);
 }
@@ -334,12 +345,14 @@ OMB_INLINE int32_t omb_n_u(int16_t u)
 OMB_INLINE void torque_axis(const omb_core_t *c, omb_output_t *out, int16_t tau, int16_t lim,
                             uint8_t i)
 {
-    int16_t units = omb_clamp16(omb_shr_round_sat16(omb_mul16(tau, OMB_TAU_MUL), OMB_TAU_SHIFT),
+    int16_t units = omb_clamp16(omb_shr_round16_bounded(omb_mul16(tau, OMB_TAU_MUL),
+                                                        OMB_TAU_SHIFT, UINT32_C(32768) * OMB_TAU_MUL),
                                 (int16_t)-lim, lim);
     out->goal_torque[i] = goal_torque_word16(omb_beta_to_servo(units, c->cfg.motor_dir[i]));
     /* the torque actually commanded, back in Q5.10 N m */
     out->tau[i] =
-        omb_shr_round_sat16(omb_mul16(units, OMB_GOAL_TO_TAU_MUL), OMB_GOAL_TO_TAU_SHIFT);
+        omb_shr_round16_bounded(omb_mul16(units, OMB_GOAL_TO_TAU_MUL), OMB_GOAL_TO_TAU_SHIFT,
+                                UINT32_C(1023) * OMB_GOAL_TO_TAU_MUL); /* |units| <= 1023 */
 }
 
 static void torque_off(omb_output_t *out)

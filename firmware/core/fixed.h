@@ -250,6 +250,28 @@ OMB_INLINE int16_t omb_shr_round_sat16(int32_t v, uint8_t s)
                      (int32_t)(UINT32_C(0x80000000) >> s));
 }
 
+/* round(v / 2^s) for 1 <= s <= 30 when |v| <= bound is known (bound a constant <= 2^31,
+ * stated at the call site): where round(bound / 2^s) fits int16 the range tests of
+ * omb_shr_round_sat16 cannot fire, and are left out (on the AVR four 32-bit compares);
+ * otherwise this is omb_shr_round_sat16. Equal results either way while |v| <= bound. */
+OMB_INLINE int16_t omb_shr_round16_bounded(int32_t v, uint8_t s, uint32_t bound)
+{
+    uint32_t half = UINT32_C(1) << (s - 1u);
+    /* round(bound / 2^s) <= 32767 <=> bound + half < 2^(s+15); and below 2^31 for s > 16 */
+    uint32_t limit = s < 16u ? UINT32_C(1) << ((s + 15u) & 31u) : UINT32_C(0x80000000);
+    if (bound + half >= limit) {
+        return omb_shr_round_sat16(v, s);
+    }
+    if (s <= 16u) {
+        /* v + half + 2^(s+15), in [0, 2^(s+16)) because bound + half < 2^(s+15) */
+        uint32_t w = (uint32_t)v + half + (UINT32_C(1) << ((s + 15u) & 31u));
+        return (int16_t)((int32_t)omb_shr16_of(w, s) - INT32_C(32768));
+    }
+    /* v + half + 2^31, in [0, 2^32) because bound + half < 2^31 (s > 16: < 2^(s+15)) */
+    return (int16_t)((int32_t)omb_shr16_of((uint32_t)v + half + UINT32_C(0x80000000), s) -
+                     (int32_t)(UINT32_C(0x80000000) >> s));
+}
+
 /* |v| as uint16 (INT16_MIN gives 32768, no overflow). */
 OMB_INLINE uint16_t omb_abs16(int16_t v)
 {

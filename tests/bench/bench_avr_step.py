@@ -3,7 +3,7 @@ least 2x fewer than the float build of the same law measured the same way).
 
 Builds tests/c/core_cycles.c with avr-gcc (-Os, as `make firmware`) twice, the fixed-point
 core and its float build (-DOMB_FLOAT_LAW, `make firmware FLOAT_LAW=1`), and runs each in
-the libsimavr harness (sim_hw/avr.py), reading the GPIOR0 markers around omb_core_step_raw
+the libsimavr harness (sim_hw/avr.py), reading the GPIOR0 markers around omb_core_step
 and around one float-to-fixed conversion of an IMU angle.
 """
 
@@ -53,7 +53,7 @@ def main() -> None:
     print("|---|---|---|---|---|")
     us = np.median(step) / F_CPU * 1e6
     met = "met" if np.median(step) <= 2000 else "not met"
-    print(f"| core step (omb_core_step_raw), median | {np.median(step):.0f} | cycles | <= 2000 |"
+    print(f"| core step (omb_core_step), median | {np.median(step):.0f} | cycles | <= 2000 |"
           f" {us:.0f} us of the 8 ms period; max {step.max()}; {met} |")  # fmt: skip
     print(f"| same law in float (-DOMB_FLOAT_LAW), median | {np.median(fstep):.0f} | cycles | - |"
           f" avr-libc software float; max {fstep.max()} |")  # fmt: skip

@@ -1,9 +1,9 @@
 /* Cycles of the control law on the ATmega2560 (tests/bench/bench_avr_step.py).
  *
  * GPIOR0 markers (data address 0x3E, read by sim_hw/simavr's harness) around one core step
- * (omb_core_step_raw: sensors to state, PI, LQR + H, torque map) and around one float to
- * fixed conversion of an IMU angle (the app does four per step). Ends with cli + sleep so
- * simavr stops.
+ * (omb_core_step, as firmware/app calls it with the sensors it filled in: sensors to state,
+ * PI, LQR + H, torque map) and around one float to fixed conversion of an IMU angle (the
+ * app does four per step). Ends with cli + sleep so simavr stops.
  */
 #include <avr/interrupt.h>
 #include <avr/io.h>
@@ -13,6 +13,7 @@
 #include "core/imu_input.h"
 
 static omb_core_t core;
+static omb_sensors_t sens;
 static omb_output_t out;
 
 int main(void)
@@ -23,9 +24,17 @@ int main(void)
     omb_core_init(&core);
     omb_core_arm(&core);
     for (k = 0; k < 20; k++) {
+        sens.theta[0] = (int16_t)(100 + k);
+        sens.theta[1] = -50;
+        sens.dtheta[0] = 30;
+        sens.dtheta[1] = -20;
+        sens.enc_pos[0] = (uint16_t)(2048u + k);
+        sens.enc_pos[1] = 2050;
+        sens.enc_speed[0] = 5;
+        sens.enc_speed[1] = 0x405;
+        sens.flags = OMB_IMU_FRESH | OMB_ENC_FRESH;
         GPIOR0 = 1;
-        omb_core_step_raw(&core, (int16_t)(100 + k), -50, 30, -20, (uint16_t)(2048u + k), 2050,
-                          5, 0x405, OMB_IMU_FRESH | OMB_ENC_FRESH, &out);
+        omb_core_step(&core, &sens, &out);
         GPIOR0 = 2;
         (void)omb_imu_angle_from_float(angle, &q);
         GPIOR0 = 3;

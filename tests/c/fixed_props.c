@@ -30,6 +30,29 @@ static int16_t ref_sat16(int32_t v)
     X(1) X(2) X(3) X(4) X(5) X(6) X(7) X(8) X(9) X(10) X(11) X(12) X(13) X(14) X(15) X(16)    \
     X(17) X(18) X(19) X(20) X(21) X(22) X(23) X(24) X(25) X(26) X(27) X(28) X(29) X(30)
 
+/* omb_shr_round16_bounded with v clamped to +-bound, for a bound where the range tests are
+ * left out (2^(s+14), at most 2^30) and one where they are kept for s < 16 (2^31 - 1) */
+static int32_t clamp_to(int32_t v, int32_t bound)
+{
+    return v > bound ? bound : (v < -bound ? -bound : v);
+}
+
+#define DEFINE_BOUNDED(S)                                                                     \
+    static uint8_t check_bounded_##S(int32_t v)                                               \
+    {                                                                                         \
+        const int32_t small = INT32_C(1) << ((S) + 14 > 30 ? 30 : (S) + 14);                  \
+        int32_t a = clamp_to(v, small);                                                       \
+        int32_t b = clamp_to(v, INT32_MAX);                                                   \
+        uint8_t bad = 0;                                                                      \
+        if (omb_shr_round16_bounded(a, S, (uint32_t)small) != ref_sat16(ref_shr_round32(a, S))) \
+            bad |= 16;                                                                        \
+        if (omb_shr_round16_bounded(b, S, UINT32_C(0x7FFFFFFF)) !=                            \
+            ref_sat16(ref_shr_round32(b, S)))                                                 \
+            bad |= 32;                                                                        \
+        return bad;                                                                           \
+    }
+EACH_SHIFT(DEFINE_BOUNDED)
+
 /* one function per constant shift count: a bit per helper that disagreed */
 #define DEFINE_CHECK(S)                                                                       \
     static uint8_t check_##S(int32_t v)                                                       \
@@ -40,6 +63,7 @@ static int16_t ref_sat16(int32_t v)
         if (omb_shr_round_sat16(v, S) != ref_sat16(ref_shr_round32(v, S))) bad |= 2;          \
         if (omb_shr32_of(u, S) != (u >> S)) bad |= 4;                                         \
         if ((u >> S) < UINT32_C(65536) && omb_shr16_of(u, S) != (uint16_t)(u >> S)) bad |= 8; \
+        bad |= check_bounded_##S(v);                                                          \
         return bad;                                                                           \
     }
 EACH_SHIFT(DEFINE_CHECK)
