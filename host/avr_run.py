@@ -143,6 +143,7 @@ def run_simavr(
     end = sc.duration_s
     next_log = PERIOD_S
     v_cmd = (0.0, 0.0)
+    next_command = 0.0  # the velocity reference goes out once per period, as a host sends it
     rows_t, rows_s, rows_imu, rows_v, rows_att = [], [], [], [], []
     frames = []
     busy_until = 0.0
@@ -159,7 +160,8 @@ def run_simavr(
         nxt = min(eng.dxl_link.next_output_time(), eng.imu_link.next_output_time())
         if nxt < t_next:
             t_next = max(nxt, t + 1e-6)
-        if sc.velocity is not None and t >= next_log - PERIOD_S:
+        if sc.velocity is not None and t >= next_command:
+            next_command += PERIOD_S
             v = sc.velocity(t)
             if v != v_cmd:
                 target.uart_send(UART_TELEMETRY, velocity_command(*v))

@@ -41,3 +41,18 @@ def test_the_avr_binary_balances_the_simulated_robot_and_repeats_bit_for_bit() -
     assert len(bus) > 0.9 * 125 * 4
     assert 0.5e-3 < bus.min() and bus.max() < 0.6e-3
     assert 0 < a.extra["stack_high_water_bytes"] < 1024
+
+
+@needs_avr
+def test_the_avr_binary_follows_a_velocity_reference_that_changes_every_period() -> None:
+    """The circle of Section V-D changes the velocity reference every period; the runner
+    sends it to the chip's command port once per period, as a host would. (It once sent it
+    every simulation slice: 50 commands a period queued up behind a 115200 baud line and
+    the chip followed references seconds old, 1.7 m RMS off the circle.) 8 s of the circle,
+    2 s of it after the start: the host build is within ~2 cm; allowed 5 cm."""
+    from omburo.host.avr_run import run_simavr
+    from omburo.host.experiments import path_circle
+
+    run = run_simavr(path_circle().with_(duration_s=8.0), seed=0)
+    assert not run.metrics()["fell"]
+    assert run.path_rms_error() < 0.05
