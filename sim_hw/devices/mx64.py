@@ -60,7 +60,10 @@ _PRESENT = struct.Struct("<HHHBBB")  # registers 36, 38, 40, 42, 43, 44 (control
 _U16 = struct.Struct("<H")
 assert [r.address for r in mx64.CONTROL_TABLE if 36 <= r.address <= 44] == [36, 38, 40, 42, 43, 44]
 # Alarm bits a servo can raise by itself (not per-instruction ones).
-ALARM_BITS = E.INPUT_VOLTAGE | E.OVERHEATING | E.OVERLOAD
+ALARM_BITS = int(E.INPUT_VOLTAGE | E.OVERHEATING | E.OVERLOAD)  # ints: IntFlag ops are slow
+_OVERHEATING, _INPUT_VOLTAGE = int(E.OVERHEATING), int(E.INPUT_VOLTAGE)
+# key -> (address, size, signed) for get() (runs dozens of times per bus packet)
+_FIELDS = {r.key: (r.address, r.size, r.low is not None and r.low < 0) for r in mx64.CONTROL_TABLE}
 POSITION_KP_NM_PER_RAD = 20.0  # position mode stand-in at P gain 32 (assumed, not the PID)
 POSITION_KD_NM_S_PER_RAD = 0.5
 WHEEL_MODE_K_NM_S_PER_RAD = 2.0  # wheel mode speed loop (assumed)
@@ -149,7 +152,10 @@ class Mx64Servo:
         )
 
     def get(self, key: str) -> int:
-        return self._get(REG[key])
+        address, size, signed = _FIELDS[key]
+        if size == 1 and not signed:
+            return self.image[address]
+        return int.from_bytes(self.image[address : address + size], "little", signed=signed)
 
     @property
     def id(self) -> int:
@@ -162,7 +168,7 @@ class Mx64Servo:
     def alarm_bits(self) -> int:
         bits = self.steady_alarm_bits()
         if self.temperature > self.get("temperature_limit"):
-            bits |= E.OVERHEATING
+            bits |= _OVERHEATING
         return bits & ALARM_BITS
 
     def steady_alarm_bits(self) -> int:
@@ -171,7 +177,7 @@ class Mx64Servo:
         bits = self.forced_alarm
         v10 = round(self.voltage_V * 10)
         if not self.get("min_voltage_limit") <= v10 <= self.get("max_voltage_limit"):
-            bits |= E.INPUT_VOLTAGE
+            bits |= _INPUT_VOLTAGE
         return bits & ALARM_BITS
 
     # -- live registers from the plant and the motor model
