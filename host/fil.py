@@ -22,10 +22,13 @@ Two clocks:
 
 from __future__ import annotations
 
+import contextlib
+import gc
 import math
+import os
 import select
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 
 import numpy as np
@@ -42,6 +45,10 @@ from .telemetry import FRAME_SIZE, LENGTH, SYNC, VERSION, fletcher, velocity_com
 PERIOD_US = 8000  # 125 Hz (Section II-D)
 ANGLE_LSB = 2.0**-13  # the core's theta format, Q2.13 rad (docs/fixed-point.md)
 READ_TIMEOUT_S = 5.0  # a pty read that waits longer means the device process is gone
+# Real time: select() with a timeout wakes up to a millisecond late on this VM; the last
+# stretch before a tick is polled instead (measured in tests/bench/bench_fil.py).
+SPIN_BEFORE_TICK_S = 0.3e-3
+RT_PRIORITY = 50  # SCHED_FIFO priority of the runner and the device process, if permitted
 
 
 def sim_hw_args(sc: Scenario, seed: int, params: PlantParams = PAPER) -> list[str]:
@@ -139,7 +146,10 @@ def run_fil(
         try:
             if clock == "lockstep":
                 return _lockstep(sc, proc, dxl, imu, params, progress)
-            return _realtime(sc, dxl, imu, params, progress)
+            with _realtime_scheduling(proc.proc.pid) as notes:
+                run = _realtime(sc, dxl, imu, params, progress)
+            run.extra["realtime_tuning"] = "; ".join(notes)
+            return run
         finally:
             dxl.close()
             imu.close()
@@ -270,6 +280,43 @@ def _lockstep(
     return run
 
 
+@contextlib.contextmanager
+def _realtime_scheduling(child_pid: int) -> Iterator[list[str]]:
+    """What helps the real-time clock hold 125 Hz on a shared machine, as far as it is
+    permitted (each step says in the notes what it did or why not): the runner and the
+    device process on CPUs of their own, SCHED_FIFO for both, the runner's garbage
+    collector frozen and off for the run (the device process freezes its own). All is
+    put back afterwards."""
+    notes: list[str] = []
+    affinity = os.sched_getaffinity(0)
+    policy, param = os.sched_getscheduler(0), os.sched_getparam(0)
+    cpus = sorted(affinity)
+    try:
+        if len(cpus) >= 2:
+            os.sched_setaffinity(0, {cpus[0]})
+            os.sched_setaffinity(child_pid, {cpus[-1]})
+            notes.append(f"runner on CPU {cpus[0]}, device process on CPU {cpus[-1]}")
+        else:
+            notes.append("one CPU: runner and device process share it")
+        for who, pid in (("runner", 0), ("device process", child_pid)):
+            try:
+                os.sched_setscheduler(pid, os.SCHED_FIFO, os.sched_param(RT_PRIORITY))
+                notes.append(f"{who} SCHED_FIFO {RT_PRIORITY}")
+            except OSError as exc:  # EPERM without CAP_SYS_NICE / an RT budget
+                notes.append(f"{who}: SCHED_FIFO not permitted ({exc.strerror}), normal")
+        gc.collect()
+        gc.freeze()
+        gc.disable()
+        notes.append("runner's GC frozen and off")
+        yield notes
+    finally:
+        gc.enable()
+        gc.unfreeze()
+        with contextlib.suppress(OSError):
+            os.sched_setscheduler(0, policy, param)
+        os.sched_setaffinity(0, affinity)
+
+
 def _realtime(
     sc: Scenario,
     dxl: serial.Serial,
@@ -322,9 +369,10 @@ def _realtime(
             if progress is not None and len(log.t) % 125 == 0:
                 progress(now)
         # wait for bytes from either device or for the next tick, whichever is first: a
-        # servo's answer then reaches the firmware as soon as the pty delivers it
-        next_tick = board.next_tick_us * 1e-6
-        timeout = max(0.0, min(next_tick - (time.monotonic() - start), 2e-3))
+        # servo's answer then reaches the firmware as soon as the pty delivers it. The
+        # last SPIN_BEFORE_TICK_S before a tick is polled: select() wakes late here
+        left = board.next_tick_us * 1e-6 - (time.monotonic() - start)
+        timeout = min(left - SPIN_BEFORE_TICK_S, 2e-3) if left > SPIN_BEFORE_TICK_S else 0.0
         select.select([dxl.fileno(), imu.fileno()], [], [], timeout)
     run = _run(sc, log, board, params, False, 0)
     run.extra["tick_periods_s"] = periods

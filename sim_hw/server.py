@@ -36,6 +36,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import errno
+import gc
 import json
 import math
 import os
@@ -58,6 +59,7 @@ from .plant import Incline
 from .sensors import ImuModel
 
 MAX_PENDING = 1 << 16  # bytes kept for a host that does not read (then dropped)
+REALTIME_MAX_SLEEP_S = 0.005  # the real-time loop looks at least this often
 LOCKSTEP_READ_TIMEOUT_S = 5.0
 # Lockstep waits poll this long before they sleep (OMBURO_SPIN_S overrides; 0: never).
 # The two processes take turns, each waiting a few hundred microseconds for the other's
@@ -217,12 +219,18 @@ class SimHwServer:
     # -- real time
     def run_realtime(self) -> None:
         eng = self.engine
+        # what exists now (modules, the engine) is never garbage: collections then only
+        # look at what the loop makes, a few objects, so they stay short
+        gc.collect()
+        gc.freeze()
         t0 = time.monotonic()
         pending = {"dxl": bytearray(), "imu": bytearray()}
         ends = {"dxl": self.dxl, "imu": self.imu}
         while True:
             now = time.monotonic() - t0
-            wait = max(0.0, min(eng.next_event_time(), now + 0.001) - now)
+            # sleep until a burst of output has fully arrived (then it goes out at once,
+            # not a wake-up per byte), the next packet can begin, or a host byte comes
+            wait = max(0.0, min(eng.next_release_time(), now + REALTIME_MAX_SLEEP_S) - now)
             want_w = [ends[k].master for k in ends if pending[k]]
             r, _, _ = select.select(
                 [self.dxl.master, self.imu.master, self._stop_r], want_w, [], wait

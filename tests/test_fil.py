@@ -116,3 +116,26 @@ def test_frames_are_counted_as_the_telemetry_decoder_counts_them() -> None:
             stream += frame
         want = len(TelemetryStream().feed(bytes(stream)))
         assert good_frames(bytes(stream)) == want
+
+
+def test_realtime_scheduling_is_best_effort_and_put_back() -> None:
+    import gc
+    import os
+
+    from omburo.host.fil import _realtime_scheduling
+
+    child = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(30)"])
+    try:
+        affinity, policy = os.sched_getaffinity(0), os.sched_getscheduler(0)
+        with _realtime_scheduling(child.pid) as notes:
+            assert not gc.isenabled()
+            if len(affinity) >= 2:
+                assert len(os.sched_getaffinity(0)) == 1
+                assert os.sched_getaffinity(0) != os.sched_getaffinity(child.pid)
+        text = "; ".join(notes)
+        assert "SCHED_FIFO" in text  # set, or why not
+        assert os.sched_getaffinity(0) == affinity and os.sched_getscheduler(0) == policy
+        assert gc.isenabled()
+    finally:
+        child.kill()
+        child.wait()

@@ -166,3 +166,17 @@ def test_quiet_is_a_lower_bound_on_the_next_output() -> None:
             first = min(e.dxl_link.next_output_time(), e.imu_link.next_output_time())
             assert first >= quiet
         e.advance_to(t + (k % 3) * 1e-4)
+
+
+def test_next_release_is_the_end_of_the_burst() -> None:
+    """Real time releases a burst of output when its last byte has arrived (as lockstep
+    gives it to the client): the two statuses of a BULK_READ go out together."""
+    e = Engine(EngineConfig(return_delay_value=0))
+    request = dxl.bulk_read([(1, 36, 4), (2, 36, 4)])
+    e.feed_dxl(request, start=0.001)
+    end = 0.001 + len(request) * 10e-6  # 1 Mbps: 10 us a byte
+    e.advance_to(end + 1e-9)
+    assert e.next_release_time() == pytest.approx(end + 2 * 10 * 10e-6, abs=1e-9)
+    e.advance_to(e.next_release_time())
+    assert len(e.take_dxl()) == 20
+    assert e.next_release_time() > 0.002  # nothing queued: at most the next grid steps

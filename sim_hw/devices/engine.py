@@ -235,9 +235,20 @@ class Engine:
         lower bound): the output queued now, and the first byte of the IMU's next packet
         (its grid point, behind what the link still sends). Host bytes already received
         or a pending fault may bring output: their times bound it too."""
+        return min(
+            self.dxl_link.next_output_time(), self.imu_link.next_output_time(), self._unasked()
+        )
+
+    def next_release_time(self) -> float:
+        """When a real-time loop has to look again if no host byte comes: the end of the
+        next burst of queued output (its bytes go to the host together, as a lockstep
+        client gets them), or the earliest the IMU's next packet, a fault or a host byte
+        still on the wire can change what is queued."""
+        return min(self.dxl_link.burst_end(), self.imu_link.burst_end(), self._unasked())
+
+    def _unasked(self) -> float:
+        """The earliest time output can be queued without a new host byte."""
         t = min(
-            self.dxl_link.next_output_time(),
-            self.imu_link.next_output_time(),
             self.dxl_link.next_input_time(),
             self.imu_link.next_input_time(),
             self._faults[0].t if self._faults else math.inf,
