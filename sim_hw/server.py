@@ -23,8 +23,11 @@ Clocks (the engine is omburo.sim_hw.devices.engine.Engine, the same in both):
   [t_start, n]: its first byte starts at t_start, the rest follow at wire speed; a bare N:
   the bytes started at the previous command's time), advances to T, writes every output
   byte that has fully arrived by T, and answers with the counts written (with
-  "times": true, also "dxl_times" / "imu_times", each byte's arrival time). Other ops:
-  {"op": "state"}, {"op": "fault", "kind": K, "id": ID, "t": T}, {"op": "stop"}.
+  "times": true, also "dxl_times" / "imu_times", each byte's arrival time). The answer's
+  "quiet" is the earliest time output can arrive if the host sends nothing more; a request
+  with "state_at": T0 first gets to T0 (no output may come before it) and answers the
+  state there too (docs/sim-hw.md). Other ops: {"op": "state"},
+  {"op": "fault", "kind": K, "id": ID, "t": T}, {"op": "stop"}.
 
 The device end of each pty is put in raw mode with ``tty.setraw(fd, termios.TCSANOW)``
 (plain setraw would flush input) and the slave is kept open, so reads on the master never
