@@ -10,6 +10,8 @@ from collections.abc import Callable
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from omburo.protocol import dynamixel as dxl
 from omburo.protocol import mip, mx64
@@ -174,3 +176,42 @@ def test_a_fall_stops_the_body() -> None:
     cfg = EngineConfig(initial_state=(math.radians(60.0), 0.2, 0, 0, 0, 0, 0, 0))
     e = assert_same_run(cfg, position_mode, 60, 0.01)
     assert e.fallen and not np.any(e.state[4:])
+
+
+@settings(max_examples=60)
+@given(
+    st.lists(
+        st.one_of(
+            st.just(dxl.bulk_read([(1, 36, 4), (2, 36, 4)])),
+            st.just(dxl.sync_write(71, 2, {1: b"\x10\x00", 2: b"\x20\x04"})),
+            st.just(dxl.ping(2)),
+            st.binary(max_size=8),  # garbage, stray FF, partial headers
+        ),
+        min_size=1,
+        max_size=6,
+    ),
+    st.lists(st.sampled_from([0.0, 1e-5, 5e-4, 0.2]), min_size=6, max_size=6),
+    st.integers(0, 40),
+)
+def test_whole_packets_at_once_are_their_bytes_one_by_one(chunks, gaps, flip) -> None:
+    """Mx64Bus.take_packet (a waiting packet handled at once) gives what feeding its bytes
+    one hop at a time gives, through garbage, damage and 100 ms gaps."""
+
+    def run(whole: bool) -> list:
+        e = Engine(EngineConfig(seed=2))
+        if not whole:
+            e.bus.take_packet = lambda *a: None  # type: ignore[method-assign]
+        t = 0.0
+        for chunk, gap in zip(chunks, gaps, strict=False):
+            data = bytearray(chunk)
+            if data and flip < 8 * len(data) and flip % 3 == 0:
+                data[flip // 8] ^= 1 << (flip % 8)
+            e.feed_dxl(bytes(data), start=t)
+            t += len(data) * 1e-5 + gap
+        out = []
+        while e.t < t + 0.01:
+            e.advance_until_output(t + 0.01)
+            out.append((e.t, e.dxl_link.take_output(e.t)))
+        return [*out, e.bus.stats]
+
+    assert run(True) == run(False)

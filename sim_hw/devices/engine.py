@@ -320,9 +320,15 @@ class Engine:
                 hard = min(g_next, t_imu, t_fault)
                 on_byte, measure = self.bus.on_byte, self._measure
                 while (t := dxl.next_input_time()) < hard and t <= bound:
-                    _, b = dxl.pop_input(t)  # type: ignore[misc]
-                    self.t = t
-                    if on_byte(t, b, measure):
+                    t_packet = self.bus.take_packet(dxl, hard, bound, measure)
+                    if t_packet is not None:  # a whole packet: its hops at once
+                        self.t = t = t_packet
+                        handled = True
+                    else:
+                        _, b = dxl.pop_input(t)  # type: ignore[misc]
+                        self.t = t
+                        handled = on_byte(t, b, measure)
+                    if handled:
                         out = min(dxl.next_output_time(), imu.next_output_time())
                         if out <= t:
                             return

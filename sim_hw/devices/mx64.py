@@ -366,6 +366,36 @@ class Mx64Bus:
         self._handle(packet, t, measure)
         return True
 
+    def take_packet(
+        self, link: Link, before: float, until: float, measure: Callable[[Mx64Servo], Measured]
+    ) -> float | None:
+        """With the framer idle, a whole instruction packet waiting on the link (FF FF, an
+        ID, LEN >= 2, LEN + 2 more bytes), its last byte before ``before`` and no later than
+        ``until``, no 100 ms gap in it: taken and handled at once, as feeding its bytes one
+        by one would (only its last byte completes anything). Returns that byte's time, or
+        None (then feed byte by byte)."""
+        if self.framer.buf:
+            return None
+        head = link.peek_input(4)
+        if len(head) < 4 or head[0][1] != 0xFF or head[1][1] != 0xFF:
+            return None
+        if head[2][1] == 0xFF or head[3][1] < 2:
+            return None
+        n = head[3][1] + 4
+        items = link.peek_input(n)
+        t_last = items[-1][0]
+        if len(items) < n or not (t_last < before and t_last <= until):
+            return None
+        prev = items[0][0]
+        for t, _ in items:  # arrival times never decrease
+            if t - prev > dxl.INTER_BYTE_TIMEOUT_S:
+                return None
+            prev = t
+        link.drop_input(n)
+        self.framer.last_t = t_last
+        self._handle(bytes(b for _, b in items), t_last, measure)
+        return t_last
+
     def _status(self, s: Mx64Servo, t_req: float, error: int, params: bytes = b"") -> float:
         delay = s.get("return_delay_time") * 2e-6
         frame = dxl.build_status_fast(s.id, (error | s.alarm_bits()) & 0x7F, params)

@@ -169,6 +169,14 @@ class Link:
             return self._in.popleft()
         return None
 
+    def peek_input(self, n: int) -> list[tuple[float, int]]:
+        """The next n (or fewer) received bytes, (arrival time, byte), left in place."""
+        return list(itertools.islice(self._in, n))
+
+    def drop_input(self, n: int) -> None:
+        for _ in range(n):
+            self._in.popleft()
+
     # -- device -> host
     def send(self, data: bytes, earliest: float) -> float:
         """Queue ``data`` to start no earlier than ``earliest``; returns its end time."""
