@@ -203,9 +203,11 @@ def test_stream_finds_good_packet_inside_bad_one(
     outer = stream[: length + 4]
     assume(len(outer) < length + 4 or _invalid(outer))
     dec = dxl.StreamDecoder("status")
-    got = dec.feed(stream)
-    if len(outer) < length + 4:  # the decoder waits for the bad packet's end: end the stream
-        got += dec.flush()
+    # The stream ends here, so flush: a bad packet's declared length can outrun the stream,
+    # and so can a second false header that the resync finds inside the first one (e.g.
+    # FF FF 00 02 FF FF 00 FF: the candidate at the second FF FF declares 255 bytes and
+    # covers the good packet); the decoder rightly waits for more bytes until told none come.
+    got = dec.feed(stream) + dec.flush()
     assert good in [p.encode() for p in got]
 
 
