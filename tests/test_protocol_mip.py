@@ -8,6 +8,7 @@ never compares equal (its bits still round-trip, checked separately).
 from __future__ import annotations
 
 import itertools
+import math
 import struct
 from typing import Any
 
@@ -208,7 +209,19 @@ def test_known_fields_with_random_data(key: tuple[int, int], data: bytes) -> Non
         # decode(build(decode(x))) is consistent: rebuilding from the values gives the
         # same values (the bytes may differ only in string padding of device info)
         rebuilt = mip.build_field_data(ds, desc, values) if values else data
-        assert mip.decode_packet(mip.build_packet(ds, [(desc, rebuilt)])).values() == values
+        again = mip.decode_packet(mip.build_packet(ds, [(desc, rebuilt)])).values()
+        assert _same(again, values)
+
+
+def _same(a: Any, b: Any) -> bool:
+    """Equal values, where a NaN (random float bytes make them) equals a NaN."""
+    if isinstance(a, float) and isinstance(b, float):
+        return a == b or (math.isnan(a) and math.isnan(b))
+    if isinstance(a, dict) and isinstance(b, dict):
+        return a.keys() == b.keys() and all(_same(a[k], b[k]) for k in a)
+    if isinstance(a, list | tuple) and isinstance(b, list | tuple):
+        return len(a) == len(b) and all(_same(x, y) for x, y in zip(a, b, strict=True))
+    return bool(a == b)
 
 
 @given(raw_packets(), st.data())
