@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import functools
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -162,13 +163,19 @@ class ImuModel:
         return cls(gyro_noise_rad_s=0.0, accel_noise_g=0.0, euler_noise_rad=0.0, filter_lag_s=0.0)
 
 
+Vec3 = np.ndarray | Sequence[float]
+
+
 @dataclass
 class ImuReading:
-    accel_g: np.ndarray
-    gyro_rad_s: np.ndarray
-    euler_rpy_rad: np.ndarray
-    filter_euler_rpy_rad: np.ndarray
-    filter_rate_rad_s: np.ndarray
+    """One sample; each field three numbers (arrays from ImuSensor, lists of floats from
+    the engine's C grid steps: the GX4 packs them as floats either way)."""
+
+    accel_g: Vec3
+    gyro_rad_s: Vec3
+    euler_rpy_rad: Vec3
+    filter_euler_rpy_rad: Vec3
+    filter_rate_rad_s: Vec3
 
 
 class ImuSensor:

@@ -489,12 +489,14 @@ class Engine:
         self._law_keys: list[bytes | None] = [None, None]
         self._f_body = ffi.new("double[3]")
         self._noise = np.empty(0)
+        self._noise_ptr = ffi.NULL
         self._noise_at = 0
 
     def _steps(self, n: int) -> None:
         """n grid steps (a stretch with nothing due between them, see _stretch)."""
         if self._noise_at == len(self._noise):
             self._noise = self.sensor_rng.standard_normal(12 * NOISE_BLOCK_STEPS)
+            self._noise_ptr = ffi.from_buffer("double[]", self._noise)
             self._noise_at = 0
         n = min(n, (len(self._noise) - self._noise_at) // 12)
         for i, (law, s) in enumerate(zip(self._laws, self.servos, strict=True)):
@@ -516,10 +518,9 @@ class Engine:
             law.cut = 0
         f = self._force() or (0.0, 0.0, 0.0)
         self._f_body[0], self._f_body[1], self._f_body[2] = f
-        noise = ffi.from_buffer("double[]", self._noise)
         g = self._grid
         lib.sim_grid_steps(self.plant._p, g, self._laws, self._imu_model, self._f_body,
-                           noise + self._noise_at, self.dt, n)  # fmt: skip
+                           self._noise_ptr + self._noise_at, self.dt, n)  # fmt: skip
         self._noise_at += 12 * n
         self.k += n
         for i, (law, s) in enumerate(zip(self._laws, self.servos, strict=True)):
@@ -537,9 +538,9 @@ class Engine:
                 c.min_normal_force, c.max_friction_ratio, c.min_normal_force < 0.0, slipped
             )
         if self.imu.next_emission(self.k - 1) == self.k:
-            r = g.reading
-            self.imu.tick(self.k, self.k * self.dt, ImuReading(
-                *(np.array([r[i], r[i + 1], r[i + 2]]) for i in range(0, 15, 3))))  # fmt: skip
+            r = ffi.unpack(g.reading, 15)  # Python floats: the same numbers the GX4 packs
+            self.imu.tick(self.k, self.k * self.dt,
+                          ImuReading(r[0:3], r[3:6], r[6:9], r[9:12], r[12:15]))  # fmt: skip
 
     def snapshot(self) -> dict[str, Any]:
         """The plant state and what drives it (for logs and the lockstep answers)."""

@@ -140,6 +140,8 @@ class Gx4:
         self.nan_values = False  # fault: data fields carry NaN, checksums still right
         self.framer = _MipFramer()
         self.stats = Gx4Stats()
+        self._periods: list[int] = []  # next_emission's packet periods for _periods_of
+        self._periods_of: Gx4Settings | None = None
         self.on_packet: Callable[[int, float, float], None] | None = None  # set, start, end
         self.link.baud = float(self.current.baud)
 
@@ -318,12 +320,18 @@ class Gx4:
         if not self.streaming:
             return None
         cur = self.current
-        periods: list[int] = []
-        if cur.imu_stream:
-            periods += [n for _, n in cur.imu_format]
-        if cur.filter_stream:
-            per = IMU_BASE_RATE_HZ // FILTER_BASE_RATE_HZ
-            periods += [per * n for _, n in cur.filter_format]
+        if cur is not self._periods_of:  # settings are frozen: a change is a new object
+            periods: list[int] = []
+            if cur.imu_stream:
+                periods += [n for _, n in cur.imu_format]
+            if cur.filter_stream:
+                per = IMU_BASE_RATE_HZ // FILTER_BASE_RATE_HZ
+                periods += [per * n for _, n in cur.filter_format]
+            self._periods, self._periods_of = sorted(set(periods)), cur
+        periods = self._periods
+        if len(periods) == 1:
+            n = periods[0]
+            return (k // n + 1) * n
         return min(((k // n + 1) * n for n in periods), default=None)
 
     def tick(self, k: int, t: float, reading: ImuReading) -> None:
@@ -359,13 +367,18 @@ class Gx4:
             self.on_packet(dset, start, end)
 
 
+_FIELD_READING = {
+    (0x80, 0x04): "accel_g",
+    (0x80, 0x05): "gyro_rad_s",
+    (0x80, 0x0C): "euler_rpy_rad",
+    (0x82, 0x05): "filter_euler_rpy_rad",
+    (0x82, 0x0E): "filter_rate_rad_s",
+}
+
+
 def _vector(dset: int, d: int, r: ImuReading) -> list[float]:
     """The reading a field carries (the 0x82 fields with valid flag 1)."""
-    if dset == 0x80:
-        vec = {0x04: r.accel_g, 0x05: r.gyro_rad_s, 0x0C: r.euler_rpy_rad}[d]
-    else:
-        vec = {0x05: r.filter_euler_rpy_rad, 0x0E: r.filter_rate_rad_s}[d]
-    return [float(x) for x in vec]
+    return [float(x) for x in getattr(r, _FIELD_READING[dset if dset == 0x80 else 0x82, d])]
 
 
 def _raw_fields(packet: bytes) -> list[mip.MipField]:

@@ -56,6 +56,9 @@ REG = mx64.BY_KEY
 ADDR_OWNER: dict[int, mx64.Register] = {
     a: r for r in mx64.CONTROL_TABLE for a in range(r.address, r.address + r.size)
 }
+_ID_ADDRESS, _BAUD_ADDRESS = REG["id"].address, REG["baud_rate"].address  # one byte each
+assert REG["id"].size == REG["baud_rate"].size == 1
+_BAUD_BPS = [mx64.baud_rate_bps(v) for v in range(256)]
 _PRESENT = struct.Struct("<HHHBBB")  # registers 36, 38, 40, 42, 43, 44 (control table)
 _U16 = struct.Struct("<H")
 assert [r.address for r in mx64.CONTROL_TABLE if 36 <= r.address <= 44] == [36, 38, 40, 42, 43, 44]
@@ -64,6 +67,21 @@ ALARM_BITS = int(E.INPUT_VOLTAGE | E.OVERHEATING | E.OVERLOAD)  # ints: IntFlag 
 _OVERHEATING, _INPUT_VOLTAGE = int(E.OVERHEATING), int(E.INPUT_VOLTAGE)
 # key -> (address, size, signed) for get() (runs dozens of times per bus packet)
 _FIELDS = {r.key: (r.address, r.size, r.low is not None and r.low < 0) for r in mx64.CONTROL_TABLE}
+_SPANS: dict[tuple[int, int], tuple[mx64.Register, ...] | None] = {}
+
+
+def _registers_in(address: int, end: int) -> tuple[mx64.Register, ...] | None:
+    """The registers bytes address..end-1 belong to (None: one of them is between
+    registers), remembered per span: a controller writes the same few every period."""
+    try:
+        return _SPANS[address, end]
+    except KeyError:
+        regs = {ADDR_OWNER.get(a) for a in range(address, end)}
+        found = None if None in regs else tuple(r for r in mx64.CONTROL_TABLE if r in regs)
+        _SPANS[address, end] = found
+        return found
+
+
 POSITION_KP_NM_PER_RAD = 20.0  # position mode stand-in at P gain 32 (assumed, not the PID)
 POSITION_KD_NM_S_PER_RAD = 0.5
 WHEEL_MODE_K_NM_S_PER_RAD = 2.0  # wheel mode speed loop (assumed)
@@ -250,11 +268,10 @@ class Mx64Servo:
             return E.RANGE
         new = bytearray(self.image)
         new[address:end] = data
-        regs = {ADDR_OWNER.get(a) for a in range(address, end)}
-        if None in regs:  # a byte between registers
+        regs = _registers_in(address, end)
+        if regs is None:  # a byte between registers
             return E.RANGE
         for reg in regs:
-            assert reg is not None
             if reg.access != "RW":
                 return E.RANGE
             if reg.area == "EEPROM" and (self.torque_on or self.locked):
@@ -349,13 +366,13 @@ class Mx64Bus:
 
     def by_id(self, sid: int) -> Mx64Servo | None:
         for s in self.servos:
-            if s.id == sid and not s.muted and self._hears(s):
+            if s.image[_ID_ADDRESS] == sid and not s.muted and self._hears(s):
                 return s
         return None
 
     def _hears(self, s: Mx64Servo) -> bool:
         """A servo at another baud than the line sees garbage: it does not take part."""
-        bps = mx64.baud_rate_bps(s.get("baud_rate"))
+        bps = _BAUD_BPS[s.image[_BAUD_ADDRESS]]
         return abs(bps - self.link.baud) <= 0.03 * self.link.baud
 
     def on_byte(self, t: float, b: int, measure: Callable[[Mx64Servo], Measured]) -> bool:
@@ -393,7 +410,7 @@ class Mx64Bus:
             prev = t
         link.drop_input(n)
         self.framer.last_t = t_last
-        self._handle(bytes(b for _, b in items), t_last, measure)
+        self._handle(bytes([b for _, b in items]), t_last, measure)
         return t_last
 
     def _status(self, s: Mx64Servo, t_req: float, error: int, params: bytes = b"") -> float:
