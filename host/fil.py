@@ -116,15 +116,38 @@ def _open_port(path: str) -> serial.Serial:
 
 
 def _read_exactly(port: serial.Serial, n: int) -> bytes:
-    """n bytes the device process announced; polls first (server.wait_readable)."""
-    data = bytearray()
-    deadline = time.monotonic() + READ_TIMEOUT_S
-    while len(data) < n:
+    """n bytes the device process announced, read from the port's descriptor (pyserial
+    keeps it non-blocking) as they come; polls before it sleeps (server.wait_readable)."""
+    if n == 0:
+        return b""
+    fd = port.fileno()
+    data = b""
+    deadline = 0.0
+    while True:
+        try:
+            data += os.read(fd, n - len(data))
+        except BlockingIOError:
+            pass
+        if len(data) >= n:
+            return data
+        if not deadline:
+            deadline = time.monotonic() + READ_TIMEOUT_S
         left = deadline - time.monotonic()
-        if left <= 0 or not wait_readable([port.fileno()], left):
+        if left <= 0 or not wait_readable([fd], left):
             raise TimeoutError(f"{port.port}: {len(data)} of {n} bytes from the device process")
-        data += port.read(min(n - len(data), max(1, port.in_waiting)))
-    return bytes(data)
+
+
+def _write_all(port: serial.Serial, data: bytes) -> None:
+    """What the firmware sent, written to the port's descriptor (as Serial.write does,
+    without its per-call bookkeeping)."""
+    fd = port.fileno()
+    view = memoryview(data)
+    while view:
+        try:
+            view = view[os.write(fd, view) :]
+        except BlockingIOError:
+            if not select.select([], [fd], [], READ_TIMEOUT_S)[1]:
+                raise TimeoutError(f"{port.port}: the device process does not read") from None
 
 
 def run_fil(
@@ -238,9 +261,9 @@ def _lockstep(
         while t_us < end_us:
             target = min(board.next_tick_us, end_us)
             if out_dxl:
-                dxl.write(out_dxl)
+                _write_all(dxl, out_dxl)
             if out_imu:
-                imu.write(out_imu)
+                _write_all(imu, out_imu)
             rep = client.advance(
                 target * 1e-6,
                 dxl=[[t_us * 1e-6, len(out_dxl)]],
