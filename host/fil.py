@@ -163,7 +163,9 @@ def run_fil(
     args = sim_hw_args(sc, seed, params)
     if clock == "lockstep":
         args.append("--lockstep")
-    with SimHwProcess(args) as proc:
+    # lockstep: forked, no interpreter start-up (0.2 s, a fifth of a 10 s run); real time:
+    # a process of its own, as it then gets a CPU and a scheduling policy of its own
+    with SimHwProcess(args, fork=clock == "lockstep") as proc:
         dxl = _open_port(proc.info["dynamixel"])
         imu = _open_port(proc.info["imu"])
         try:

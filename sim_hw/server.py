@@ -51,6 +51,7 @@ import sys
 import tempfile
 import termios
 import time
+import traceback
 import tty
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -566,7 +567,7 @@ def serve(config: EngineConfig, lockstep: bool = False, control: str | None = No
     return 0
 
 
-def main(argv: Sequence[str] | None = None) -> int:
+def main(argv: Sequence[str] | None = None, out: TextIO | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m omburo.sim_hw.server", description=__doc__)
     add_arguments(parser)
     args = parser.parse_args(argv)
@@ -575,22 +576,81 @@ def main(argv: Sequence[str] | None = None) -> int:
     except ValueError as exc:
         print(f"sim-hw: {exc}", file=sys.stderr)
         return 2
-    return serve(config, args.lockstep, args.control, trace=args.trace)
+    return serve(config, args.lockstep, args.control, out=out, trace=args.trace)
 
 
 # -- for clients (tests, runners): the device process as a context manager
 
 
-class SimHwProcess:
-    """``python -m omburo.sim_hw.server ARGS`` in a child process; ``.info`` is its line."""
+class _ForkedServer:
+    """``main(args)`` in a child forked from this process: the modules it needs are
+    already imported here, so it starts in milliseconds instead of the ~0.2 s a new
+    interpreter takes to import numpy, construct and the models. What SimHwProcess uses of
+    a Popen: pid, stdout (the JSON line), poll, wait, send_signal, kill, returncode."""
 
-    def __init__(self, args: Sequence[str] = (), timeout: float = 20.0) -> None:
+    def __init__(self, args: Sequence[str], stderr_fd: int) -> None:
+        r, w = os.pipe()
+        pid = os.fork()
+        if pid == 0:  # the child never returns into the caller's code
+            status = 1
+            try:
+                os.close(r)
+                os.dup2(stderr_fd, 2)
+                sys.stderr = open(2, "w", buffering=1, closefd=False)  # until _exit
+                gc.freeze()  # the parent's objects: never garbage here, never traversed
+                with open(w, "w") as out:
+                    status = main(list(args), out=out)
+            except BaseException:  # reported on stderr, status 1
+                traceback.print_exc()
+            finally:
+                with contextlib.suppress(Exception):
+                    sys.stderr.flush()
+                os._exit(status)  # as ``python -m``'s ending below: no finalization
+        os.close(w)
+        self.pid = pid
+        self.stdout = open(r, "rb")  # closed by SimHwProcess.close
+        self.returncode: int | None = None
+
+    def poll(self) -> int | None:
+        if self.returncode is None:
+            pid, status = os.waitpid(self.pid, os.WNOHANG)
+            if pid:
+                self.returncode = os.waitstatus_to_exitcode(status)
+        return self.returncode
+
+    def wait(self, timeout: float | None = None) -> int:
+        deadline = None if timeout is None else time.monotonic() + timeout
+        while (code := self.poll()) is None:
+            if deadline is not None and time.monotonic() > deadline:
+                raise subprocess.TimeoutExpired("sim-hw (forked)", timeout or 0.0)
+            time.sleep(0.0005)
+        return code
+
+    def send_signal(self, sig: int) -> None:
+        if self.returncode is None:
+            os.kill(self.pid, sig)
+
+    def kill(self) -> None:
+        self.send_signal(signal.SIGKILL)
+
+
+class SimHwProcess:
+    """``python -m omburo.sim_hw.server ARGS`` in a child process; ``.info`` is its line.
+
+    ``fork=True``: the same program in a child forked from this one (``_ForkedServer``),
+    without a new interpreter's start-up; the lockstep runner (host/fil.py) uses it."""
+
+    def __init__(self, args: Sequence[str] = (), timeout: float = 20.0, fork: bool = False):
         self._stderr = tempfile.TemporaryFile()
-        self.proc = subprocess.Popen(
-            [sys.executable, "-m", "omburo.sim_hw.server", *args],
-            stdout=subprocess.PIPE,
-            stderr=self._stderr,
-        )
+        self.proc: subprocess.Popen[bytes] | _ForkedServer
+        if fork:
+            self.proc = _ForkedServer(args, self._stderr.fileno())
+        else:
+            self.proc = subprocess.Popen(
+                [sys.executable, "-m", "omburo.sim_hw.server", *args],
+                stdout=subprocess.PIPE,
+                stderr=self._stderr,
+            )
         assert self.proc.stdout is not None
         r, _, _ = select.select([self.proc.stdout], [], [], timeout)
         line = self.proc.stdout.readline() if r else b""

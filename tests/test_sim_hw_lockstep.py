@@ -30,10 +30,10 @@ def read_n(fd: int, n: int, timeout: float = 5.0) -> bytes:
     return buf
 
 
-def run_script(args: list[str]) -> tuple[bytes, bytes, list[float]]:
+def run_script(args: list[str], fork: bool = False) -> tuple[bytes, bytes, list[float]]:
     """A fixed exchange over 0.3 s of simulated time: every byte the host receives."""
     got_dxl, got_imu = bytearray(), bytearray()
-    with SimHwProcess(["--lockstep", *args]) as p:
+    with SimHwProcess(["--lockstep", *args], fork=fork) as p:
         fd_d, fd_i = open_raw(p.info["dynamixel"]), open_raw(p.info["imu"])
         with LockstepClient(p.info["control"]) as client:
             setup = [
@@ -81,6 +81,16 @@ def test_lockstep_is_deterministic_by_seed() -> None:
     assert 80 <= n <= 92
     c = run_script(["--seed", "12", "--theta0-deg", "1,0.5"])
     assert c[1] != i_bytes  # another seed, other noise
+
+
+def test_a_forked_device_process_is_the_same_program() -> None:
+    """SimHwProcess(fork=True) (the lockstep runner's) gives the bytes and state of a new
+    interpreter's, shuts down as cleanly (status 0, checked in run_script) and reports
+    bad options the same way."""
+    args = ["--seed", "4", "--theta0-deg", "0.5,-1", "--dxl-tx-faults", "corrupt=0.01"]
+    assert run_script(args, fork=True) == run_script(args)
+    with pytest.raises(RuntimeError, match=r"did not start.*ids"):
+        SimHwProcess(["--lockstep", "--ids", "1,1"], fork=True)
 
 
 def test_lockstep_matches_the_in_process_engine() -> None:
