@@ -259,7 +259,7 @@ def _lockstep(
             progress(t_s)
         return bool(snap["fallen"])
 
-    with LockstepClient(proc.info["control"]) as client:
+    with LockstepClient(proc.info["control"], binary=True) as client:
         while t_us < end_us:
             target = min(board.next_tick_us, end_us)
             if out_dxl:

@@ -27,7 +27,10 @@ Clocks (the engine is omburo.sim_hw.devices.engine.Engine, the same in both):
   "quiet" is the earliest time output can arrive if the host sends nothing more; a request
   with "state_at": T0 first gets to T0 (no output may come before it) and answers the
   state there too (docs/sim-hw.md). Other ops: {"op": "state"},
-  {"op": "fault", "kind": K, "id": ID, "t": T}, {"op": "stop"}.
+  {"op": "fault", "kind": K, "id": ID, "t": T}, {"op": "stop"}, and {"op": "binary"}:
+  from its answer on, an advance may come as a packed frame (b"A" + _ADVANCE, answered
+  b"A" + _REPLY + snapshots, or b"E" + length + message) and JSON lines carry a b"J" in
+  front; LockstepClient(path, binary=True) speaks it (docs/sim-hw.md).
 
 The device end of each pty is put in raw mode with ``tty.setraw(fd, termios.TCSANOW)``
 (plain setraw would flush input) and the slave is kept open, so reads on the master never
@@ -46,6 +49,7 @@ import os
 import select
 import signal
 import socket
+import struct
 import subprocess
 import sys
 import tempfile
@@ -53,7 +57,7 @@ import termios
 import time
 import traceback
 import tty
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any, TextIO
 
@@ -73,6 +77,18 @@ LOCKSTEP_READ_TIMEOUT_S = 5.0
 # pty write reaches the reader in ~10 us. The poll yields the CPU between tries: with
 # both processes polling on two vCPUs the pty's worker would otherwise wait for a slice.
 SPIN_S = float(os.environ.get("OMBURO_SPIN_S", "0.002"))
+
+
+# Binary frames on the control socket, after {"op": "binary"} (docs/sim-hw.md): the
+# lockstep runner's advances, two a period, without formatting and parsing JSON.
+BINARY_ADVANCE, BINARY_JSON, BINARY_ERROR = b"A"[0], b"J"[0], b"E"[0]
+# t, state_at (NaN: none), dxl chunk start and count, imu chunk start and count, flags
+_ADVANCE = struct.Struct("<dddIdIB")
+ADVANCE_UNTIL_OUTPUT, ADVANCE_STATE_AT_T = 1, 2
+_REPLY = struct.Struct("<dIIdB")  # t, dxl count, imu count, quiet (NaN: none), flags
+REPLY_STATE_AT, REPLY_STATE, REPLY_STOPPED = 1, 2, 4  # the snapshots follow in this order
+_SNAPSHOT = struct.Struct("<9d3?")  # t, state (8), fallen, lifted_off, slipped
+_U16 = struct.Struct("<H")
 
 
 def wait_readable(
@@ -284,6 +300,7 @@ class SimHwServer:
     def _serve_client(self, conn: socket.socket) -> bool:
         """Answer one client's requests; True when told to stop."""
         buf = b""
+        binary = False  # after {"op": "binary"}: frames (BINARY_* above)
         while True:
             r = wait_readable([conn.fileno(), self._stop_r], None)
             if self._stop_r in r:
@@ -292,24 +309,75 @@ class SimHwServer:
             if not chunk:
                 return False
             buf += chunk
-            while b"\n" in buf:
-                line, buf = buf.split(b"\n", 1)
+            while buf:
+                if binary and buf[0] == BINARY_ADVANCE:
+                    end = 1 + _ADVANCE.size
+                    if len(buf) < end:
+                        break
+                    conn.sendall(self._binary_advance(buf[1:end]))
+                    buf = buf[end:]
+                    continue
+                line, sep, rest = buf.partition(b"\n")
+                if not sep:
+                    break
+                buf = rest
+                req = {}
                 try:
-                    req = json.loads(line)
+                    if binary and line[:1] != bytes((BINARY_JSON,)):
+                        raise ValueError(f"binary frame {line[:1]!r}: expected A or J")
+                    req = json.loads(line[1:] if binary else line)
                     reply = self._request(req)
                 except (ValueError, TypeError, KeyError, TimeoutError) as exc:
                     reply = {"ok": False, "error": f"{type(exc).__name__}: {exc}"}
                     req = {}
-                conn.sendall((json.dumps(reply) + "\n").encode())
-                if req.get("op") == "stop":
+                out = (json.dumps(reply) + "\n").encode()
+                conn.sendall(bytes((BINARY_JSON,)) + out if binary else out)
+                if req.get("op") == "binary":
+                    binary = True
+                elif req.get("op") == "stop":
                     return True
+
+    def _binary_advance(self, frame: bytes) -> bytes:
+        """A binary advance (BINARY_ADVANCE): the same request and answer as the JSON
+        advance it stands for, packed (the floats are the same doubles: JSON's repr of a
+        float reads back exactly)."""
+        t, t_at, d_start, d_n, i_start, i_n, flags = _ADVANCE.unpack(frame)
+        req: dict[str, Any] = {
+            "op": "advance",
+            "t": t,
+            "dxl": [[d_start, d_n]],
+            "imu": [[i_start, i_n]],
+            "until_output": bool(flags & ADVANCE_UNTIL_OUTPUT),
+            "state": "at_t" if flags & ADVANCE_STATE_AT_T else "always",
+        }
+        if not math.isnan(t_at):
+            req["state_at"] = t_at
+        try:
+            rep = self._request(req)
+        except (ValueError, TypeError, KeyError, TimeoutError) as exc:
+            msg = f"{type(exc).__name__}: {exc}".encode()[:0xFFFF]
+            return bytes((BINARY_ERROR,)) + _U16.pack(len(msg)) + msg
+        out = [b""]
+        flags = 0
+        for key, bit in (("state_at", REPLY_STATE_AT), ("state", REPLY_STATE)):
+            if key in rep:
+                snap = rep[key]
+                out.append(_SNAPSHOT.pack(snap["t"], *snap["state"], snap["fallen"],
+                                          snap["lifted_off"], snap["slipped"]))  # fmt: skip
+                flags |= bit
+        if rep.get("stopped"):
+            flags |= REPLY_STOPPED
+        quiet = rep.get("quiet", math.nan)
+        head = _REPLY.pack(rep["t"], rep["dxl"], rep["imu"], quiet, flags)
+        out[0] = bytes((BINARY_ADVANCE,)) + head
+        return b"".join(out)
 
     def _request(self, req: dict[str, Any]) -> dict[str, Any]:
         eng = self.engine
         op = req.get("op")
         if op == "state":
             return {"ok": True, "t": eng.t, "state": eng.snapshot(), **self._stats()}
-        if op == "stop":
+        if op in ("stop", "binary"):  # binary: _serve_client switches after the answer
             return {"ok": True}
         if op == "fault":
             kind, sid = req["kind"], req.get("id")
@@ -686,28 +754,72 @@ class SimHwProcess:
         self.close()
 
 
+def _one_chunk(spec: Any) -> tuple[float, int] | None:
+    """An advance's bytes of one link as the single chunk a binary frame carries (no
+    bytes: any start), or None (several chunks, or a count stamped at the sim's time)."""
+    if spec == 0 or spec == []:
+        return 0.0, 0
+    if isinstance(spec, list | tuple) and len(spec) == 1:
+        return float(spec[0][0]), int(spec[0][1])
+    return None
+
+
 class LockstepClient:
     """The control channel of a ``--lockstep`` device process."""
 
-    def __init__(self, path: str, timeout: float = 10.0) -> None:
+    def __init__(self, path: str, timeout: float = 10.0, binary: bool = False) -> None:
         self.sock = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
         self.sock.settimeout(timeout)
         self.sock.connect(path)
         self._buf = b""
+        self.binary = False
+        if binary:  # advances as binary frames from now on (other requests stay JSON)
+            self.request(op="binary")
+            self.binary = True
 
-    def request(self, **req: Any) -> dict[str, Any]:
-        self.sock.sendall((json.dumps(req) + "\n").encode())
-        while b"\n" not in self._buf:
+    def _fill(self, done: Callable[[bytes], bool]) -> None:
+        while not done(self._buf):
             if not wait_readable([self.sock.fileno()], self.sock.gettimeout()):
                 raise TimeoutError("sim-hw did not answer on the control channel")
             chunk = self.sock.recv(65536)
             if not chunk:
                 raise ConnectionError("sim-hw closed the control channel")
             self._buf += chunk
+
+    def _take(self, n: int) -> bytes:
+        self._fill(lambda buf: len(buf) >= n)
+        data, self._buf = self._buf[:n], self._buf[n:]
+        return data
+
+    def request(self, **req: Any) -> dict[str, Any]:
+        line = (json.dumps(req) + "\n").encode()
+        self.sock.sendall(bytes((BINARY_JSON,)) + line if self.binary else line)
+        self._fill(lambda buf: b"\n" in buf)
         line, self._buf = self._buf.split(b"\n", 1)
-        reply = json.loads(line)
+        reply = json.loads(line[1:] if self.binary else line)
         if not reply.get("ok"):
             raise RuntimeError(f"sim-hw: {reply.get('error')}")
+        return reply
+
+    def _advance_binary(
+        self, t: float, t_at: float, dxl: tuple[float, int], imu: tuple[float, int], flags: int
+    ) -> dict[str, Any]:
+        self.sock.sendall(bytes((BINARY_ADVANCE,)) + _ADVANCE.pack(t, t_at, *dxl, *imu, flags))
+        kind = self._take(1)[0]
+        if kind == BINARY_ERROR:
+            (n,) = _U16.unpack(self._take(2))
+            raise RuntimeError(f"sim-hw: {self._take(n).decode(errors='replace')}")
+        t, n_dxl, n_imu, quiet, got = _REPLY.unpack(self._take(_REPLY.size))
+        reply: dict[str, Any] = {"ok": True, "t": t, "dxl": n_dxl, "imu": n_imu}
+        for key, bit in (("state_at", REPLY_STATE_AT), ("state", REPLY_STATE)):
+            if got & bit:
+                v = _SNAPSHOT.unpack(self._take(_SNAPSHOT.size))
+                reply[key] = {"t": v[0], "state": list(v[1:9]), "fallen": v[9],
+                              "lifted_off": v[10], "slipped": v[11]}  # fmt: skip
+        if got & REPLY_STOPPED:
+            reply["stopped"] = True
+        if not math.isnan(quiet):
+            reply["quiet"] = quiet
         return reply
 
     def advance(
@@ -724,7 +836,17 @@ class LockstepClient:
         output before t); dxl/imu: bytes written since the last call, as a count (stamped
         at the present time) or [[t_start, n], ...]. state "at_t": the answer holds the
         plant's state only when time reached t. state_at: first get to that time (no
-        output may arrive before it: see the answers' "quiet") and answer its state too."""
+        output may arrive before it: see the answers' "quiet") and answer its state too.
+
+        On a binary connection an advance with at most one chunk a link goes as a frame;
+        its snapshots then hold t, state, fallen, lifted_off and slipped only."""
+        d, i = _one_chunk(dxl), _one_chunk(imu)
+        if self.binary and not times and d is not None and i is not None:
+            flags = (ADVANCE_UNTIL_OUTPUT if until_output else 0) | (
+                ADVANCE_STATE_AT_T if state == "at_t" else 0
+            )
+            t_at = math.nan if state_at is None else state_at
+            return self._advance_binary(t, t_at, d, i, flags)
         req: dict[str, Any] = {"op": "advance", "t": t, "dxl": dxl, "imu": imu}
         if state_at is not None:
             req["state_at"] = state_at

@@ -149,6 +149,53 @@ def test_state_at_is_the_advance_it_stands_for() -> None:
     assert len(runs[0][1]) == 10 and len(runs[0][2]) > 0
 
 
+def _exchange(binary: bool) -> list[dict]:
+    """A run of the lockstep runner's kinds of advance (until output, state "at_t",
+    state_at, bus and IMU chunks, a JSON request between), every answer kept."""
+    replies = []
+    with SimHwProcess(["--lockstep", "--seed", "6", "--theta0-deg", "2,-1"], fork=True) as p:
+        fd_d, fd_i = open_raw(p.info["dynamixel"]), open_raw(p.info["imu"])
+        with LockstepClient(p.info["control"], binary=binary) as client:
+            _stream_filter(fd_i, client)
+            t = 0.02
+            for k in range(40):
+                req = dxl.bulk_read([(1, 36, 8), (2, 36, 8)]) if k % 2 else b""
+                os.write(fd_d, req)
+                rep = client.advance(
+                    t + 0.004, dxl=[[t, len(req)]], until_output=True, state="at_t"
+                )
+                replies.append(rep)
+                read_n(fd_d, rep["dxl"]), read_n(fd_i, rep["imu"])
+                t = rep["t"]
+                if rep["quiet"] > t + 0.004:  # the runner's skipped advance
+                    rep = client.advance(t + 0.008, state_at=t + 0.004, until_output=True)
+                    replies.append(rep)
+                    read_n(fd_d, rep["dxl"]), read_n(fd_i, rep["imu"])
+                    t = rep["t"]
+                replies.append(client.request(op="state")["state"])
+            with pytest.raises(RuntimeError, match="output arrives before"):
+                os.write(fd_d, dxl.ping(1))
+                client.advance(t + 0.01, dxl=[[t, 6]], state_at=t + 0.005)
+            client.request(op="stop")
+        os.close(fd_d)
+        os.close(fd_i)
+    return replies
+
+
+def test_binary_advances_answer_as_json_ones() -> None:
+    """The runner's binary frames carry the same request and the same answer, number for
+    number; their snapshots hold t, state, fallen, lifted_off and slipped."""
+    as_json, as_binary = _exchange(False), _exchange(True)
+    assert len(as_json) == len(as_binary) > 40
+    brief = {"t", "state", "fallen", "lifted_off", "slipped"}
+    for j, b in zip(as_json, as_binary, strict=True):
+        for key in ("state", "state_at"):
+            if key in j and "quiet" in j:  # an advance's snapshots: the brief fields
+                j[key] = {k: v for k, v in j[key].items() if k in brief}
+        assert b == j
+    assert any("state_at" in r for r in as_binary) and any("state" in r for r in as_binary)
+
+
 def test_state_at_refuses_a_time_after_output() -> None:
     with SimHwProcess(["--lockstep"]) as p:
         fd = open_raw(p.info["dynamixel"])
