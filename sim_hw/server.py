@@ -21,8 +21,8 @@ Clocks (the engine is omburo.sim_hw.devices.engine.Engine, the same in both):
   The sim first reads exactly the announced bytes from each pty (pty writes reach the
   other side asynchronously: the counts make it deterministic), stamps them (a chunk
   [t_start, n]: its first byte starts at t_start, the rest follow at wire speed; a bare N:
-  the bytes started at the previous command's time), advances to T, writes every output
-  byte that has fully arrived by T, and answers with the counts written (with
+  the bytes started at the previous command's time), advances to T, answers with the
+  counts of output bytes that have fully arrived by T and then writes them (with
   "times": true, also "dxl_times" / "imu_times", each byte's arrival time). The answer's
   "quiet" is the earliest time output can arrive if the host sends nothing more; a request
   with "state_at": T0 first gets to T0 (no output may come before it) and answers the
@@ -204,6 +204,7 @@ class SimHwServer:
         self._stop_r, self._stop_w = os.pipe()
         os.set_blocking(self._stop_w, False)
         self.dropped = {"dxl": 0, "imu": 0}
+        self._unwritten: list[tuple[PtyEnd, bytes]] = []  # lockstep output not yet on its pty
 
     def info(self) -> dict[str, Any]:
         return {
@@ -314,7 +315,7 @@ class SimHwServer:
                     end = 1 + _ADVANCE.size
                     if len(buf) < end:
                         break
-                    conn.sendall(self._binary_advance(buf[1:end]))
+                    self._send_then_write(conn, self._binary_advance(buf[1:end]))
                     buf = buf[end:]
                     continue
                 line, sep, rest = buf.partition(b"\n")
@@ -331,11 +332,22 @@ class SimHwServer:
                     reply = {"ok": False, "error": f"{type(exc).__name__}: {exc}"}
                     req = {}
                 out = (json.dumps(reply) + "\n").encode()
-                conn.sendall(bytes((BINARY_JSON,)) + out if binary else out)
+                self._send_then_write(conn, bytes((BINARY_JSON,)) + out if binary else out)
                 if req.get("op") == "binary":
                     binary = True
                 elif req.get("op") == "stop":
                     return True
+
+    def _send_then_write(self, conn: socket.socket, answer: bytes) -> None:
+        """The answer first, then the output bytes it counts on their ptys: the client
+        reads the answer while the pty writes (~15 us a call here) and the kernel's
+        delivery of their bytes go on; it then reads exactly the counts, as before."""
+        try:
+            conn.sendall(answer)
+        finally:
+            for end, data in self._unwritten:
+                end.write_all(data, LOCKSTEP_READ_TIMEOUT_S)
+            self._unwritten.clear()
 
     def _binary_advance(self, frame: bytes) -> bytes:
         """A binary advance (BINARY_ADVANCE): the same request and answer as the JSON
@@ -422,7 +434,8 @@ class SimHwServer:
             ("imu", self.imu, eng.imu_link),
         ):
             data, times = link.take_output(t)
-            end.write_all(data, LOCKSTEP_READ_TIMEOUT_S)
+            if data:  # written after the answer is sent (_send_then_write)
+                self._unwritten.append((end, data))
             reply[key] = len(data)
             if req.get("times"):
                 reply[f"{key}_times"] = times
