@@ -3,8 +3,9 @@ real-time clock's 125 Hz period (target: p99 jitter under 1 ms, no missed cycle,
 
 ``python tests/bench/bench_fil.py [lockstep|realtime|all] [--runs N]`` prints Markdown
 (default: all). The machine is shared and noisy: lockstep is timed over N runs (default
-3) and reported as the median and the best; the device process's start-up (its imports,
-~0.25 s) is timed apart, as it is the same for any length of run.
+3) and reported as the median and the best; the device process's start-up (forked from
+the runner, as run_fil does in lockstep: ~0.01 s; a new interpreter's imports took ~0.2 s)
+is timed apart, as it is the same for any length of run.
 """
 
 from __future__ import annotations
@@ -24,7 +25,7 @@ PERIOD_S = 0.008
 
 def startup_s() -> float:
     start = time.perf_counter()
-    with SimHwProcess(["--lockstep"]):
+    with SimHwProcess(["--lockstep"], fork=True):  # as run_fil starts it in lockstep
         return time.perf_counter() - start
 
 
