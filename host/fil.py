@@ -22,19 +22,18 @@ Two clocks:
 
 from __future__ import annotations
 
-import contextlib
-import gc
 import math
 import os
 import select
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 import serial
 
 from omburo.sim_hw.params import PAPER, PlantParams
+from omburo.sim_hw.realtime import realtime_scheduling
 from omburo.sim_hw.sensors import true_euler
 from omburo.sim_hw.server import LockstepClient, SimHwProcess, wait_readable
 
@@ -171,7 +170,7 @@ def run_fil(
         try:
             if clock == "lockstep":
                 return _lockstep(sc, proc, dxl, imu, params, progress)
-            with _realtime_scheduling(proc.proc.pid) as notes:
+            with realtime_scheduling(proc.proc.pid, RT_PRIORITY) as notes:
                 run = _realtime(sc, dxl, imu, params, progress)
             run.extra["realtime_tuning"] = "; ".join(notes)
             return run
@@ -303,43 +302,6 @@ def _lockstep(
     run = _run(sc, log, board, params, lifted, slip_periods)
     run.extra["servo_tau_end_Nm"] = final["tau"]  # what the motors apply at the end
     return run
-
-
-@contextlib.contextmanager
-def _realtime_scheduling(child_pid: int) -> Iterator[list[str]]:
-    """What helps the real-time clock hold 125 Hz on a shared machine, as far as it is
-    permitted (each step says in the notes what it did or why not): the runner and the
-    device process on CPUs of their own, SCHED_FIFO for both, the runner's garbage
-    collector frozen and off for the run (the device process freezes its own). All is
-    put back afterwards."""
-    notes: list[str] = []
-    affinity = os.sched_getaffinity(0)
-    policy, param = os.sched_getscheduler(0), os.sched_getparam(0)
-    cpus = sorted(affinity)
-    try:
-        if len(cpus) >= 2:
-            os.sched_setaffinity(0, {cpus[0]})
-            os.sched_setaffinity(child_pid, {cpus[-1]})
-            notes.append(f"runner on CPU {cpus[0]}, device process on CPU {cpus[-1]}")
-        else:
-            notes.append("one CPU: runner and device process share it")
-        for who, pid in (("runner", 0), ("device process", child_pid)):
-            try:
-                os.sched_setscheduler(pid, os.SCHED_FIFO, os.sched_param(RT_PRIORITY))
-                notes.append(f"{who} SCHED_FIFO {RT_PRIORITY}")
-            except OSError as exc:  # EPERM without CAP_SYS_NICE / an RT budget
-                notes.append(f"{who}: SCHED_FIFO not permitted ({exc.strerror}), normal")
-        gc.collect()
-        gc.freeze()
-        gc.disable()
-        notes.append("runner's GC frozen and off")
-        yield notes
-    finally:
-        gc.enable()
-        gc.unfreeze()
-        with contextlib.suppress(OSError):
-            os.sched_setscheduler(0, policy, param)
-        os.sched_setaffinity(0, affinity)
 
 
 def _realtime(

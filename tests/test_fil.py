@@ -122,12 +122,12 @@ def test_realtime_scheduling_is_best_effort_and_put_back() -> None:
     import gc
     import os
 
-    from omburo.host.fil import _realtime_scheduling
+    from omburo.sim_hw.realtime import realtime_scheduling
 
     child = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(30)"])
     try:
         affinity, policy = os.sched_getaffinity(0), os.sched_getscheduler(0)
-        with _realtime_scheduling(child.pid) as notes:
+        with realtime_scheduling(child.pid) as notes:
             assert not gc.isenabled()
             if len(affinity) >= 2:
                 assert len(os.sched_getaffinity(0)) == 1

@@ -19,7 +19,10 @@ import numpy as np
 
 from omburo.protocol import dynamixel as dxl
 from omburo.protocol import mip
+from omburo.sim_hw.realtime import realtime_scheduling
 from omburo.sim_hw.server import SimHwProcess
+
+TUNING: list[str] = []  # what realtime_scheduling could do here (printed with the figures)
 
 RETURN_DELAY_S = 250 * 2e-6
 
@@ -42,7 +45,8 @@ def drain(fd: int, timeout: float) -> bytes:
 
 def reply_latency(n: int = 400) -> list[float]:
     lat: list[float] = []
-    with SimHwProcess(["--seed", "1"]) as p:
+    with SimHwProcess(["--seed", "1"]) as p, realtime_scheduling(p.proc.pid) as notes:
+        TUNING.extend(notes)
         fd = open_raw(p.info["dynamixel"])
         req = dxl.ping(1)
         try:
@@ -64,7 +68,10 @@ def reply_latency(n: int = 400) -> list[float]:
 
 
 def stream_periods(dset: int, setup: list[bytes], seconds: float = 2.0) -> list[float]:
-    with SimHwProcess(["--seed", "1", "--imu-baud", "921600"]) as p:
+    with (
+        SimHwProcess(["--seed", "1", "--imu-baud", "921600"]) as p,
+        realtime_scheduling(p.proc.pid),
+    ):
         fd = open_raw(p.info["imu"])
         try:
             for cmd in setup:
@@ -122,7 +129,8 @@ def main() -> None:
     print("### Simulated hardware (sim-hw, real time)\n")
     print(
         f"Real time on a shared machine (1-minute load average {load:.2f} on "
-        f"{os.cpu_count()} CPUs): the tails are the scheduler's as much as the sim's.\n"
+        f"{os.cpu_count()} CPUs): the tails are the scheduler's as much as the sim's. "
+        f"Scheduling (sim_hw/realtime.py): {'; '.join(TUNING)}.\n"
     )
     print("| metric | value | unit | target | note |")
     print("|---|---:|---|---|---|")
