@@ -136,15 +136,6 @@ def main() -> None:
                 "the whole controller state",
             )
         )
-    rows.append(
-        (
-            "AVR cycles per step",
-            "n/a",
-            "cycles",
-            "< 2000",
-            "left to the AVR issue (GPIOR0 marker harness not built here)",
-        )
-    )
     print("### Controller core (firmware/core)\n")
     print("| metric | value | unit | target | note |")
     print("|---|---|---|---|---|")
