@@ -22,14 +22,15 @@ FW = ROOT / "firmware"
 OPT = "-Os"  # as make firmware
 
 
-def measure(defines: list[str]) -> tuple[np.ndarray, np.ndarray]:
-    """(cycles of each step, cycles of each conversion) of core_cycles.c built with defines."""
+def markers(flags: list[str], controller: Path = FW / "core/controller.c") -> list[tuple[int, int]]:
+    """GPIOR0 markers (cycle, value) of core_cycles.c built with flags and ``controller``
+    (the core's, or an instrumented copy: tests/bench/profile_avr_step.py)."""
     with tempfile.TemporaryDirectory() as tmp:
         elf = Path(tmp) / "core_cycles.elf"
         subprocess.run(
             ["avr-gcc", "-mmcu=atmega2560", "-std=c99", OPT, "-Wall", "-Wextra", "-Werror",
-             "-DF_CPU=16000000UL", *defines, f"-I{FW}", str(ROOT / "tests/c/core_cycles.c"),
-             str(FW / "core/controller.c"), str(FW / "core/imu_input.c"), "-o", str(elf)],
+             "-DF_CPU=16000000UL", *flags, f"-I{FW}", str(ROOT / "tests/c/core_cycles.c"),
+             str(controller), str(FW / "core/imu_input.c"), "-o", str(elf)],
             check=True,
         )  # fmt: skip
         target = AvrTarget(elf)
@@ -37,9 +38,14 @@ def measure(defines: list[str]) -> tuple[np.ndarray, np.ndarray]:
             target.run_until(10_000_000)
         except AvrError:
             pass  # the program ends with cli + sleep: simavr stops there
-        marks: dict[int, list[int]] = {1: [], 2: [], 3: []}
-        for cycle, value in target.markers():
-            marks[value].append(cycle)
+        return target.markers()
+
+
+def measure(defines: list[str]) -> tuple[np.ndarray, np.ndarray]:
+    """(cycles of each step, cycles of each conversion) of core_cycles.c built with defines."""
+    marks: dict[int, list[int]] = {1: [], 2: [], 3: []}
+    for cycle, value in markers(defines):
+        marks[value].append(cycle)
     return np.array(marks[2]) - np.array(marks[1]), np.array(marks[3]) - np.array(marks[2])
 
 

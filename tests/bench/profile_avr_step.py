@@ -1,0 +1,85 @@
+"""Where the control step's cycles go on the simulated ATmega2560 (docs/avr.md's table).
+
+Not a benchmark of its own (run_all.py runs bench_*.py only): it copies
+firmware/core/controller.c into a temporary folder with a GPIOR0 marker between the parts
+of omb_core_step, builds tests/c/core_cycles.c against the copy as bench_avr_step.py does,
+and prints the median cycles of each part. Each marker costs a cycle or two and changes the
+register allocation a little, so the parts add up to a little more than the whole step.
+The markers are placed by the lines they follow: if controller.c changes, this script says
+which line it no longer finds.
+
+Run: .venv/bin/python tests/bench/profile_avr_step.py
+"""
+
+from __future__ import annotations
+
+import itertools
+import sys
+import tempfile
+from collections import defaultdict
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from bench_avr_step import FW, markers
+
+# (line of omb_core_step, marker before it, marker after it)
+PLACES = [
+    ("    motor_speeds(c, s, enc_fresh);", 10, 11),
+    ("    trapezoid(c);", 12, 13),
+    ("    c->pos_err[0] = omb_clamp32(", 18, None),
+    ("    e0 = omb_shr_round16_bounded(", 19, None),
+    ("    c->theta_corr[0] = pi_axis(c, 0, e0);", 20, None),
+    ("    position_pi(c);", None, 14),
+    ("    law(&c->cfg, c->x, c->theta_corr, c->psidot_ref, out->u);", 15, 16),
+    ("    fixed_law(c, s, out);", None, 24),
+]
+# (from marker, to marker): the part of the step between them (1 and 2: core_cycles.c's)
+PARTS = [
+    ((1, 10), "call, sensor ages, encoder unwrap (eq. 1)"),
+    ((10, 11), "motor speeds from the present-speed words"),
+    ((11, 12), "supervisor (fall, stale sensors)"),
+    ((12, 13), "trapezoid"),
+    ((13, 18), "velocity references, reference and measured advance (eq. 2)"),
+    ((18, 19), "position error update"),
+    ((19, 20), "PI inputs scaled"),
+    ((20, 14), "PI compensator, two axes (eq. 12)"),
+    ((14, 15), "state vector"),
+    ((15, 16), "law: [-K, H] times 8 inputs, two rows (eq. 8-11)"),
+    ((16, 24), "torque map T^T u, goal-torque words, commanded torque"),
+    ((24, 2), "return"),
+]
+MARK_H = "#include <avr/io.h>\n#define OMB_MARK(n) (GPIOR0 = (n))\n"
+
+
+def instrumented(tmp: Path) -> Path:
+    text = (FW / "core/controller.c").read_text()
+    for line, before, after in PLACES:
+        if text.count(line) != 1:
+            raise SystemExit(f"profile_avr_step: '{line.strip()}' not found once in controller.c")
+        mark_before = f"OMB_MARK({before});\n" if before else ""
+        mark_after = f"\nOMB_MARK({after});" if after else ""
+        text = text.replace(line, mark_before + line + mark_after)
+    (tmp / "mark.h").write_text(MARK_H)
+    out = tmp / "controller_marked.c"
+    out.write_text(text)
+    return out
+
+
+def main() -> None:
+    with tempfile.TemporaryDirectory() as d:
+        tmp = Path(d)
+        marks = markers(["-include", str(tmp / "mark.h")], instrumented(tmp))
+    gaps: dict[tuple[int, int], list[int]] = defaultdict(list)
+    for (c0, v0), (c1, v1) in itertools.pairwise(marks):
+        gaps[(v0, v1)].append(c1 - c0)
+    print("| part | cycles |\n|---|---|")
+    for key, name in PARTS:
+        print(f"| {name} | {np.median(gaps[key]):.0f} |")
+    total = sum(np.median(gaps[k]) for k, _ in PARTS)
+    print(f"| all parts (markers included) | {total:.0f} |")
+
+
+if __name__ == "__main__":
+    main()
