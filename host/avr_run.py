@@ -94,7 +94,7 @@ def _torque_commands(sent: list[tuple[int, int]]) -> list[float]:
     return out
 
 
-def _latencies(imu_times: list[float], dxl_starts: list[float], byte_s: float) -> list[float]:
+def _latencies(imu_times: list[float], commands: list[float], byte_s: float) -> list[float]:
     """From the last byte of each IMU packet reaching the chip (a byte followed by a gap of
     more than 1.5 bytes) to the first byte of the torque command that answers it (the step
     runs on the IMU packet): the first one before the next IMU byte arrives. A packet that
@@ -106,7 +106,7 @@ def _latencies(imu_times: list[float], dxl_starts: list[float], byte_s: float) -
     packet the chip gets the last byte ~4,000 cycles after the wire's (10-bit) end, a lag of
     the simulator that is no part of the firmware's latency."""
     out = []
-    starts = np.array(dxl_starts)
+    starts = np.array(commands)
     times = np.array(imu_times)
     nxt = np.append(times[1:], np.inf)
     for e, following in zip(times, nxt, strict=True):
