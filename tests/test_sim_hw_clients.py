@@ -13,6 +13,7 @@ from collections.abc import Iterator
 import dynamixel_sdk as sdk
 import mscl
 import pytest
+from dynamixel_sdk import port_handler
 
 from omburo.sim_hw.server import SimHwProcess
 
@@ -28,10 +29,17 @@ def simhw() -> Iterator[SimHwProcess]:
 
 @pytest.fixture(scope="module")
 def port(simhw: SimHwProcess) -> Iterator[sdk.PortHandler]:
+    # The SDK waits 2 x LATENCY_TIMER + 2 ms (34 ms: a USB adapter's latency timer) for a
+    # status. On a shared two-core machine under `pytest -n 2` the device process was once
+    # seen to answer later than that (a PING timed out); these tests are about bytes and
+    # values, not speed (bench_sim_hw.py measures that), so the wait is 0.4 s here.
+    saved = port_handler.LATENCY_TIMER
+    port_handler.LATENCY_TIMER = 200
     ph = sdk.PortHandler(simhw.info["dynamixel"])
     assert ph.openPort() and ph.setBaudRate(1_000_000)
     yield ph
     ph.closePort()
+    port_handler.LATENCY_TIMER = saved
 
 
 def test_sdk_ping_and_reads(port: sdk.PortHandler) -> None:
