@@ -32,7 +32,6 @@ from omburo.sim_hw.avr import F_CPU, AvrTarget
 from omburo.sim_hw.avr_bridge import AvrDeviceBridge
 from omburo.sim_hw.devices.engine import Engine
 from omburo.sim_hw.params import PAPER, PlantParams
-from omburo.sim_hw.plant import Plant
 from omburo.sim_hw.robot import DEFAULT_ROBOT, load_robot, power_on
 from omburo.sim_hw.robot import Robot as RobotFile
 from omburo.sim_hw.sensors import true_euler
@@ -189,7 +188,9 @@ def run_simavr(
     next_log = PERIOD_S
     v_cmd = (0.0, 0.0)
     next_command = 0.0  # the velocity reference goes out once per period, as a host sends it
-    rows_t, rows_s, rows_imu, rows_v, rows_att = [], [], [], [], []
+    rows_t, rows_s, rows_imu, rows_v, rows_att, rows_xy = [], [], [], [], [], []
+    lifted = False  # the contact's reports at the logged instants, as the host target's
+    slip_periods = 0
     frames = []
     bridge = AvrDeviceBridge(target, eng, UART_DXL, UART_IMU)  # the chip meets the devices
     wall_start = time.perf_counter()
@@ -220,6 +221,10 @@ def run_simavr(
             rows_imu.append(seen)
             rows_v.append(v_cmd)
             rows_att.append((pitch, roll))
+            rows_xy.append(eng.plant.wheel_xy(state))  # with the slid distance, if any
+            if (c := eng.contact) is not None:
+                lifted |= bool(c.lifted_off)
+                slip_periods += bool(c.slipped)
             if eng.fallen:
                 break
     state = np.array(rows_s)
@@ -227,7 +232,7 @@ def run_simavr(
     imu_byte = target.uart_cycles_per_byte(UART_IMU)
     dxl_byte = target.uart_cycles_per_byte(UART_DXL)
     commands = _torque_commands(target.uart_received(UART_DXL))
-    xy = np.column_stack(Plant(params).wheel_xy(state.T))  # x = R psi1, y = r psi2
+    xy = np.array(rows_xy, dtype=float).reshape(-1, 2)  # x = R psi1, y = r psi2, plus slip
     last = frames[-1] if frames else None
     return Run(
         scenario=sc,
@@ -237,6 +242,8 @@ def run_simavr(
         v_cmd=np.array(rows_v, dtype=float),
         imu_pitch_roll=np.array(rows_imu, dtype=float),
         attitude=np.array(rows_att, dtype=float),
+        lifted_off=lifted,
+        slip_time_s=slip_periods * PERIOD_S,
         faults={int(last.app_fault) * 16 + int(last.core_fault)} - {0} if last else set(),
         extra={
             "app_state": last.state_name if last else "no telemetry",

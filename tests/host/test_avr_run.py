@@ -81,3 +81,24 @@ def test_simavr_honours_the_device_fields() -> None:
     assert muted.faults and muted.extra["app_state"] != "run"
     deaf = target.run(sc.with_(byte_faults=(("imu_tx", "drop=1"),)))
     assert deaf.extra["app_state"] != "run"
+
+
+@needs_avr
+def test_simavr_positions_include_the_slid_distance() -> None:
+    """Released upright on a 30 degree slope (the paper's limit) the realistic robot's
+    contact slides: the simavr target's positions are the plant's (rolling plus slid
+    distance, Plant.wheel_xy), not the rolling constraint's R (psi1 + theta1), and its
+    slip time counts the periods that slid, as the host target's do."""
+    from omburo.host.experiments.scenarios import incline
+    from omburo.host.targets.simavr import run_simavr
+    from omburo.sim_hw.params import PAPER
+
+    run = run_simavr(incline(30.0).with_(duration_s=1.0, profile="realistic"), seed=0)
+    s = run.state
+    rolling = np.column_stack([PAPER.R * (s[:, 0] + s[:, 2]), PAPER.r * (s[:, 1] + s[:, 3])])
+    slid = run.xy - rolling
+    # measured: the host and simavr targets both slide ~0.25 m in this second (0.7 s of
+    # sliding); 0.1 m and 0.3 s are far above zero, which is what the rolling-only
+    # positions gave, and below what either target shows
+    assert abs(slid[-1, 0]) > 0.1
+    assert run.slip_time_s > 0.3
