@@ -103,3 +103,23 @@ def test_every_help_has_a_description() -> None:
                     walk(child, f"{name} {sub}")
 
     walk(build_parser(), "omburo")
+
+
+def test_a_bench_run_without_a_campaign_report_keeps_the_campaigns_counts(tmp_path) -> None:
+    """`make fuzz-long`'s report lives in build/ (a new clone has none): `make bench` then
+    carries the last campaign's section over, said so, instead of dropping the 10 million
+    counts issue 17 asks to see in the benchmark; twice carried is still the same text."""
+    sys.path.insert(0, str(ROOT / "tests" / "bench"))
+    try:
+        import run_all
+    finally:
+        sys.path.remove(str(ROOT / "tests" / "bench"))
+    section = run_all.carried_campaign(BENCH)
+    assert section is not None, "docs/benchmarks.md has no fuzzing campaign section"
+    assert run_all.CARRIED in section
+    counts = re.findall(r"^\| fuzz_(\w+) campaign executions \| (\d+) ", section, re.M)
+    assert {name for name, _ in counts} >= {"app", "command", "dxl", "mip"}
+    again = tmp_path / "benchmarks.md"
+    again.write_text(f"# Benchmarks\n\n{section}\n### bench_later.py\n")
+    assert run_all.carried_campaign(again) == section
+    assert run_all.carried_campaign(tmp_path / "none.md") is None

@@ -37,7 +37,7 @@ def fuzz_campaign() -> str | None:
     """
     report = ROOT / "build" / "fuzz" / "long.json"
     if not report.exists():
-        return None
+        return carried_campaign(ROOT / "docs" / "benchmarks.md")
     targets = json.loads(report.read_text())["targets"]
     rows = [
         "### Fuzzing campaign (`make fuzz-long`, build/fuzz/long.json)\n",
@@ -54,6 +54,44 @@ def fuzz_campaign() -> str | None:
         rows.append(f"| fuzz_{name} campaign executions | {execs if execs is not None else '-'} "
                     f"| executions | >= 10,000,000 | {note} |")  # fmt: skip
     return "\n".join(rows) + "\n"
+
+
+CAMPAIGN_HEADING = "### Fuzzing campaign"
+CARRIED = (
+    "(Carried over from the previous docs/benchmarks.md: this `make bench` found no "
+    "build/fuzz/long.json, which `make fuzz-long` writes; the counts are that campaign's.)"
+)
+
+
+def carried_campaign(previous: Path) -> str | None:
+    """The fuzzing campaign's section of the previous benchmarks.md, kept as it was.
+
+    A campaign of 10 million executions per target takes hours and its report lives in
+    build/, which a new clone or ``make clean`` does not have: a later ``make bench`` keeps
+    the last campaign's counts, and says so, instead of dropping them.
+
+    Parameters
+    ----------
+    previous : Path
+        The benchmarks.md this run replaces.
+
+    Returns
+    -------
+    str or None
+        The section with a note that it was carried over, or None if it had none.
+    """
+    if not previous.exists():
+        return None
+    text = previous.read_text()
+    start = text.find(CAMPAIGN_HEADING)
+    if start < 0:
+        return None
+    end = text.find("\n### ", start + 1)
+    section = text[start:] if end < 0 else text[start : end + 1]
+    if CARRIED not in section:
+        head, _, rest = section.partition("\n")
+        section = f"{head}\n\n{CARRIED}\n{rest}"
+    return section.rstrip("\n") + "\n"
 
 
 def main() -> int:
