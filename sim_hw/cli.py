@@ -266,7 +266,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "--state-log",
         default=None,
         metavar="FILE",
-        help="write the robot's true state to FILE (float64 records; real time only)",
+        help="write the robot's true state to FILE (float64 records, sim_hw/process.py "
+        "STATE_LOG_FIELDS: times, state, fallen, wheel position; real time only)",
     )
     p.add_argument("--trace", action="store_true",
                    help="print the host's bytes (and the servos' replies) on stderr")  # fmt: skip

@@ -29,9 +29,10 @@ from .transport import PtyEnd, TtyEnd
 
 # ``--state-log``: one record every STATE_LOG_S of the engine's true state (the robot's
 # truth beside a real board's telemetry, host/targets/board.py): float64
-# [time.monotonic(), engine time, 8 state values, fallen], little-endian.
+# [time.monotonic(), engine time, 8 state values, fallen, wheel x, wheel y], little-endian;
+# the wheel's position is Plant.wheel_xy's (the rolling constraint plus the slid distance).
 STATE_LOG_S = 0.002
-STATE_LOG_FIELDS = 11
+STATE_LOG_FIELDS = 13
 
 # The signal that stands the robot up again (docs/sim-hw.md); the control socket's
 # {"op": "reset"} does the same in lockstep.
@@ -116,7 +117,8 @@ class DeviceProcess:
 
         self._next_state_log = t_monotonic + STATE_LOG_S
         eng = self.engine
-        rec = [t_monotonic, eng.t, *(float(v) for v in eng.state), float(eng.fallen)]
+        state = [float(v) for v in eng.state]
+        rec = [t_monotonic, eng.t, *state, float(eng.fallen), *eng.plant.wheel_xy(state)]
         self._state_log.write(struct.pack(f"<{STATE_LOG_FIELDS}d", *rec))
 
     def trace_bytes(self, t: float, what: str, data: bytes) -> None:

@@ -55,7 +55,6 @@ from omburo.host.firmware.telemetry import (
 from omburo.host.targets.robot import robot_for, sim_hw_args
 from omburo.sim_hw.client import SimHwProcess
 from omburo.sim_hw.params import PAPER, PlantParams
-from omburo.sim_hw.plant import Plant
 from omburo.sim_hw.process import STATE_LOG_FIELDS
 from omburo.sim_hw.realtime import realtime_scheduling
 from omburo.sim_hw.sensors import true_euler
@@ -329,7 +328,8 @@ def _run(
     arrival = arrival[keep]
     kept = [f for (_, f), k in zip(frames, keep, strict=True) if k]
     state = np.column_stack([np.interp(arrival, log[:, 0], log[:, 2 + j]) for j in range(8)])
-    xy = np.column_stack(Plant(params).wheel_xy(state.T))
+    # the plant's own position (rolling plus slid distance), logged beside the state
+    xy = np.column_stack([np.interp(arrival, log[:, 0], log[:, 11 + j]) for j in range(2)])
     att = []
     for s in state:
         roll, pitch, _ = true_euler(s, sc.incline)

@@ -289,3 +289,29 @@ def test_monitor_sends_commands_and_prints_json_lines(bench_elf: Path) -> None:
     assert "stdin: 'bogus'" in err
     # the rows of the shared log layout (docs/logs.md), with the frame number
     assert set(frames[0]) >= {"seq", "t_s", "app_state_name", "imu_pitch_rad"}
+
+
+def test_the_state_log_carries_the_plants_position_with_the_slid_distance(tmp_path) -> None:
+    """The board target's positions come from sim-hw's state log: the plant's wheel_xy (the
+    rolling constraint plus how far the contact has slid), which the 8 state values alone
+    do not give; read_state_log reads back exactly the record written."""
+    from omburo.host.targets.board import read_state_log
+    from omburo.sim_hw.devices.engine import EngineConfig
+    from omburo.sim_hw.omniwheel import Omniwheel, WheelSlip
+    from omburo.sim_hw.process import STATE_LOG_FIELDS, DeviceProcess
+
+    cfg = EngineConfig(omniwheel=Omniwheel(slip=WheelSlip(enabled=True)))
+    path = tmp_path / "state.bin"
+    proc = DeviceProcess(cfg, state_log=str(path))
+    try:
+        plant = proc.engine.plant
+        plant.set_slip((0.0, 0.0), (0.012, -0.003))  # slid 12 mm in x, -3 mm in y
+        proc.log_state(123.5)
+    finally:
+        proc.close()
+    (rec,) = read_state_log(path)
+    assert len(rec) == STATE_LOG_FIELDS
+    state = [float(v) for v in proc.engine.state]
+    assert rec[0] == 123.5 and list(rec[2:10]) == state
+    assert tuple(rec[11:13]) == plant.wheel_xy(state)  # bit for bit: float64 both ways
+    assert rec[11] - cfg.params.R * (state[0] + state[2]) == pytest.approx(0.012, abs=1e-12)
