@@ -42,29 +42,70 @@ OMB_INLINE int32_t omb_clamp_pos(omb_pos_t v, int32_t max)
     return v < (omb_pos_t)-max ? -max : (v > (omb_pos_t)max ? max : (int32_t)v);
 }
 
-static const int16_t k_gain_init[2][8] = OMB_GAIN_INIT;
-static const int16_t k_pi_kp_init[2] = OMB_PI_KP_INIT;
-static const int16_t k_pi_ki_init[2] = OMB_PI_KI_INIT;
-static const int16_t k_vel_max_init[2] = OMB_VEL_MAX_INIT;
-static const int16_t k_acc_step_init[2] = OMB_ACC_STEP_INIT;
-static const int8_t k_motor_dir_init[2] = OMB_MOTOR_DIR_INIT;
+/* The compiled-in configuration (gains_generated.h), one initializer for its two uses: the
+ * defaults omb_core_init stores, and the constants the specialised step is compiled with
+ * (k_cfg_const: only read at constant offsets inside omb_core_step, which the compiler
+ * folds, so on the AVR it takes no RAM; the defaults are copied from flash there). */
+#define OMB_CONFIG_INIT                                                                        \
+    {                                                                                          \
+        .gain = OMB_GAIN_INIT, .pi_kp = OMB_PI_KP_INIT, .pi_ki = OMB_PI_KI_INIT,               \
+        .corr_max = OMB_CORR_MAX, .vel_max = OMB_VEL_MAX_INIT, .acc_step = OMB_ACC_STEP_INIT,  \
+        .torque_limit = OMB_TORQUE_LIMIT, .fall_limit = OMB_FALL_LIMIT,                        \
+        .imu_stale_limit = OMB_IMU_STALE_LIMIT, .enc_stale_limit = OMB_ENC_STALE_LIMIT,        \
+        .motor_dir = OMB_MOTOR_DIR_INIT, .speed_from_servo = OMB_SPEED_FROM_SERVO              \
+    }
+static const omb_config_t k_cfg_const = OMB_CONFIG_INIT;
+#if defined(__AVR__)
+static const omb_config_t k_cfg_flash PROGMEM = OMB_CONFIG_INIT;
+#endif
+
+void omb_config_default(omb_config_t *cfg)
+{
+#if defined(__AVR__)
+    memcpy_P(cfg, &k_cfg_flash, sizeof(*cfg));
+#else
+    *cfg = k_cfg_const;
+#endif
+}
+
+/* Field by field (the struct may have padding): 1 when a and b configure the same step. */
+static uint8_t config_equal(const omb_config_t *a, const omb_config_t *b)
+{
+    uint8_t i;
+    uint8_t j;
+    for (i = 0; i < 2; i++) {
+        for (j = 0; j < 8; j++) {
+            if (a->gain[i][j] != b->gain[i][j]) {
+                return 0;
+            }
+        }
+        if (a->pi_kp[i] != b->pi_kp[i] || a->pi_ki[i] != b->pi_ki[i] ||
+            a->vel_max[i] != b->vel_max[i] || a->acc_step[i] != b->acc_step[i] ||
+            a->motor_dir[i] != b->motor_dir[i]) {
+            return 0;
+        }
+    }
+    return (uint8_t)(a->corr_max == b->corr_max && a->torque_limit == b->torque_limit &&
+                     a->fall_limit == b->fall_limit &&
+                     a->imu_stale_limit == b->imu_stale_limit &&
+                     a->enc_stale_limit == b->enc_stale_limit &&
+                     a->speed_from_servo == b->speed_from_servo);
+}
+
+void omb_core_configure(omb_core_t *c, const omb_config_t *cfg)
+{
+    omb_config_t d;
+    omb_config_default(&d);
+    c->cfg = *cfg;
+    c->cfg_const = config_equal(cfg, &d);
+}
 
 void omb_core_init(omb_core_t *c)
 {
-    omb_config_t *g = &c->cfg;
+    omb_config_t d;
     memset(c, 0, sizeof(*c));
-    memcpy(g->gain, k_gain_init, sizeof(g->gain));
-    memcpy(g->pi_kp, k_pi_kp_init, sizeof(g->pi_kp));
-    memcpy(g->pi_ki, k_pi_ki_init, sizeof(g->pi_ki));
-    memcpy(g->vel_max, k_vel_max_init, sizeof(g->vel_max));
-    memcpy(g->acc_step, k_acc_step_init, sizeof(g->acc_step));
-    memcpy(g->motor_dir, k_motor_dir_init, sizeof(g->motor_dir));
-    g->corr_max = OMB_CORR_MAX;
-    g->torque_limit = OMB_TORQUE_LIMIT;
-    g->fall_limit = OMB_FALL_LIMIT;
-    g->imu_stale_limit = OMB_IMU_STALE_LIMIT;
-    g->enc_stale_limit = OMB_ENC_STALE_LIMIT;
-    g->speed_from_servo = OMB_SPEED_FROM_SERVO;
+    omb_config_default(&d);
+    omb_core_configure(c, &d);
     omb_core_reset(c);
 }
 
@@ -82,7 +123,9 @@ static void restart_loops(omb_core_t *c)
         c->enc_delta[i] = 0;
         c->w[i] = 0;
     }
-    c->vel_settled = 0;
+    /* vel_ref == vel_cmd == 0, and psidot_ref and ref_adv are the zero they are formed
+     * from: settled (the trapezoid and the products would give these zeros again) */
+    c->vel_settled = 3u;
     c->enc_valid = 0; /* the next reading becomes the new baseline */
     c->imu_age = 0;
     c->enc_age = 0;
@@ -91,8 +134,10 @@ static void restart_loops(omb_core_t *c)
 void omb_core_reset(omb_core_t *c)
 {
     omb_config_t cfg = c->cfg;
+    uint8_t cfg_const = c->cfg_const;
     memset(c, 0, sizeof(*c));
     c->cfg = cfg;
+    c->cfg_const = cfg_const;
     restart_loops(c);
     c->mode = OMB_MODE_DISARMED;
     c->fault = OMB_FAULT_NONE;
@@ -162,33 +207,65 @@ OMB_INLINE int16_t omb_beta_to_servo(int16_t v, int8_t dir)
     return dir < 0 ? (int16_t)-v : v;
 }
 
+/* Which configuration a step runs with: the one omb_core_configure stored (any values, read
+ * at run time), or the compiled-in defaults (gains_generated.h) as constants, which the
+ * compiler folds into the step (omb_core_t.cfg_const says which; omb_core_step). */
+enum { OMB_KIND_RUNTIME = 0, OMB_KIND_CONST = 1 };
+
+/* sum_j |g_j| of a row, for a constant row (folded by the compiler in the constant step;
+ * written out, as -Os would keep a loop) */
+OMB_INLINE uint32_t law_row_abs_sum(const int16_t g[8])
+{
+    return (uint32_t)omb_abs16(g[0]) + omb_abs16(g[1]) + omb_abs16(g[2]) + omb_abs16(g[3]) +
+           omb_abs16(g[4]) + omb_abs16(g[5]) + omb_abs16(g[6]) + omb_abs16(g[7]);
+}
+
 /* One row of the law: round(sum_j g_j v_j / 2^OMB_GAIN_FRAC), saturated. Written out term
  * by term: with constant indices the AVR loads each operand at a fixed offset, and a zero
- * gain (the decoupled axes leave half of them zero) costs a compare. */
+ * gain (the decoupled axes leave half of them zero) costs a compare (with constant gains:
+ * nothing, the term is not there). With constant gains whose sum of magnitudes is below
+ * 2^16, every partial sum is below 2^15 x 2^16 = 2^31 in magnitude (|v_j| <= 2^15), so the
+ * saturating sum never saturates and is the plain sum: the same number, without the tests. */
 #define OMB_LAW_TERM(j)                           \
     if (g[j] != 0) {                              \
         acc = omb_mac_sat(acc, g[j], v[j]);       \
     }
-OMB_INLINE int16_t law_row(const int16_t g[8], const int16_t v[8])
+#define OMB_LAW_TERM_PLAIN(j)                     \
+    if (g[j] != 0) {                              \
+        acc += omb_mul16(g[j], v[j]);             \
+    }
+OMB_INLINE int16_t law_row(const int16_t g[8], uint8_t kind, const int16_t v[8])
 {
     int32_t acc = 0;
-    OMB_LAW_TERM(0)
-    OMB_LAW_TERM(1)
-    OMB_LAW_TERM(2)
-    OMB_LAW_TERM(3)
-    OMB_LAW_TERM(4)
-    OMB_LAW_TERM(5)
-    OMB_LAW_TERM(6)
-    OMB_LAW_TERM(7)
+    if (kind == OMB_KIND_CONST && law_row_abs_sum(g) < UINT32_C(65536)) {
+        OMB_LAW_TERM_PLAIN(0)
+        OMB_LAW_TERM_PLAIN(1)
+        OMB_LAW_TERM_PLAIN(2)
+        OMB_LAW_TERM_PLAIN(3)
+        OMB_LAW_TERM_PLAIN(4)
+        OMB_LAW_TERM_PLAIN(5)
+        OMB_LAW_TERM_PLAIN(6)
+        OMB_LAW_TERM_PLAIN(7)
+    } else {
+        OMB_LAW_TERM(0)
+        OMB_LAW_TERM(1)
+        OMB_LAW_TERM(2)
+        OMB_LAW_TERM(3)
+        OMB_LAW_TERM(4)
+        OMB_LAW_TERM(5)
+        OMB_LAW_TERM(6)
+        OMB_LAW_TERM(7)
+    }
     return omb_shr_round_sat16(acc, OMB_GAIN_FRAC);
 }
 #undef OMB_LAW_TERM
+#undef OMB_LAW_TERM_PLAIN
 
 /* step 7: u = [-K | H] v, v = [theta - corr, dtheta, dphi, psidot_ref] */
-OMB_INLINE void law_rows(const omb_config_t *cfg, const int16_t v[8], int16_t u[2])
+OMB_INLINE void law_rows(const omb_config_t *cfg, uint8_t kind, const int16_t v[8], int16_t u[2])
 {
-    u[0] = law_row(cfg->gain[0], v);
-    u[1] = law_row(cfg->gain[1], v);
+    u[0] = law_row(cfg->gain[0], kind, v);
+    u[1] = law_row(cfg->gain[1], kind, v);
 }
 
 OMB_INLINE void law(const omb_config_t *cfg, const int16_t x[6], const int16_t theta_corr[2],
@@ -203,7 +280,7 @@ OMB_INLINE void law(const omb_config_t *cfg, const int16_t x[6], const int16_t t
     v[5] = x[5];
     v[6] = psidot_ref[0];
     v[7] = psidot_ref[1];
-    law_rows(cfg, v, u);
+    law_rows(cfg, OMB_KIND_RUNTIME, v, u);
 }
 
 void omb_law(const omb_config_t *cfg, const int16_t x[6], const int16_t theta_corr[2],
@@ -214,7 +291,8 @@ void omb_law(const omb_config_t *cfg, const int16_t x[6], const int16_t theta_co
 
 /* The per-axis steps below are inline functions of a constant axis index i, called once per
  * axis: on the AVR that gives fixed field offsets instead of a loop's pointer arithmetic. */
-OMB_INLINE void unwrap_axis(omb_core_t *c, const omb_sensors_t *s, uint8_t i)
+OMB_INLINE void unwrap_axis(omb_core_t *c, const omb_config_t *g, const omb_sensors_t *s,
+                            uint8_t i)
 {
     uint16_t raw = (uint16_t)(s->enc_pos[i] & (OMB_ENC_COUNTS - 1));
     int16_t d = 0; /* |raw - enc_raw| < 4096 */
@@ -225,17 +303,17 @@ OMB_INLINE void unwrap_axis(omb_core_t *c, const omb_sensors_t *s, uint8_t i)
         } else if (d < -OMB_ENC_HALF) {
             d += OMB_ENC_COUNTS;
         }
-        d = omb_servo_to_beta(d, c->cfg.motor_dir[i]);
+        d = omb_servo_to_beta(d, g->motor_dir[i]);
     }
     c->enc_raw[i] = raw;
     c->enc_delta[i] = d;
     c->enc_count[i] = omb_add_sat32_small(c->enc_count[i], d);
 }
 
-OMB_INLINE void unwrap_encoders(omb_core_t *c, const omb_sensors_t *s)
+OMB_INLINE void unwrap_encoders(omb_core_t *c, const omb_config_t *g, const omb_sensors_t *s)
 {
-    unwrap_axis(c, s, 0);
-    unwrap_axis(c, s, 1);
+    unwrap_axis(c, g, s, 0);
+    unwrap_axis(c, g, s, 1);
     c->enc_valid = 1;
 }
 
@@ -250,12 +328,12 @@ OMB_INLINE void unwrap_encoders(omb_core_t *c, const omb_sensors_t *s)
 static const int16_t k_speed_w[2048] OMB_TABLE_ATTR = {OMB_REP2048(OMB_SPEED_ENTRY, 0)};
 #undef OMB_SPEED_ENTRY
 
-OMB_INLINE void motor_speed_axis(omb_core_t *c, const omb_sensors_t *s, uint8_t enc_fresh,
-                                 uint8_t i)
+OMB_INLINE void motor_speed_axis(omb_core_t *c, const omb_config_t *g, const omb_sensors_t *s,
+                                 uint8_t enc_fresh, uint8_t i)
 {
-    if (c->cfg.speed_from_servo) {
+    if (g->speed_from_servo) {
         uint16_t k = (uint16_t)(s->enc_speed[i] & (DXL_SM_CW | DXL_SM_MAGNITUDE));
-        if (c->cfg.motor_dir[i] < 0) {
+        if (g->motor_dir[i] < 0) {
             k ^= DXL_SM_CW;
         }
         c->w[i] = OMB_TABLE_READ16(k_speed_w, k);
@@ -266,10 +344,11 @@ OMB_INLINE void motor_speed_axis(omb_core_t *c, const omb_sensors_t *s, uint8_t 
     }
 }
 
-OMB_INLINE void motor_speeds(omb_core_t *c, const omb_sensors_t *s, uint8_t enc_fresh)
+OMB_INLINE void motor_speeds(omb_core_t *c, const omb_config_t *g, const omb_sensors_t *s,
+                             uint8_t enc_fresh)
 {
-    motor_speed_axis(c, s, enc_fresh, 0);
-    motor_speed_axis(c, s, enc_fresh, 1);
+    motor_speed_axis(c, g, s, enc_fresh, 0);
+    motor_speed_axis(c, g, s, enc_fresh, 1);
 }
 
 /* vel_ref += clamp(vel_cmd - vel_ref, -acc, acc), saturated. For acc >= 0 (every design)
@@ -277,11 +356,11 @@ OMB_INLINE void motor_speeds(omb_core_t *c, const omb_sensors_t *s, uint8_t enc_
  * (then ref + acc < cmd <= INT16_MAX), so cmd > up says the step is clamped and its result
  * is up; the same below with ref - acc; otherwise the step reaches cmd. A negative acc
  * (clamp bounds crossed) keeps the 32-bit form. */
-OMB_INLINE void ramp_axis(omb_core_t *c, uint8_t i)
+OMB_INLINE void ramp_axis(omb_core_t *c, const omb_config_t *g, uint8_t i)
 {
     int16_t cmd = c->vel_cmd[i];
     int16_t ref = c->vel_ref[i];
-    int16_t acc = c->cfg.acc_step[i];
+    int16_t acc = g->acc_step[i];
     if (acc >= 0) {
         int16_t up = omb_add_sat16(ref, acc);
         int16_t dn = omb_sub_sat16(ref, acc);
@@ -297,27 +376,27 @@ OMB_INLINE void ramp_axis(omb_core_t *c, uint8_t i)
  * vel_cmd and acc >= 0 (the clamp then gives cmd); a negative acc moves it even there.
  * vel_settled remembers the equality from the last trapezoid; vel_cmd changes only in
  * omb_core_set_velocity and restart_loops, which clear it. */
-OMB_INLINE uint8_t trapezoid_moves(const omb_core_t *c)
+OMB_INLINE uint8_t trapezoid_moves(const omb_core_t *c, const omb_config_t *g)
 {
     uint8_t m = (uint8_t)(c->vel_settled ^ 3u); /* bits 0-1 only: the clear ones */
-    if (c->cfg.acc_step[0] < 0) {
+    if (g->acc_step[0] < 0) {
         m = (uint8_t)(m | 1u);
     }
-    if (c->cfg.acc_step[1] < 0) {
+    if (g->acc_step[1] < 0) {
         m = (uint8_t)(m | 2u);
     }
     return m;
 }
 
-OMB_INLINE void trapezoid(omb_core_t *c, uint8_t moved)
+OMB_INLINE void trapezoid(omb_core_t *c, const omb_config_t *g, uint8_t moved)
 {
     if (moved) {
         uint8_t settled = 0;
         if (moved & 1u) {
-            ramp_axis(c, 0);
+            ramp_axis(c, g, 0);
         }
         if (moved & 2u) {
-            ramp_axis(c, 1);
+            ramp_axis(c, g, 1);
         }
         if (c->vel_ref[0] == c->vel_cmd[0]) {
             settled = 1u;
@@ -382,11 +461,12 @@ OMB_INLINE int32_t pi_integral_limit(int16_t lim)
 #endif
 }
 
-OMB_INLINE int16_t pi_axis(omb_core_t *c, uint8_t i, int16_t e16, int16_t lim, int32_t ilim)
+OMB_INLINE int16_t pi_axis(omb_core_t *c, const omb_config_t *g, uint8_t i, int16_t e16,
+                           int16_t lim, int32_t ilim)
 {
-    int32_t inc = omb_mul16(c->cfg.pi_ki[i], e16);
+    int32_t inc = omb_mul16(g->pi_ki[i], e16);
     /* |kp e16| <= 2^30; |pi_iterm| <= ilim < 2^31 (clamped below) */
-    int16_t p = omb_shr_round16_bounded(omb_mul16(c->cfg.pi_kp[i], e16), OMB_PI_P_FRAC,
+    int16_t p = omb_shr_round16_bounded(omb_mul16(g->pi_kp[i], e16), OMB_PI_P_FRAC,
                                         UINT32_C(1) << 30);
     int16_t out = omb_add_sat16(p, omb_shr_round16_bounded(c->pi_iterm[i], OMB_PI_I_FRAC,
                                                            OMB_PI_ILIM_MAX));
@@ -399,7 +479,7 @@ OMB_INLINE int16_t pi_axis(omb_core_t *c, uint8_t i, int16_t e16, int16_t lim, i
     return omb_clamp16(out, (int16_t)-lim, lim);
 }
 
-OMB_INLINE void position_pi(omb_core_t *c)
+OMB_INLINE void position_pi(omb_core_t *c, const omb_config_t *g)
 {
     /* reference advance per period, 2^-8 phi counts: psidot (Q7.8) x dt x 4096 / 2pi */
     omb_pos_t ref0 = (omb_pos_t)c->ref_adv[0]; /* formed with psidot_ref (psidot_reference) */
@@ -425,10 +505,10 @@ OMB_INLINE void position_pi(omb_core_t *c)
     e0 = omb_shr_round16_bounded(c->pos_err[0], OMB_PI_ESHIFT_X, (uint32_t)OMB_POS_ERR_MAX_X);
     e1 = omb_shr_round16_bounded(c->pos_err[1], OMB_PI_ESHIFT_Y, (uint32_t)OMB_POS_ERR_MAX_Y);
     {
-        int16_t lim = c->cfg.corr_max;
+        int16_t lim = g->corr_max;
         int32_t ilim = pi_integral_limit(lim);
-        c->theta_corr[0] = pi_axis(c, 0, e0, lim, ilim);
-        c->theta_corr[1] = pi_axis(c, 1, e1, lim, ilim);
+        c->theta_corr[0] = pi_axis(c, g, 0, e0, lim, ilim);
+        c->theta_corr[1] = pi_axis(c, g, 1, e1, lim, ilim);
     }
 }
 
@@ -481,13 +561,13 @@ static const int16_t k_goal_tau[2048] OMB_TABLE_ATTR = {
 #undef OMB_GOAL_TAU_ENTRY
 
 /* step 8 for motor i: tau (Q5.10 N m) -> goal units within +-lim -> MX-64 word */
-OMB_INLINE void torque_axis(const omb_core_t *c, omb_output_t *out, int16_t tau, int16_t lim,
+OMB_INLINE void torque_axis(const omb_config_t *g, omb_output_t *out, int16_t tau, int16_t lim,
                             uint8_t i)
 {
     int16_t units = omb_clamp16(omb_shr_round16_bounded(omb_mul16(tau, OMB_TAU_MUL),
                                                         OMB_TAU_SHIFT, UINT32_C(32768) * OMB_TAU_MUL),
                                 (int16_t)-lim, lim);
-    out->goal_torque[i] = goal_torque_word16(omb_beta_to_servo(units, c->cfg.motor_dir[i]));
+    out->goal_torque[i] = goal_torque_word16(omb_beta_to_servo(units, g->motor_dir[i]));
     /* the torque actually commanded, back in Q5.10 N m */
     out->tau[i] = OMB_TABLE_READ16(k_goal_tau, units + 1023); /* |units| <= 1023 */
 }
@@ -503,31 +583,31 @@ static void torque_off(omb_output_t *out)
     out->torque_on = 0;
 }
 
-OMB_INLINE uint8_t supervise(const omb_core_t *c, const omb_sensors_t *s)
+OMB_INLINE uint8_t supervise(const omb_core_t *c, const omb_config_t *g, const omb_sensors_t *s)
 {
-    if (omb_abs16(s->theta[0]) > (uint16_t)c->cfg.fall_limit) {
+    if (omb_abs16(s->theta[0]) > (uint16_t)g->fall_limit) {
         return OMB_FAULT_FALL_PITCH;
     }
-    if (omb_abs16(s->theta[1]) > (uint16_t)c->cfg.fall_limit) {
+    if (omb_abs16(s->theta[1]) > (uint16_t)g->fall_limit) {
         return OMB_FAULT_FALL_ROLL;
     }
-    if (c->imu_age > c->cfg.imu_stale_limit) {
+    if (c->imu_age > g->imu_stale_limit) {
         return OMB_FAULT_IMU_STALE;
     }
-    if (c->enc_age > c->cfg.enc_stale_limit) {
+    if (c->enc_age > g->enc_stale_limit) {
         return OMB_FAULT_ENC_STALE;
     }
     return OMB_FAULT_NONE;
 }
 
 /* Steps 4-8 in fixed point: the firmware's law. */
-OMB_INLINE void fixed_law(omb_core_t *c, const omb_sensors_t *s, uint8_t moved,
-                          omb_output_t *out)
+OMB_INLINE void fixed_law(omb_core_t *c, const omb_config_t *g, uint8_t kind,
+                          const omb_sensors_t *s, uint8_t moved, omb_output_t *out)
 {
     int32_t tau0;
     int32_t tau1;
     psidot_reference(c, moved);
-    position_pi(c);
+    position_pi(c, g);
     /* x and law's v formed from the same loads (v = law()'s, built here without reading
      * x back) */
     {
@@ -545,12 +625,12 @@ OMB_INLINE void fixed_law(omb_core_t *c, const omb_sensors_t *s, uint8_t moved,
         c->x[5] = v[5] = omb_n_times(c->w[0], c->w[1]);
         v[6] = c->psidot_ref[0];
         v[7] = c->psidot_ref[1];
-        law_rows(&c->cfg, v, out->u);
+        law_rows(g, kind, v, out->u);
     }
 
     /* tau = T^T u, Q5.10 N m; |n u2| < 2^15 * 2^15 / 2^8 fits */
     {
-        int16_t lim = omb_clamp16(c->cfg.torque_limit, 0, 1023); /* addr 71: 10 bits */
+        int16_t lim = omb_clamp16(g->torque_limit, 0, 1023); /* addr 71: 10 bits */
         int16_t t0;
         int16_t t1;
 #ifdef OMB_N_INT
@@ -569,8 +649,8 @@ OMB_INLINE void fixed_law(omb_core_t *c, const omb_sensors_t *s, uint8_t moved,
         }
         /* Saturating tau to +-32 N m first changes no result: 32767 LSB is 5064 goal units,
          * beyond any limit (<= 1023), and keeps the product below in 16 x 16 bits. */
-        torque_axis(c, out, t0, lim, 0);
-        torque_axis(c, out, t1, lim, 1);
+        torque_axis(g, out, t0, lim, 0);
+        torque_axis(g, out, t1, lim, 1);
     }
 }
 
@@ -707,7 +787,8 @@ static void float_law(omb_core_t *c, const omb_sensors_t *s, uint8_t enc_fresh,
 }
 #endif
 
-void omb_core_step(omb_core_t *c, const omb_sensors_t *s, omb_output_t *out)
+OMB_INLINE void core_step(omb_core_t *c, const omb_config_t *g, uint8_t kind,
+                          const omb_sensors_t *s, omb_output_t *out)
 {
     uint8_t imu_fresh = (uint8_t)((s->flags & OMB_IMU_FRESH) != 0);
     uint8_t enc_fresh = (uint8_t)((s->flags & OMB_ENC_FRESH) != 0);
@@ -717,17 +798,17 @@ void omb_core_step(omb_core_t *c, const omb_sensors_t *s, omb_output_t *out)
     c->imu_age = imu_fresh ? 0 : (uint8_t)(c->imu_age < 255 ? c->imu_age + 1 : 255);
     c->enc_age = enc_fresh ? 0 : (uint8_t)(c->enc_age < 255 ? c->enc_age + 1 : 255);
     if (enc_fresh) {
-        unwrap_encoders(c, s);
+        unwrap_encoders(c, g, s);
     } else {
         c->enc_delta[0] = 0;
         c->enc_delta[1] = 0;
     }
 #ifndef OMB_FLOAT_LAW
-    motor_speeds(c, s, enc_fresh);
+    motor_speeds(c, g, s, enc_fresh);
 #endif
 
     if (c->mode == OMB_MODE_RUNNING) {
-        fault = supervise(c, s);
+        fault = supervise(c, g, s);
         if (fault != OMB_FAULT_NONE) {
             c->fault = fault;
             c->mode = OMB_MODE_FAULT;
@@ -740,16 +821,31 @@ void omb_core_step(omb_core_t *c, const omb_sensors_t *s, omb_output_t *out)
         return;
     }
 
-    moved = trapezoid_moves(c);
-    trapezoid(c, moved);
+    moved = trapezoid_moves(c, g);
+    trapezoid(c, g, moved);
 #ifdef OMB_FLOAT_LAW
     (void)moved; /* the float law forms psidot_ref every step */
+    (void)kind;
     float_law(c, s, enc_fresh, out);
 #else
-    fixed_law(c, s, moved, out);
+    fixed_law(c, g, kind, s, moved, out);
 #endif
     out->torque_on = 1;
     out->mode = c->mode;
+}
+
+/* The step with the compiled-in configuration as constants when omb_core_configure found
+ * it stored (the firmware's case: every gain, limit and direction folded into the code),
+ * else with the stored one read at run time. Both are the same source: the same numbers. */
+void omb_core_step(omb_core_t *c, const omb_sensors_t *s, omb_output_t *out)
+{
+#ifndef OMB_FLOAT_LAW
+    if (c->cfg_const) {
+        core_step(c, &k_cfg_const, OMB_KIND_CONST, s, out);
+        return;
+    }
+#endif
+    core_step(c, &c->cfg, OMB_KIND_RUNTIME, s, out);
 }
 
 void omb_core_step_raw(omb_core_t *c, int16_t theta1, int16_t theta2, int16_t dtheta1,

@@ -49,7 +49,8 @@ enum omb_fault {
 
 enum omb_sensor_flags { OMB_IMU_FRESH = 1, OMB_ENC_FRESH = 2 };
 
-/* Tunable at run time; omb_core_init fills it from gains_generated.h. */
+/* Tunable at run time, through omb_core_configure only (which derives what the step needs
+ * from it); omb_core_init stores the defaults of gains_generated.h (omb_config_default). */
 typedef struct {
     int16_t gain[2][8];      /* [-K | H], u LSB per x LSB, times 2^OMB_GAIN_FRAC */
     int16_t pi_kp[2];        /* theta_corr LSB per position-error LSB, times 2^OMB_PI_P_FRAC */
@@ -94,7 +95,7 @@ typedef struct {
     int32_t pos_err[2];       /* phi position error (reference - measured), 2^-8 counts */
     int32_t pi_iterm[2];      /* integral term, theta_corr LSB times 2^OMB_PI_I_FRAC */
     int16_t theta_corr[2];    /* PI output, Q2.13 rad */
-    omb_config_t cfg;
+    omb_config_t cfg;         /* read only: change it with omb_core_configure */
     int16_t vel_cmd[2];       /* commanded velocity, Q3.12 m/s */
     int16_t vel_ref[2];       /* trapezoid output, Q3.12 m/s */
     int16_t psidot_ref[2];    /* Q7.8 rad/s */
@@ -102,9 +103,14 @@ typedef struct {
     int16_t x[6];             /* state used in the last law evaluation */
     int32_t ref_adv[2];       /* psidot_ref's phi advance per period, 2^-8 counts (eq. 2) */
     uint8_t vel_settled;      /* bit i: vel_ref[i] == vel_cmd[i] after the last trapezoid */
+    uint8_t cfg_const;        /* 1: cfg equals the defaults, the step has them as constants */
 } omb_core_t;
 
 void omb_core_init(omb_core_t *c);   /* defaults from gains_generated.h, then reset */
+void omb_config_default(omb_config_t *cfg); /* the defaults of gains_generated.h */
+/* The one way to change the configuration: copies *cfg into c->cfg and derives what the
+ * step needs (whether it is the compiled-in one); the state is kept, as before a step. */
+void omb_core_configure(omb_core_t *c, const omb_config_t *cfg);
 void omb_core_reset(omb_core_t *c);  /* dynamic state to zero, mode DISARMED; cfg kept */
 void omb_core_arm(omb_core_t *c);    /* clear fault, restart PI/trapezoid, RUNNING */
 void omb_core_disarm(omb_core_t *c); /* torque off, DISARMED */

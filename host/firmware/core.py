@@ -15,7 +15,9 @@ Formats: firmware/core/fixed.h and docs/fixed-point.md.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 from omburo.host.firmware.facts import (
     ANGLE_FRAC,
@@ -42,6 +44,7 @@ __all__ = [
     "WRATE_FRAC",
     "Core",
     "StepResult",
+    "configure",
     "from_fix",
     "goal_word_to_units",
     "to_fix",
@@ -81,6 +84,52 @@ def units_to_word(units: int) -> int:
     return mx64.to_sign_magnitude(units)
 
 
+def _assign(target: Any, name: str, value: object) -> None:
+    """``target.name = value``, element by element for arrays (nested lists for gain)."""
+    if isinstance(value, Sequence):
+        field = getattr(target, name)
+        if len(value) != len(field):
+            raise ValueError(f"cfg.{name} has {len(field)} elements, got {len(value)}")
+        for k, v in enumerate(value):
+            if isinstance(v, Sequence):
+                if len(v) != len(field[k]):
+                    raise ValueError(f"cfg.{name}[{k}] has {len(field[k])} elements")
+                for j, w in enumerate(v):
+                    field[k][j] = int(w)
+            else:
+                field[k] = int(v)
+    else:
+        setattr(target, name, int(value))  # type: ignore[call-overload]
+
+
+def configure(core: Any, **fields: object) -> None:
+    """Change a C core's configuration, the one way the core allows (omb_core_configure).
+
+    The core's ``cfg`` is read only: the step derives from it when it is written (whether
+    it is the compiled-in configuration, which the step then has as constants), so a field
+    written directly would not be seen consistently.
+
+    Parameters
+    ----------
+    core : cdata ``omb_core_t *``
+        A core of the firmware extension (``Core.raw``, or ``app.core`` of the application).
+    **fields
+        ``omb_config_t`` fields and their new values: integers, pairs for the per-axis
+        fields (``pi_kp=(0, 0)``), two rows of eight for ``gain``. The others are kept.
+
+    Raises
+    ------
+    AttributeError
+        For a name that is not a field of ``omb_config_t``.
+    ValueError
+        For an array of the wrong length.
+    """
+    cfg = ffi.new("omb_config_t *", core.cfg)
+    for name, value in fields.items():
+        _assign(cfg, name, value)
+    lib.omb_core_configure(core, cfg)
+
+
 @dataclass(frozen=True)
 class StepResult:
     goal_torque: tuple[int, int]  # MX-64 goal torque words (address 71)
@@ -113,6 +162,10 @@ class Core:
 
     def disarm(self) -> None:
         lib.omb_core_disarm(self._c)
+
+    def configure(self, **fields: object) -> None:
+        """Change configuration fields (``configure`` of this module: the core's setter)."""
+        configure(self._c, **fields)
 
     def set_velocity(self, vx: float, vy: float) -> None:
         """Commanded velocity, m/s (clamped to cfg.vel_max by the core)."""
@@ -177,7 +230,8 @@ class Core:
     # --- inspection (SI)
     @property
     def raw(self) -> object:
-        """The omb_core_t cdata (fields and cfg are writable, e.g. for tests)."""
+        """The omb_core_t cdata (the state is writable, e.g. for tests; cfg only through
+        ``configure``)."""
         return self._c
 
     @property

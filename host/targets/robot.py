@@ -216,7 +216,8 @@ def sim_hw_args(robot: SimulatedRobot) -> list[str]:
 def switch_off_pi(core: Any) -> None:
     """``Scenario.pi_enabled = False`` on a C core (an ``omb_core_t *``, after init, before
     arming): the PI bias compensator's gains (``cfg.pi_kp``, ``cfg.pi_ki``) to zero, for
-    both axes. The sil and host targets call it; the ELF's configuration is compiled in."""
-    for axis in range(2):
-        core.cfg.pi_kp[axis] = 0
-        core.cfg.pi_ki[axis] = 0
+    both axes, through the core's setter. The sil and host targets call it; the ELF's
+    configuration is compiled in."""
+    from omburo.host.firmware.core import configure  # the firmware extension, on use only
+
+    configure(core, pi_kp=(0, 0), pi_ki=(0, 0))

@@ -5,7 +5,10 @@ Builds tests/c/core_cycles.c with avr-gcc (-Os, as `make firmware`) twice, the f
 core and its float build (-DOMB_FLOAT_LAW, `make firmware FLOAT_LAW=1`), and runs each in
 the libsimavr harness (sim_hw/avr.py), reading the GPIOR0 markers around omb_core_step
 and around one float-to-fixed conversion of an IMU angle, then around the steps while the
-velocity reference ramps towards a command (the case where psidot_ref is formed again).
+velocity reference ramps towards a command (the case where psidot_ref is formed again), the
+first steps after arming, a velocity-tracking trajectory of 1,500 steps, and the same
+trajectory with a configuration of its own (the step that reads its configuration at run
+time). The target is the max over every step with the firmware's configuration.
 """
 
 from __future__ import annotations
@@ -38,48 +41,79 @@ def markers(flags: list[str], controller: Path = FW / "core/controller.c") -> li
         )  # fmt: skip
         target = AvrTarget(elf)
         try:
-            target.run_until(10_000_000)
+            target.run_until(100_000_000)  # ends at its cli + sleep long before
         except AvrError:
             pass  # the program ends with cli + sleep: simavr stops there
         return target.markers()
 
 
-def measure(defines: list[str]) -> tuple[np.ndarray, np.ndarray]:
-    """(cycles of each step, cycles of each conversion) of core_cycles.c built with defines."""
-    step, conv, _ = measure_all(defines)
-    return step, conv
+# (start marker, end marker) of each case in core_cycles.c, and the JSON key prefix
+CASES = {
+    "station": (1, 2),
+    "ramp": (4, 5),
+    "first_after_arm": (6, 7),
+    "trajectory": (8, 9),
+    "trajectory_runtime_cfg": (30, 31),
+}
+TARGET = 2000
 
 
-def measure_all(defines: list[str]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(cycles of each station-keeping step, of each conversion, of each step while the
-    velocity reference ramps) of core_cycles.c built with defines."""
-    marks: dict[int, list[int]] = {1: [], 2: [], 3: [], 4: [], 5: []}
+def measure_cases(defines: list[str]) -> dict[str, np.ndarray]:
+    """Cycles of each step of each case of core_cycles.c built with defines, and
+    ``"conversion"``: each float-to-fixed angle conversion (markers 2 to 3)."""
+    starts = {start: name for name, (start, _) in CASES.items()}
+    ends = {end: name for name, (_, end) in CASES.items()}
+    got: dict[str, list[int]] = {name: [] for name in [*CASES, "conversion"]}
+    open_at: dict[str, int] = {}
+    last2 = None
     for cycle, value in markers(defines):
-        marks[value].append(cycle)
-    return (
-        np.array(marks[2]) - np.array(marks[1]),
-        np.array(marks[3]) - np.array(marks[2]),
-        np.array(marks[5]) - np.array(marks[4]),
-    )
+        if value in starts:
+            open_at[starts[value]] = cycle
+        if value in ends and ends[value] in open_at:
+            got[ends[value]].append(cycle - open_at.pop(ends[value]))
+        if value == 2:
+            last2 = cycle
+        elif value == 3 and last2 is not None:
+            got["conversion"].append(cycle - last2)
+    return {name: np.array(v) for name, v in got.items()}
+
+
+def measure(defines: list[str]) -> tuple[np.ndarray, np.ndarray]:
+    """(cycles of each station-keeping step, cycles of each conversion) with defines."""
+    m = measure_cases(defines)
+    return m["station"], m["conversion"]
 
 
 def figures() -> dict[str, float | int | bool]:
-    """The step's figures: fixed and float cycles (median, max), their ratio, the conversion."""
-    step, conv, ramp = measure_all([])
+    """The step's figures: median and max cycles of each case (fixed point), the max over
+    every step of the firmware's configuration against the target, the float build's
+    station-keeping figures and their ratio, the conversion."""
+    m = measure_cases([])
     fstep, _ = measure(["-DOMB_FLOAT_LAW"])
-    return {
+    step = m["station"]
+    firmware_cases = ["station", "ramp", "first_after_arm", "trajectory"]
+    worst = max(int(m[c].max()) for c in firmware_cases)
+    f: dict[str, float | int | bool] = {
         "step_cycles_median": int(np.median(step)),
-        "step_cycles_max": int(step.max()),
+        "step_cycles_max": worst,
         "step_us_median": float(np.median(step) / F_CPU * 1e6),
-        "step_target_cycles": 2000,
-        "step_target_met": bool(np.median(step) <= 2000),
-        "ramp_step_cycles_median": int(np.median(ramp)),
-        "ramp_step_cycles_max": int(ramp.max()),
+        "step_us_max": float(worst / F_CPU * 1e6),
+        "step_target_cycles": TARGET,
+        "step_target_met": bool(worst <= TARGET),
+    }
+    for case in CASES:
+        prefix = "step" if case == "station" else case + "_step"
+        if case != "station":
+            f[f"{prefix}_cycles_median"] = int(np.median(m[case]))
+        f[f"{prefix}_cycles_max_case"] = int(m[case].max())
+        f[f"{prefix}_count"] = int(m[case].size)
+    f.update({
         "float_step_cycles_median": int(np.median(fstep)),
         "float_step_cycles_max": int(fstep.max()),
         "float_over_fixed": float(np.median(fstep) / np.median(step)),
-        "imu_angle_conversion_cycles": int(np.median(conv)),
-    }
+        "imu_angle_conversion_cycles": int(np.median(m["conversion"])),
+    })  # fmt: skip
+    return f
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -97,11 +131,25 @@ def main(argv: list[str] | None = None) -> None:
     print("|---|---|---|---|---|")
     met = "met" if f["step_target_met"] else "not met"
     us, top = f["step_us_median"], f["step_cycles_max"]
-    print(f"| core step (omb_core_step), median | {f['step_cycles_median']} | cycles | <= 2000 |"
-          f" {us:.0f} us of the 8 ms period; max {top}; {met} |")  # fmt: skip
-    ramp, ramp_top = f["ramp_step_cycles_median"], f["ramp_step_cycles_max"]
-    print(f"| core step while the velocity reference ramps, median | {ramp} | cycles | - |"
-          f" max {ramp_top}: psidot_ref and its advance formed every step |")  # fmt: skip
+    print(f"| core step (omb_core_step), median | {f['step_cycles_median']} | cycles | - |"
+          f" {us:.0f} us of the 8 ms period, at constant velocity |")  # fmt: skip
+    print(f"| core step, max over every step measured | {top} | cycles | <= {TARGET} |"
+          f" {f['step_us_max']:.0f} us; station keeping, ramping, first step after arming and a"
+          f" velocity-tracking trajectory; {met} |")  # fmt: skip
+    rows = [
+        ("ramp", "core step while the velocity reference ramps, median",
+         "psidot_ref and its advance formed every step (both axes)"),
+        ("first_after_arm", "core step, first after arming, median",
+         "after a run, a fault or a disarm"),
+        ("trajectory", "core step over a velocity-tracking trajectory, median",
+         f"{f['trajectory_step_count']} steps: ramps in X, Y, both, a circle, a fall, a restart"),
+        ("trajectory_runtime_cfg", "core step with a run-time configuration (PI off), median",
+         "the same trajectory after omb_core_configure with other gains: the step that reads"
+         " its configuration"),
+    ]  # fmt: skip
+    for case, name, note in rows:
+        med, mx = f[f"{case}_step_cycles_median"], f[f"{case}_step_cycles_max_case"]
+        print(f"| {name} | {med} | cycles | - | max {mx}: {note} |")
     print(f"| same law in float (-DOMB_FLOAT_LAW), median | {f['float_step_cycles_median']} |"
           f" cycles | - | avr-libc software float; max {f['float_step_cycles_max']} |")  # fmt: skip
     print(f"| float / fixed | {f['float_over_fixed']:.1f} | x | >= 2 | same program, same run |")

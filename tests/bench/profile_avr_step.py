@@ -3,7 +3,8 @@
 Not a benchmark of its own (run_all.py runs bench_*.py only): it copies
 firmware/core/controller.c into a temporary folder with a GPIOR0 marker between the parts
 of omb_core_step, builds tests/c/core_cycles.c against the copy as bench_avr_step.py does,
-and prints the median cycles of each part. Each marker costs a cycle or two and changes the
+and prints the median cycles of each part of the station-keeping steps (the firmware's
+configuration: the step with it as constants). Each marker costs a cycle or two and changes the
 register allocation a little, so the parts add up to a little more than the whole step.
 The markers are placed by the lines they follow: if controller.c changes, this script says
 which line it no longer finds.
@@ -28,14 +29,14 @@ from bench_avr_step import FW, markers
 
 # (line of omb_core_step, marker before it, marker after it)
 PLACES = [
-    ("    motor_speeds(c, s, enc_fresh);", 10, 11),
-    ("    trapezoid(c, moved);", 12, 13),
+    ("    motor_speeds(c, g, s, enc_fresh);", 10, 11),
+    ("    trapezoid(c, g, moved);", 12, 13),
     ("    c->pos_err[0] = omb_clamp_pos(", 18, None),
     ("    e0 = omb_shr_round16_bounded(", 19, None),
-    ("        c->theta_corr[0] = pi_axis(c, 0, e0, lim, ilim);", 20, None),
-    ("    position_pi(c);", None, 14),
-    ("        law_rows(&c->cfg, v, out->u);", 15, 16),
-    ("    fixed_law(c, s, moved, out);", None, 24),
+    ("        c->theta_corr[0] = pi_axis(c, g, 0, e0, lim, ilim);", 20, None),
+    ("    position_pi(c, g);", None, 14),
+    ("        law_rows(g, kind, v, out->u);", 15, 16),
+    ("    fixed_law(c, g, kind, s, moved, out);", None, 24),
 ]
 # (from marker, to marker): the part of the step between them (1 and 2: core_cycles.c's)
 PARTS = [
@@ -78,8 +79,11 @@ def main(argv: list[str] | None = None) -> None:
         tmp = Path(d)
         marks = markers(["-include", str(tmp / "mark.h")], instrumented(tmp))
     gaps: dict[tuple[int, int], list[int]] = defaultdict(list)
+    inside = False  # the station-keeping steps only: from a marker 1 to the next 2
     for (c0, v0), (c1, v1) in itertools.pairwise(marks):
-        gaps[(v0, v1)].append(c1 - c0)
+        inside = v0 == 1 or (inside and v0 != 2)
+        if inside:
+            gaps[(v0, v1)].append(c1 - c0)
     parts = {name: int(np.median(gaps[key])) for key, name in PARTS}
     if args.json:
         print(json.dumps({"parts_cycles": parts, "total_with_markers": sum(parts.values())}))

@@ -4,7 +4,8 @@
  * controller.c reads two conversions from tables the compiler fills from the generated
  * constants: the motor speed of each present-speed word (OMB_SPEED_MUL / OMB_SPEED_SHIFT)
  * and the torque commanded for each goal-torque value (OMB_GOAL_TO_TAU_MUL / _SHIFT). This
- * program drives omb_core_step through every word (both motor directions, with and without
+ * program drives omb_core_step through every word (each motor mirrored, and the defaults:
+ * the step with the compiled-in configuration as constants; with and without
  * the bits above 10 set) and, with the torque limit at each 0..1023 and the body leaning
  * either way, through every goal-torque value, and compares the step's w and tau with the
  * product and rounding of fixed.h. It prints: words checked, speed mismatches, goal values
@@ -47,12 +48,19 @@ int main(void)
     int16_t lim;
     uint8_t d;
     uint8_t i;
+    omb_config_t g;
     vp_init();
-    omb_core_init(&core);
-    core.cfg.speed_from_servo = 1;
-    for (d = 0; d < 2; d++) {
-        core.cfg.motor_dir[0] = (int8_t)(d ? -1 : 1);
-        core.cfg.motor_dir[1] = (int8_t)(d ? 1 : -1);
+    /* d = 0, 1: each motor mirrored in turn (the step reads the stored configuration);
+     * d = 2: the defaults (the step with the compiled-in configuration as constants) */
+    for (d = 0; d < 3; d++) {
+        omb_core_init(&core);
+        g = core.cfg;
+        g.speed_from_servo = 1;
+        if (d < 2) {
+            g.motor_dir[0] = (int8_t)(d ? -1 : 1);
+            g.motor_dir[1] = (int8_t)(d ? 1 : -1);
+        }
+        omb_core_configure(&core, &g);
         for (k = 0; k < 4096u; k++) {
             /* the 11 bits the core reads, then the same with bits 11-15 set */
             uint16_t word = (uint16_t)((k & 0x7ffu) | (k & 0x800u ? 0xf800u : 0u));
@@ -69,15 +77,21 @@ int main(void)
     }
     /* torque: leaning to the fall limit saturates both motors at +-lim (u1 alone is ~2,000
      * goal units at the design's gains) */
-    omb_core_init(&core);
     for (lim = 0; lim <= 1023; lim++) {
-        for (d = 0; d < 2; d++) {
+        for (d = 0; d < 4; d++) {
             omb_core_init(&core);
-            core.cfg.torque_limit = lim;
-            core.cfg.motor_dir[1] = -1;
+            if (d >= 2 && lim != OMB_TORQUE_LIMIT) {
+                continue; /* d = 2, 3: the defaults, the constant step, at their limit */
+            }
+            if (d < 2) {
+                g = core.cfg;
+                g.torque_limit = lim;
+                g.motor_dir[1] = -1;
+                omb_core_configure(&core, &g);
+            }
             omb_core_arm(&core);
-            s.theta[0] = (int16_t)(d ? -OMB_FALL_LIMIT : OMB_FALL_LIMIT);
-            s.theta[1] = (int16_t)(d ? OMB_FALL_LIMIT : -OMB_FALL_LIMIT);
+            s.theta[0] = (int16_t)(d & 1u ? -OMB_FALL_LIMIT : OMB_FALL_LIMIT);
+            s.theta[1] = (int16_t)(d & 1u ? OMB_FALL_LIMIT : -OMB_FALL_LIMIT);
             s.flags = OMB_IMU_FRESH | OMB_ENC_FRESH;
             omb_core_step(&core, &s, &out);
             for (i = 0; i < 2; i++) {

@@ -7,6 +7,11 @@
  * value (not its bytes: the layouts of gcc and avr-gcc differ), into an FNV-1a digest. The
  * test compares the digest on the host and the ATmega2560 and with the one recorded before
  * the step's cycles were cut (docs/avr.md): the same arithmetic, bit for bit.
+ *
+ * Configurations go through omb_core_configure. A quarter of the blocks keep the defaults,
+ * which the step runs with as compiled-in constants; built with -DTRACE_RUNTIME_CONFIG the
+ * step reads them from cfg instead (the way of every other configuration), and the digest
+ * must be the same.
  */
 #include "core/controller.h"
 #include "vec_print.h"
@@ -131,8 +136,13 @@ int main(void)
             uint8_t mode = (uint8_t)(rnd() % 4u);
             omb_core_init(&core);
             if (mode != 0) {
-                random_config(&core.cfg, mode);
+                omb_config_t g = core.cfg;
+                random_config(&g, mode);
+                omb_core_configure(&core, &g);
             }
+#ifdef TRACE_RUNTIME_CONFIG
+            core.cfg_const = 0; /* the defaults too read from cfg, not as constants */
+#endif
             omb_core_arm(&core);
         }
         r = rnd() % 1000u;

@@ -26,7 +26,7 @@ def still(core: Core, flags: int = BOTH_FRESH, theta: int = 0) -> tuple[int, int
 
 def test_trapezoid_ramps_at_the_acceleration_limit() -> None:
     core = Core()
-    core.raw.cfg.pi_kp[0] = core.raw.cfg.pi_ki[0] = 0
+    core.configure(pi_kp=(0, core.raw.cfg.pi_kp[1]), pi_ki=(0, core.raw.cfg.pi_ki[1]))
     core.arm()
     core.set_velocity(0.4, -0.1)
     ref = ReferenceController(DESIGN)
@@ -144,7 +144,7 @@ def test_encoder_unwrap_counts_every_step(steps: list[int], start: int) -> None:
 
 def test_motor_direction_is_applied_in_one_place() -> None:
     mirrored, plain = Core(), Core()
-    mirrored.raw.cfg.motor_dir[0] = -1
+    mirrored.configure(motor_dir=(-1, mirrored.raw.cfg.motor_dir[1]))
     for core in (mirrored, plain):
         core.arm()
         core.step_raw(0, 0, 0, 0, 100, 100, 0, 0)

@@ -51,9 +51,7 @@ def simulate(
     """Returns (history of x, history of the wheel position [x, y] in m)."""
     core = Core()
     if not pi:
-        for j in range(2):
-            core.raw.cfg.pi_kp[j] = 0
-            core.raw.cfg.pi_ki[j] = 0
+        core.configure(pi_kp=(0, 0), pi_ki=(0, 0))
     core.arm()
     s = np.zeros(8)
     s[0] = s[1] = math.radians(theta0_deg)

@@ -139,15 +139,12 @@ def test_torque_map_matches_reference(u: list[int]) -> None:
     # const_error['TAU'], ~1e-4 of |units|) remain: bound 0.5 + 1e-4 |units| + 0.5 for the
     # final integer compare, i.e. the words differ by at most one unit below ~5000 units
     core = Core()
-    cfg = core.raw.cfg
-    for j in range(8):
-        cfg.gain[0][j] = 0
-        cfg.gain[1][j] = 0
     # route u straight through the law: a gain of exactly 2^G on theta makes u_int = theta_int
-    cfg.gain[0][0] = 2**G
-    cfg.gain[1][1] = 2**G
-    cfg.corr_max = 0  # PI output pinned to zero
-    cfg.fall_limit = 32767  # theta carries u here, not a lean
+    core.configure(
+        gain=[[2**G, 0, 0, 0, 0, 0, 0, 0], [0, 2**G, 0, 0, 0, 0, 0, 0]],
+        corr_max=0,  # PI output pinned to zero
+        fall_limit=32767,  # theta carries u here, not a lean
+    )
     core.arm()
     th1, th2 = u[0], u[1]
     out = core.step_raw(th1, th2, 0, 0, 0, 0, 0, 0)
