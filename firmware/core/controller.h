@@ -95,7 +95,6 @@ typedef struct {
     int32_t pos_err[2];       /* phi position error (reference - measured), 2^-8 counts */
     int32_t pi_iterm[2];      /* integral term, theta_corr LSB times 2^OMB_PI_I_FRAC */
     int16_t theta_corr[2];    /* PI output, Q2.13 rad */
-    omb_config_t cfg;         /* read only: change it with omb_core_configure */
     int16_t vel_cmd[2];       /* commanded velocity, Q3.12 m/s */
     int16_t vel_ref[2];       /* trapezoid output, Q3.12 m/s */
     int16_t psidot_ref[2];    /* Q7.8 rad/s */
@@ -104,6 +103,9 @@ typedef struct {
     int32_t ref_adv[2];       /* psidot_ref's phi advance per period, 2^-8 counts (eq. 2) */
     uint8_t vel_settled;      /* bit i: vel_ref[i] == vel_cmd[i] after the last trapezoid */
     uint8_t cfg_const;        /* 1: cfg equals the defaults, the step has them as constants */
+    /* Last: the step with the defaults as constants (the firmware's) never reads it, and
+     * the state before it is then within the AVR's 63-byte ldd reach of the core pointer */
+    omb_config_t cfg;         /* read only: change it with omb_core_configure */
 } omb_core_t;
 
 void omb_core_init(omb_core_t *c);   /* defaults from gains_generated.h, then reset */

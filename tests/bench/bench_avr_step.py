@@ -54,6 +54,7 @@ CASES = {
     "first_after_arm": (6, 7),
     "trajectory": (8, 9),
     "trajectory_runtime_cfg": (30, 31),
+    "stress": (32, 33),
 }
 TARGET = 2000
 
@@ -136,6 +137,10 @@ def main(argv: list[str] | None = None) -> None:
     print(f"| core step, max over every step measured | {top} | cycles | <= {TARGET} |"
           f" {f['step_us_max']:.0f} us; station keeping, ramping, first step after arming and a"
           f" velocity-tracking trajectory; {met} |")  # fmt: skip
+    sm, sx = f["stress_step_cycles_median"], f["stress_step_cycles_max_case"]
+    print(f"| core step over random and edge sensor words, max | {sx} | cycles | - |"
+          f" median {sm}, {f['stress_step_count']} steps, velocity commands in a fifth: the"
+          " data-dependent paths (saturations, clamps, anti-windup) |")  # fmt: skip
     rows = [
         ("ramp", "core step while the velocity reference ramps, median",
          "psidot_ref and its advance formed every step (both axes)"),

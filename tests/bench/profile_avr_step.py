@@ -74,16 +74,23 @@ def main(argv: list[str] | None = None) -> None:
     """Print the parts' median cycles as a Markdown table, or with ``--json`` one object."""
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--json", action="store_true", help="print one JSON object")
+    ap.add_argument(
+        "--case",
+        choices=["station", "ramp"],
+        default="station",
+        help="the station-keeping steps (default) or those while the reference ramps",
+    )
     args = ap.parse_args(argv)
+    first, last = (1, 2) if args.case == "station" else (4, 5)
     with tempfile.TemporaryDirectory() as d:
         tmp = Path(d)
         marks = markers(["-include", str(tmp / "mark.h")], instrumented(tmp))
     gaps: dict[tuple[int, int], list[int]] = defaultdict(list)
-    inside = False  # the station-keeping steps only: from a marker 1 to the next 2
+    inside = False  # the case's steps only: from its first marker to its last
     for (c0, v0), (c1, v1) in itertools.pairwise(marks):
-        inside = v0 == 1 or (inside and v0 != 2)
+        inside = v0 == first or (inside and v0 != last)
         if inside:
-            gaps[(v0, v1)].append(c1 - c0)
+            gaps[(v0 if v0 != first else 1, v1 if v1 != last else 2)].append(c1 - c0)
     parts = {name: int(np.median(gaps[key])) for key, name in PARTS}
     if args.json:
         print(json.dumps({"parts_cycles": parts, "total_with_markers": sum(parts.values())}))

@@ -13,6 +13,10 @@
  *  30, 31 the same trajectory with the PI switched off through omb_core_configure (what
  *         `--no-pi` does on the sil and host targets): the step that reads its
  *         configuration at run time, not the firmware's
+ *  32, 33 2,000 steps of random and edge sensor words (any angle short of a fall, rates and
+ *         speed words of any bits, encoder jumps and wraps) with a new velocity command in
+ *         a fifth of them, the firmware's configuration: the data-dependent paths
+ *         (saturations, anti-windup, clamps) that a trajectory may not reach
  *
  * Sensor words move as on the robot (tilts of a few degrees, encoders advancing with the
  * commanded velocity, present-speed words of either sign), from a seeded generator. Ends
@@ -72,6 +76,47 @@ static void marked_step(uint8_t before, uint8_t after)
     GPIOR0 = before;
     omb_core_step(&core, &sens, &out);
     GPIOR0 = after;
+}
+
+/* any word, a small one, or an edge value (tests/c/core_trace.c's mix) */
+static int16_t any16(void)
+{
+    static const int16_t edge[8] = {0, 1, -1, INT16_MAX, INT16_MIN, 1023, -1023, 4096};
+    switch (rnd() % 4u) {
+    case 0:
+        return (int16_t)rnd();
+    case 1:
+        return around(1000);
+    case 2:
+        return around(32);
+    default:
+        return edge[rnd() % 8u];
+    }
+}
+
+static void stress(uint8_t before, uint8_t after)
+{
+    uint16_t k;
+    omb_core_arm(&core);
+    for (k = 0; k < 2000u; k++) {
+        uint8_t i;
+        if (core.mode != OMB_MODE_RUNNING || rnd() % 200u == 0) {
+            omb_core_arm(&core);
+        } else if (rnd() % 5u == 0) {
+            omb_core_set_velocity(&core, any16(), any16());
+        }
+        sens.theta[0] = (int16_t)(any16() % 3500); /* within the fall limit (3,574) */
+        sens.theta[1] = (int16_t)(any16() % 3500);
+        sens.dtheta[0] = any16();
+        sens.dtheta[1] = any16();
+        for (i = 0; i < 2u; i++) {
+            sens.enc_pos[i] = (uint16_t)(rnd() % 3u ? sens.enc_pos[i] + (uint16_t)any16()
+                                                    : rnd());
+            sens.enc_speed[i] = rnd();
+        }
+        sens.flags = OMB_IMU_FRESH | OMB_ENC_FRESH;
+        marked_step(before, after);
+    }
 }
 
 /* Velocity-tracking-like commands: trapezoids in X, in Y, in both, a circle (the command
@@ -165,6 +210,7 @@ int main(void)
         marked_step(6, 7);
     }
     trajectory(8, 9);
+    stress(32, 33);
     omb_config_default(&cfg);
     cfg.pi_kp[0] = cfg.pi_kp[1] = 0;
     cfg.pi_ki[0] = cfg.pi_ki[1] = 0;
