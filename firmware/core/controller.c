@@ -351,12 +351,13 @@ OMB_INLINE void motor_speeds(omb_core_t *c, const omb_config_t *g, const omb_sen
     motor_speed_axis(c, g, s, enc_fresh, 1);
 }
 
-/* vel_ref += clamp(vel_cmd - vel_ref, -acc, acc), saturated. For acc >= 0 (every design)
- * this is done in 16 bits, exactly: up = sat(ref + acc) is exact whenever cmd > ref + acc
- * (then ref + acc < cmd <= INT16_MAX), so cmd > up says the step is clamped and its result
- * is up; the same below with ref - acc; otherwise the step reaches cmd. A negative acc
- * (clamp bounds crossed) keeps the 32-bit form. */
-OMB_INLINE void ramp_axis(omb_core_t *c, const omb_config_t *g, uint8_t i)
+/* vel_ref += clamp(vel_cmd - vel_ref, -acc, acc), saturated; returns 1 when vel_ref then
+ * equals vel_cmd. For acc >= 0 (every design) this is done in 16 bits, exactly: up =
+ * sat(ref + acc) is exact whenever cmd > ref + acc (then ref + acc < cmd <= INT16_MAX), so
+ * cmd > up says the step is clamped and its result is up (not cmd); the same below with ref
+ * - acc; otherwise the step reaches cmd. A negative acc (clamp bounds crossed) keeps the
+ * 32-bit form and compares. */
+OMB_INLINE uint8_t ramp_axis(omb_core_t *c, const omb_config_t *g, uint8_t i)
 {
     int16_t cmd = c->vel_cmd[i];
     int16_t ref = c->vel_ref[i];
@@ -364,18 +365,30 @@ OMB_INLINE void ramp_axis(omb_core_t *c, const omb_config_t *g, uint8_t i)
     if (acc >= 0) {
         int16_t up = omb_add_sat16(ref, acc);
         int16_t dn = omb_sub_sat16(ref, acc);
-        c->vel_ref[i] = cmd > up ? up : (cmd < dn ? dn : cmd);
+        if (cmd > up) {
+            c->vel_ref[i] = up;
+            return 0;
+        }
+        if (cmd < dn) {
+            c->vel_ref[i] = dn;
+            return 0;
+        }
+        c->vel_ref[i] = cmd;
+        return 1;
     } else {
         int32_t d = (int32_t)cmd - (int32_t)ref;
         d = omb_clamp32(d, -(int32_t)acc, acc);
-        c->vel_ref[i] = omb_sat16((int32_t)ref + d);
+        ref = omb_sat16((int32_t)ref + d);
+        c->vel_ref[i] = ref;
+        return (uint8_t)(ref == cmd);
     }
 }
 
 /* Bit i set when vel_ref[i] may move in this step's trapezoid: it stays when it equals
  * vel_cmd and acc >= 0 (the clamp then gives cmd); a negative acc moves it even there.
  * vel_settled remembers the equality from the last trapezoid; vel_cmd changes only in
- * omb_core_set_velocity and restart_loops, which clear it. */
+ * omb_core_set_velocity and restart_loops, which clear it (restart_loops: sets it, both
+ * being zero). */
 OMB_INLINE uint8_t trapezoid_moves(const omb_core_t *c, const omb_config_t *g)
 {
     uint8_t m = (uint8_t)(c->vel_settled ^ 3u); /* bits 0-1 only: the clear ones */
@@ -388,21 +401,17 @@ OMB_INLINE uint8_t trapezoid_moves(const omb_core_t *c, const omb_config_t *g)
     return m;
 }
 
+/* An axis that does not move keeps vel_ref == vel_cmd (its bit was set, neither changed
+ * since), so its bit stays set; a moved axis's bit is what its ramp says. */
 OMB_INLINE void trapezoid(omb_core_t *c, const omb_config_t *g, uint8_t moved)
 {
     if (moved) {
-        uint8_t settled = 0;
-        if (moved & 1u) {
-            ramp_axis(c, g, 0);
+        uint8_t settled = 3u;
+        if ((moved & 1u) && !ramp_axis(c, g, 0)) {
+            settled = 2u;
         }
-        if (moved & 2u) {
-            ramp_axis(c, g, 1);
-        }
-        if (c->vel_ref[0] == c->vel_cmd[0]) {
-            settled = 1u;
-        }
-        if (c->vel_ref[1] == c->vel_cmd[1]) {
-            settled = (uint8_t)(settled | 2u);
+        if ((moved & 2u) && !ramp_axis(c, g, 1)) {
+            settled = (uint8_t)(settled & 1u);
         }
         c->vel_settled = settled;
     }
