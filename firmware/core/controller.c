@@ -102,10 +102,9 @@ void omb_core_configure(omb_core_t *c, const omb_config_t *cfg)
 
 void omb_core_init(omb_core_t *c)
 {
-    omb_config_t d;
     memset(c, 0, sizeof(*c));
-    omb_config_default(&d);
-    omb_core_configure(c, &d);
+    omb_config_default(&c->cfg);
+    c->cfg_const = 1; /* what omb_core_configure finds for the defaults */
     omb_core_reset(c);
 }
 
