@@ -40,6 +40,10 @@
 // @cffi-begin
 #define OMB_CONTROL_PERIOD_US 8000
 // @cffi-end
+/* The defaults of the run-time configuration (omb_config_t: the *_INIT gains and
+ * the limits, directions and speed source below): omb_core_init stores them, and
+ * while omb_core_configure finds them stored the step runs with them compiled in
+ * as constants (firmware/core/controller.c). */
 /* [-K | H]: u (Q5.10 N m) per column LSB, times 2^OMB_GAIN_FRAC; columns theta1,
  * theta2 (Q2.13), dtheta1, dtheta2 (Q4.11), dphi1, dphi2, psidot1, psidot2 (Q7.8) */
 #define OMB_GAIN_FRAC 11
