@@ -111,7 +111,7 @@ def configure(core: Any, **fields: object) -> None:
 
     Parameters
     ----------
-    core : cdata ``omb_core_t *``
+    core : cdata ``omb_core_t *`` or ``omb_core_t``
         A core of the firmware extension (``Core.raw``, or ``app.core`` of the application).
     **fields
         ``omb_config_t`` fields and their new values: integers, pairs for the per-axis
@@ -124,6 +124,8 @@ def configure(core: Any, **fields: object) -> None:
     ValueError
         For an array of the wrong length.
     """
+    if ffi.typeof(core).kind == "struct":
+        core = ffi.addressof(core)  # a field of another struct (``app.core``)
     cfg = ffi.new("omb_config_t *", core.cfg)
     for name, value in fields.items():
         _assign(cfg, name, value)

@@ -92,7 +92,8 @@ def run_sil(
         Called with the simulated time (s) once a simulated second.
     configure : callable, optional
         Gets the C core (an ``omb_core_t *``) after init, before arming, to change its
-        run-time configuration (``core.cfg``: gains, limits) for experiments.
+        run-time configuration (gains, limits) for experiments, through the core's setter
+        (``omburo.host.firmware.core.configure``).
 
     Returns
     -------

@@ -1,0 +1,122 @@
+"""The core's configuration setter (omb_core_configure, host/firmware/core.py configure).
+
+The step runs with the compiled-in configuration as constants while the setter finds the
+defaults stored (``cfg_const``), and reads ``cfg`` otherwise (docs/avr.md). So the flag must
+be cleared by a change of any element of any field: a field added to omb_config_t but left
+out of the setter's comparison would otherwise be ignored by the firmware's step. The two
+steps give the same numbers (tests/firmware/test_core_trace.py); here, the setter itself.
+"""
+
+from __future__ import annotations
+
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from omburo.host.firmware.core import TORQUE_FRAC, Core, configure, from_fix
+from omburo.host.firmware.loader import ffi, lib
+
+pytestmark = pytest.mark.ffi
+
+
+def _elements() -> list[tuple[str, tuple[int, ...]]]:
+    """(field, index) of every scalar in omb_config_t, from cffi's view of the struct."""
+    out: list[tuple[str, tuple[int, ...]]] = []
+    for name, field in ffi.typeof("omb_config_t").fields:
+        t = field.type
+        if t.kind == "array":
+            for i in range(t.length):
+                if t.item.kind == "array":
+                    out += [(name, (i, j)) for j in range(t.item.length)]
+                else:
+                    out.append((name, (i,)))
+        else:
+            out.append((name, ()))
+    return out
+
+
+def _get(cfg: object, name: str, index: tuple[int, ...]) -> int:
+    v = getattr(cfg, name)
+    for i in index:
+        v = v[i]
+    return int(v)
+
+
+def _set(cfg: object, name: str, index: tuple[int, ...], value: int) -> None:
+    if not index:
+        setattr(cfg, name, value)
+        return
+    v = getattr(cfg, name)
+    for i in index[:-1]:
+        v = v[i]
+    v[index[-1]] = value
+
+
+def test_defaults_run_the_constant_step() -> None:
+    core = Core()
+    assert core.raw.cfg_const == 1
+    core.reset()
+    core.arm()
+    assert core.raw.cfg_const == 1  # restarts keep the configuration and its flag
+
+
+@pytest.mark.parametrize("name, index", _elements(), ids=lambda v: str(v))
+def test_any_changed_element_leaves_the_constant_step(name: str, index: tuple[int, ...]) -> None:
+    core = ffi.new("omb_core_t *")
+    lib.omb_core_init(core)
+    cfg = ffi.new("omb_config_t *", core.cfg)
+    old = _get(cfg, name, index)
+    _set(cfg, name, index, old - 1 if old > 0 else old + 1)  # in range of every field type
+    lib.omb_core_configure(core, cfg)
+    assert core.cfg_const == 0
+    assert _get(core.cfg, name, index) == _get(cfg, name, index)
+    _set(cfg, name, index, old)
+    lib.omb_core_configure(core, cfg)  # the defaults again: the constant step again
+    assert core.cfg_const == 1
+
+
+def test_configure_keeps_the_state_and_the_other_fields() -> None:
+    core = Core()
+    core.arm()
+    core.set_velocity(0.2, 0.0)
+    for _ in range(5):
+        core.step_raw(100, -50, 0, 0, 2048, 2048, 0, 0)
+    before = (list(core.raw.vel_ref), list(core.raw.pos_err), int(core.raw.mode))
+    kp = list(core.raw.cfg.pi_kp)
+    core.configure(pi_ki=(0, 0))
+    assert (list(core.raw.vel_ref), list(core.raw.pos_err), int(core.raw.mode)) == before
+    assert list(core.raw.cfg.pi_kp) == kp and list(core.raw.cfg.pi_ki) == [0, 0]
+
+
+def test_configure_takes_the_applications_core() -> None:
+    app = ffi.new("app_t *")
+    lib.omb_core_init(ffi.addressof(app.core))
+    configure(app.core, pi_kp=(0, 0), pi_ki=(0, 0))  # a struct field, not a pointer
+    assert list(app.core.cfg.pi_kp) == [0, 0] and app.core.cfg_const == 0
+
+
+def test_configure_refuses_unknown_fields_and_wrong_lengths() -> None:
+    core = Core()
+    with pytest.raises(AttributeError):
+        core.configure(pi_kd=(0, 0))
+    with pytest.raises(ValueError, match="pi_kp"):
+        core.configure(pi_kp=(0, 0, 0))
+    with pytest.raises(ValueError, match="gain"):
+        core.configure(gain=[[0] * 7, [0] * 8])
+    assert core.raw.cfg_const == 1  # nothing was stored
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(st.integers(-32768, 32767), min_size=16, max_size=16))
+def test_gains_written_through_configure_are_the_law_s(gains: list[int]) -> None:
+    """Random gains through the setter: the step's u is omb_law's for the same inputs."""
+    core = Core()
+    rows = [gains[:8], gains[8:]]
+    core.configure(gain=rows, corr_max=0, fall_limit=32767, speed_from_servo=0)
+    core.arm()
+    core.step_raw(1000, -700, 300, -200, 0, 0, 0, 0)
+    x = ffi.new("int16_t[6]", list(core.raw.x))
+    u = ffi.new("int16_t[2]")
+    zero = ffi.new("int16_t[2]")
+    lib.omb_law(ffi.addressof(core.raw.cfg), x, zero, core.raw.psidot_ref, u)
+    assert core.last_output().u == (from_fix(u[0], TORQUE_FRAC), from_fix(u[1], TORQUE_FRAC))
