@@ -161,9 +161,20 @@ void omb_core_disarm(omb_core_t *c)
 
 void omb_core_set_velocity(omb_core_t *c, int16_t vx, int16_t vy)
 {
-    c->vel_cmd[0] = omb_clamp16(vx, (int16_t)-c->cfg.vel_max[0], c->cfg.vel_max[0]);
-    c->vel_cmd[1] = omb_clamp16(vy, (int16_t)-c->cfg.vel_max[1], c->cfg.vel_max[1]);
-    c->vel_settled = 0; /* the next trapezoid looks again */
+    int16_t x = omb_clamp16(vx, (int16_t)-c->cfg.vel_max[0], c->cfg.vel_max[0]);
+    int16_t y = omb_clamp16(vy, (int16_t)-c->cfg.vel_max[1], c->cfg.vel_max[1]);
+    uint8_t settled = c->vel_settled;
+    /* the next trapezoid looks again at an axis whose command changed; a command sent
+     * again unchanged (a PC streaming its reference) leaves a settled axis settled */
+    if (x != c->vel_cmd[0]) {
+        settled = (uint8_t)(settled & ~1u);
+    }
+    if (y != c->vel_cmd[1]) {
+        settled = (uint8_t)(settled & ~2u);
+    }
+    c->vel_cmd[0] = x;
+    c->vel_cmd[1] = y;
+    c->vel_settled = settled;
 }
 
 /* The step uses these inlined; the exported functions below are the same code. The
@@ -386,8 +397,8 @@ OMB_INLINE uint8_t ramp_axis(omb_core_t *c, const omb_config_t *g, uint8_t i)
 /* Bit i set when vel_ref[i] may move in this step's trapezoid: it stays when it equals
  * vel_cmd and acc >= 0 (the clamp then gives cmd); a negative acc moves it even there.
  * vel_settled remembers the equality from the last trapezoid; vel_cmd changes only in
- * omb_core_set_velocity and restart_loops, which clear it (restart_loops: sets it, both
- * being zero). */
+ * omb_core_set_velocity, which clears the bit of an axis whose command changed, and
+ * restart_loops, which sets both (vel_cmd = vel_ref = 0). */
 OMB_INLINE uint8_t trapezoid_moves(const omb_core_t *c, const omb_config_t *g)
 {
     uint8_t m = (uint8_t)(c->vel_settled ^ 3u); /* bits 0-1 only: the clear ones */
