@@ -92,12 +92,29 @@ static uint8_t config_equal(const omb_config_t *a, const omb_config_t *b)
                      a->speed_from_servo == b->speed_from_servo);
 }
 
+/* The constant step's invariant on the velocities (vel_ref_bound): within the defaults'
+ * |vel_max| on both axes. */
+static uint8_t velocities_within(const omb_core_t *c, const omb_config_t *d)
+{
+    uint8_t i;
+    for (i = 0; i < 2; i++) {
+        uint16_t m = omb_abs16(d->vel_max[i]);
+        if (omb_abs16(c->vel_cmd[i]) > m || omb_abs16(c->vel_ref[i]) > m) {
+            return 0;
+        }
+    }
+    return 1;
+}
+
 void omb_core_configure(omb_core_t *c, const omb_config_t *cfg)
 {
     omb_config_t d;
     omb_config_default(&d);
     c->cfg = *cfg;
-    c->cfg_const = config_equal(cfg, &d);
+    /* the defaults, and a state the constant step's bounds hold for (they do after every
+     * restart; a state left beyond them by another configuration keeps the run-time step
+     * until the next omb_core_configure) */
+    c->cfg_const = (uint8_t)(config_equal(cfg, &d) && velocities_within(c, &d));
 }
 
 void omb_core_init(omb_core_t *c)
@@ -427,8 +444,41 @@ OMB_INLINE void trapezoid(omb_core_t *c, const omb_config_t *g, uint8_t moved)
     }
 }
 
-/* |psidot x OMB_REFINC_MUL| <= 2^15 OMB_REFINC_MUL (< 2^30: omb_shr_round32_bounded's case) */
-#define OMB_REFINC_BOUND (UINT32_C(32768) * OMB_REFINC_MUL)
+/* The bound on |vel_ref[i]| the reference's arithmetic may assume: in the constant step
+ * |vel_max[i]| of the defaults, an invariant there: omb_core_configure grants the constant
+ * step only to a state within it, restart_loops zeroes both velocities, set_velocity clamps
+ * vel_cmd to it, and with acc_step >= 0 the trapezoid moves vel_ref towards vel_cmd without
+ * passing it (ramp_axis). Otherwise (and for a negative default acc_step) 2^15. */
+OMB_INLINE uint32_t vel_ref_bound(const omb_config_t *g, uint8_t kind, uint8_t i)
+{
+    if (kind == OMB_KIND_CONST && g->acc_step[i] >= 0) {
+        return omb_abs16(g->vel_max[i]);
+    }
+    return UINT32_C(32768);
+}
+
+/* psidot_ref[i] (Q7.8) of vel_ref[i], and its phi advance per period, for |vel_ref| <= vb:
+ * the products are within vb |MUL| (< 2^30), the quotients' bounds follow from it, and an
+ * advance whose bound fits int16 is rounded in 16 bits (the same number). */
+OMB_INLINE void psidot_axis(omb_core_t *c, uint8_t i, uint32_t vb, uint16_t mul, uint8_t shift)
+{
+    /* (mul: OMB_VX_MUL or OMB_VY_MUL, below 2^15) */
+    uint32_t pb = (vb * mul + (UINT32_C(1) << (shift - 1u))) >> shift; /* |psidot| */
+    int16_t psidot = omb_shr_round16_bounded(omb_mul16(c->vel_ref[i], (int16_t)mul), shift,
+                                             vb * mul);
+    int32_t p;
+    if (pb > UINT32_C(32768)) {
+        pb = UINT32_C(32768); /* saturated */
+    }
+    p = omb_mul16(psidot, OMB_REFINC_MUL);
+    c->psidot_ref[i] = psidot;
+    if (pb * OMB_REFINC_MUL + (UINT32_C(1) << (OMB_REFINC_SHIFT - 1)) <
+        (UINT32_C(1) << (OMB_REFINC_SHIFT + 15))) {
+        c->ref_adv[i] = omb_shr_round16_bounded(p, OMB_REFINC_SHIFT, pb * OMB_REFINC_MUL);
+    } else {
+        c->ref_adv[i] = omb_shr_round32_bounded(p, OMB_REFINC_SHIFT, pb * OMB_REFINC_MUL);
+    }
+}
 
 /* psidot_ref = J^-1 v at upright: [vx / R, vy / r], and its reference advance per period
  * (2^-8 phi counts: psidot (Q7.8) x dt x 4096 / 2pi) for the position error. Both depend on
@@ -437,20 +487,14 @@ OMB_INLINE void trapezoid(omb_core_t *c, const omb_config_t *g, uint8_t moved)
  * 2^SHIFT) and ref_adv[i] = round(psidot_ref[i] REFINC_MUL / 2^REFINC_SHIFT) at the end of
  * each step, so an axis whose vel_ref did not move keeps both: at constant velocity (station
  * keeping among them) no product is needed. */
-OMB_INLINE void psidot_reference(omb_core_t *c, uint8_t moved)
+OMB_INLINE void psidot_reference(omb_core_t *c, const omb_config_t *g, uint8_t kind,
+                                 uint8_t moved)
 {
-    /* |v| <= 2^15 and |MUL| < 2^15: the products are within 2^15 |MUL| */
     if (moved & 1u) {
-        c->psidot_ref[0] = omb_shr_round16_bounded(omb_mul16(c->vel_ref[0], OMB_VX_MUL),
-                                                   OMB_VX_SHIFT, UINT32_C(32768) * OMB_VX_MUL);
-        c->ref_adv[0] = omb_shr_round32_bounded(omb_mul16(c->psidot_ref[0], OMB_REFINC_MUL),
-                                                OMB_REFINC_SHIFT, OMB_REFINC_BOUND);
+        psidot_axis(c, 0, vel_ref_bound(g, kind, 0), OMB_VX_MUL, OMB_VX_SHIFT);
     }
     if (moved & 2u) {
-        c->psidot_ref[1] = omb_shr_round16_bounded(omb_mul16(c->vel_ref[1], OMB_VY_MUL),
-                                                   OMB_VY_SHIFT, UINT32_C(32768) * OMB_VY_MUL);
-        c->ref_adv[1] = omb_shr_round32_bounded(omb_mul16(c->psidot_ref[1], OMB_REFINC_MUL),
-                                                OMB_REFINC_SHIFT, OMB_REFINC_BOUND);
+        psidot_axis(c, 1, vel_ref_bound(g, kind, 1), OMB_VY_MUL, OMB_VY_SHIFT);
     }
 }
 
@@ -625,7 +669,7 @@ OMB_INLINE void fixed_law(omb_core_t *c, const omb_config_t *g, uint8_t kind,
 {
     int32_t tau0;
     int32_t tau1;
-    psidot_reference(c, moved);
+    psidot_reference(c, g, kind, moved);
     position_pi(c, g);
     /* x and law's v formed from the same loads (v = law()'s, built here without reading
      * x back) */

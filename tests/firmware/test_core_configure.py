@@ -120,3 +120,22 @@ def test_gains_written_through_configure_are_the_law_s(gains: list[int]) -> None
     zero = ffi.new("int16_t[2]")
     lib.omb_law(ffi.addressof(core.raw.cfg), x, zero, core.raw.psidot_ref, u)
     assert core.last_output().u == (from_fix(u[0], TORQUE_FRAC), from_fix(u[1], TORQUE_FRAC))
+
+
+def test_constant_step_only_for_velocities_within_the_defaults_limits() -> None:
+    """The constant step assumes |vel_ref|, |vel_cmd| <= the defaults' vel_max (its reference
+    arithmetic is bounded by them): a state left beyond them by another configuration keeps
+    the run-time step, until a configure after a restart."""
+    core = Core()
+    vmax = list(core.raw.cfg.vel_max)
+    core.configure(vel_max=(32767, 32767))
+    core.arm()
+    core.set_velocity(4.0, 0.0)  # beyond the defaults' 0.5 m/s
+    for _ in range(200):
+        core.step_raw(0, 0, 0, 0, 0, 0, 0, 0)
+    assert core.raw.vel_ref[0] > vmax[0]
+    core.configure(vel_max=vmax)
+    assert core.raw.cfg_const == 0  # the defaults, but not the constant step's state
+    core.arm()  # velocities back to zero
+    core.configure(vel_max=vmax)
+    assert core.raw.cfg_const == 1
