@@ -4,8 +4,10 @@ Sources: sim_hw/csrc/plant.c (integrator, Cholesky, the engine's grid step),
 plant_generated.c (written by codegen.py from the symbolic derivation), drivetrain.c
 (the servo's drive train, sim_hw/devices/drivetrain.py), imu_error.c (the IMU's data-sheet
 errors), omniwheel.c (the discrete rollers) and dxl_bus.c (the MX-64 bus: framing,
-instructions, control table, statuses; sim_hw/devices/mx64.py is its reference).
-Declarations: plant.h and dxl_bus.h between the cffi markers.
+instructions, control table, statuses; sim_hw/devices/mx64.py is its reference), link.c (a
+serial link's queues, sim_hw/devices/wire.py) and engine.c (the engine's advance loop and
+the GX4's streamed packets, sim_hw/devices/engine.py and gx4.py).
+Declarations: plant.h, dxl_bus.h, link.h and engine.h between the cffi markers.
 """
 
 from __future__ import annotations
@@ -46,6 +48,9 @@ def source_stamp() -> str:
     return _extensions().source_stamp(files, ROOT)
 
 
+# What the extension's own C includes (the declarations cdef'd below)
+HEADERS = '#include "plant.h"\n#include "dxl_bus.h"\n#include "link.h"\n#include "engine.h"'
+
 # The C files of the extension, in csrc/
 SOURCES = (
     "plant.c",
@@ -54,6 +59,8 @@ SOURCES = (
     "imu_error.c",
     "omniwheel.c",
     "dxl_bus.c",
+    "link.c",
+    "engine.c",
 )
 
 
@@ -67,10 +74,12 @@ def make_builder(module_name: str = "omburo.sim_hw._plant", absolute: bool = Fal
     ffi = cffi.FFI()
     ffi.cdef(_cdef(CSRC / "plant.h"))
     ffi.cdef(_cdef(CSRC / "dxl_bus.h"))
+    ffi.cdef(_cdef(CSRC / "link.h"))
+    ffi.cdef(_cdef(CSRC / "engine.h"))
     ffi.cdef(ext.STAMP_CDEF)
     ffi.set_source(
         module_name,
-        '#include "plant.h"\n#include "dxl_bus.h"' + ext.stamp_source(source_stamp()),
+        HEADERS + ext.stamp_source(source_stamp()),
         sources=[path(CSRC / n) for n in SOURCES],
         include_dirs=[path(CSRC)],
         extra_compile_args=["-std=c99", "-O2", "-Wall", "-Wextra", "-Werror", "-ffp-contract=off"],

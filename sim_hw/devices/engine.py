@@ -20,8 +20,8 @@ the rollers; beta = beta_from_phi(phi), u = u_from_motor_torques(tau).
 
 from __future__ import annotations
 
+import dataclasses
 import math
-from array import array
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
@@ -36,7 +36,7 @@ from ..omniwheel import Omniwheel
 from ..params import PAPER, PlantParams
 from ..plant import FLAT, ContactReport, Incline, Plant
 from ..sensors import ImuModel, ImuReading, ImuSensor
-from . import drivetrain
+from . import drivetrain, gx4
 from .drivetrain import ServoImperfections
 from .gx4 import FACTORY, Gx4, Gx4Config, Gx4Settings
 from .motor import MotorModel
@@ -198,27 +198,44 @@ class Engine:
     ``bus``: "c" (the default) runs the servos' bus in C (sim_hw/csrc/dxl_bus.c) where it
     applies: no servo faults, no faults on the bus's output bytes (those need the Python
     model, which then runs); "python": the reference model (sim_hw/devices/mx64.py) always.
-    Both give the same bytes at the same times (tests/sim_hw/test_dxl_bus_c.py)."""
+    Both give the same bytes at the same times (tests/sim_hw/test_dxl_bus_c.py).
+
+    ``loop``: "c" (the default) runs ``advance_until_output`` and ``advance_to`` in C
+    (sim_hw/csrc/engine.c) while the C bus runs, the IMU link's output has no byte faults
+    and nothing watches the GX4's packets (``Gx4.on_packet``); it hands each step it does
+    not model back to the Python loop (a MIP command, a device fault, a packet the C bus
+    leaves to Python). "python": the Python loop, the reference, always. Both give the same
+    run to the bit (tests/sim_hw/test_engine_c.py)."""
 
     bus_model = "c"
+    loop_model = "c"
 
-    def __init__(self, config: EngineConfig | None = None, bus: str | None = None) -> None:
+    def __init__(
+        self, config: EngineConfig | None = None, bus: str | None = None, loop: str | None = None
+    ) -> None:
         self.config = cfg = config or EngineConfig()
         root = np.random.default_rng(cfg.seed)
         dxl_rng, imu_rng, sensor_rng = root.spawn(3)
         self.plant = Plant(cfg.params, cfg.incline, omniwheel=cfg.omniwheel)
         self.dt = self.plant.dt
-        # the grid's state lives in C (sim_grid_t); self.state is a view of its numbers
-        self._grid = ffi.new("sim_grid_t *")
-        self.state = np.frombuffer(ffi.buffer(self._grid.state), dtype=np.float64)
+        # the grid's state lives in C (sim_grid_t); self.state is a view of its numbers, as
+        # are tau and u (the last step's motor torques and generalized forces)
+        self._grid = g = ffi.new("sim_grid_t *")
+        self.state = np.frombuffer(ffi.buffer(g.state), dtype=np.float64)
         self.state[:] = cfg.initial_state
+        self.tau = np.frombuffer(ffi.buffer(g.tau), dtype=np.float64)
+        self.u = np.frombuffer(ffi.buffer(g.u), dtype=np.float64)
+        # the clock lives in the C loop's struct (engine_t): t and k are views of it
+        self._ce = ce = ffi.new("engine_t *")
+        ce.dt = self.dt
         self.k = 0  # grid index: plant time = k * dt
         self.t = 0.0
+        self._stale = False  # the C loop ran: the Python objects' copies are behind
         self.dxl_link = Link("dxl", cfg.dxl_baud, cfg.dxl_rx_faults, cfg.dxl_tx_faults, dxl_rng)
         self.imu_link = Link("imu", cfg.imu_baud, cfg.imu_rx_faults, cfg.imu_tx_faults, imu_rng)
         model = MotorModel()
         breg = baud_register(cfg.dxl_baud)
-        self.servos = [
+        self._servos = [
             Mx64Servo(i, breg, model, model.motor.battery_V, direction=d)
             for i, d in zip(cfg.ids, cfg.servo_directions, strict=True)
         ]
@@ -234,7 +251,7 @@ class Engine:
             reg = mx64.BY_KEY[key]
             for s in self.servos:
                 s.image[reg.address : reg.address + reg.size] = value.to_bytes(reg.size, "little")
-        self.bus = Mx64Bus(self.servos, self.dxl_link)
+        self._bus = Mx64Bus(self._servos, self.dxl_link)
         startup = None
         if cfg.imu_filter_format is not None:
             on = cfg.imu_stream_at_startup
@@ -250,11 +267,10 @@ class Engine:
         )
         self.imu.reading_source = self.imu_reading  # what a MIP poll reports now
         self.sensor_rng = sensor_rng
-        self.tau = np.zeros(2)
-        self.u = np.zeros(2)
-        self.contact: ContactReport | None = None
+        self._contact: ContactReport | None = None
         self.fallen = False
         self._faults = sorted(cfg.device_faults, key=lambda f: f.t)
+        ce.t_fault = self._faults[0].t if self._faults else math.inf
         # push boundaries: the force on the body changes only at these times
         self._push_edges = sorted({e for p in cfg.pushes for e in (p.t, p.t + p.duration_s)})
         self._init_grid()
@@ -267,6 +283,174 @@ class Engine:
             cfg.dxl_tx_faults.active or any(f.kind in SERVO_FAULTS for f in cfg.device_faults)
         )
         self._cbus: _CBus | None = _CBus(self) if bus == "c" and c_applies else None
+        loop = self.loop_model if loop is None else loop
+        if loop not in ("c", "python"):
+            raise ValueError(f"loop: 'c' or 'python', got {loop!r}")
+        self._c_loop = loop == "c" and self._cbus is not None and not cfg.imu_tx_faults.active
+        self._init_c_loop()
+
+    # -- what the C loop holds (engine_t), seen from Python
+    @property
+    def t(self) -> float:
+        """Simulated time (s from power-on)."""
+        return self._ce.t
+
+    @t.setter
+    def t(self, value: float) -> None:
+        self._ce.t = value
+
+    @property
+    def k(self) -> int:
+        """The grid index: plant time k dt."""
+        return self._ce.k
+
+    @k.setter
+    def k(self, value: int) -> None:
+        self._ce.k = value
+
+    @property
+    def fallen(self) -> bool:
+        """The body lies on the ground."""
+        return bool(self._grid.fallen)
+
+    @fallen.setter
+    def fallen(self, value: bool) -> None:
+        self._grid.fallen = int(value)
+
+    @property
+    def contact(self) -> ContactReport | None:
+        """What the last grid step saw at the contact (None before the first)."""
+        g = self._grid
+        return self.plant.report(g.contact) if g.has_contact else self._contact
+
+    @contact.setter
+    def contact(self, value: ContactReport | None) -> None:
+        self._contact = value
+
+    @property
+    def servos(self) -> list[Mx64Servo]:
+        """The two MX-64s (wheel, rollers), their values up to date."""
+        self._sync()
+        return self._servos
+
+    @property
+    def bus(self) -> Mx64Bus:
+        """The Python bus (its counters and Registered up to date)."""
+        self._sync()
+        return self._bus
+
+    def _init_c_loop(self) -> None:
+        ce, cfg = self._ce, self.config
+        if not self._c_loop:
+            return
+        ce.plant, ce.grid, ce.laws, ce.imu = self.plant._p, self._grid, self._laws, self._imu_model
+        ce.f_body = self._f_body
+        ce.dxl, ce.imu_link = self.dxl_link.c, self.imu_link.c
+        if self._cbus is not None:
+            ce.tab, ce.bus = self._cbus.tab, self._cbus.c
+        for k, s in enumerate(self._servos):
+            ce.voltage[k], ce.speed_est[k] = s.voltage_V, s.drive_state.speed_est
+        pushes = [v for p in cfg.pushes for v in (p.t, p.t + p.duration_s, *p.force_N)]
+        self._push_table = ffi.new("double[]", pushes or [0.0])
+        self._edge_table = ffi.new("double[]", self._push_edges or [0.0])
+        ce.push, ce.n_push = self._push_table, len(cfg.pushes)
+        ce.edge, ce.n_edge = self._edge_table, len(self._push_edges)
+        ce.filter_per = gx4.IMU_BASE_RATE_HZ // gx4.FILTER_BASE_RATE_HZ
+        ce.imu_set, ce.filter_set, ce.filter_valid = 0x80, 0x82, 1  # vector_data_packet's
+        ce.max_backlog = gx4.MAX_BACKLOG_S
+        self._gx4_key: tuple[Any, ...] | None = None
+        self._gx4_fits = True
+        self.imu.stats_source = self._add_c_stats
+
+    def _add_c_stats(self, stats: gx4.Gx4Stats) -> None:
+        ce = self._ce
+        if ce.imu_packets or ce.filter_packets or ce.overruns:
+            stats.imu_packets += ce.imu_packets
+            stats.filter_packets += ce.filter_packets
+            stats.overruns += ce.overruns
+            ce.imu_packets = ce.filter_packets = ce.overruns = 0
+
+    def _arm_gx4(self, key: tuple[Any, ...]) -> None:
+        """The GX4's present settings to the C loop (only commands and faults change them)."""
+        imu, ce = self.imu, self._ce
+        cur = imu.current
+        periods = imu.packet_periods()
+        self._gx4_key = key
+        self._gx4_fits = max(len(cur.imu_format), len(cur.filter_format), len(periods)) <= (
+            lib.ENG_FMT_MAX
+        )
+        if not self._gx4_fits:
+            return
+        ce.streaming = int(imu.streaming)
+        ce.imu_stream, ce.filter_stream = int(cur.imu_stream), int(cur.filter_stream)
+        ce.nan_values = int(imu.nan_values)
+        ce.emit_c = int(imu._turn is None)  # the mounting's turn (numpy) stays in Python
+        for n_name, fmt, d_name, dec_name, at_name, dset in (
+            ("n_imu", cur.imu_format, "imu_desc", "imu_dec", "imu_at", 0x80),
+            ("n_filter", cur.filter_format, "filter_desc", "filter_dec", "filter_at", 0x82),
+        ):
+            setattr(ce, n_name, len(fmt))
+            desc, dec, at = getattr(ce, d_name), getattr(ce, dec_name), getattr(ce, at_name)
+            for i, (d, n) in enumerate(fmt):
+                desc[i], dec[i] = d, n
+                at[i] = 3 * _READING_FIELDS.index(gx4.FIELD_READING[dset, d])
+        ce.n_periods = len(periods)
+        for i, n in enumerate(periods):
+            ce.periods[i] = n
+
+    def _c_ready(self) -> bool:
+        """Whether the C loop applies now; if so, its copies are brought up to date."""
+        if not self._c_loop or self._cbus is None or self.imu.on_packet is not None:
+            return False
+        imu = self.imu
+        key = (imu.current, imu.idle, imu.muted, imu.stream_stopped, imu.nan_values)
+        if key != self._gx4_key:
+            self._arm_gx4(key)
+        if not self._gx4_fits:
+            return False
+        if not self._stale:  # Python's values are the latest (a test may have set them)
+            ce = self._ce
+            for k, (law, s) in enumerate(zip(self._laws, self._servos, strict=True)):
+                law.temperature, ce.voltage[k] = s.temperature, s.voltage_V
+        return True
+
+    def _sync(self) -> None:
+        """The C loop's values to the Python objects (as Engine._steps sets them)."""
+        if not self._stale:
+            return
+        self._stale = False
+        for law, s in zip(self._laws, self._servos, strict=True):
+            s.temperature, s.tau, s.current_A = law.temperature, law.tau, law.current
+            if law.drive:
+                st = s.drive_state
+                st.theta_m, st.omega_m, st.current = law.theta_m, law.omega_m, law.i_loop
+                st.speed_est, st.last_angle = law.speed_est, law.last_angle
+                st.has_angle = bool(law.has_angle)
+            s.voltage_V = law.voltage
+        if self._cbus is not None:
+            self._cbus._extras_to_python()
+
+    def _service(self, rc: int) -> bool:
+        """What the C loop returned for: True if Python runs (or ends) the iteration."""
+        ce = self._ce
+        if rc == _ENG_NOISE:
+            self._new_noise_block()
+            return False
+        if rc == _ENG_ROOM:
+            self.dxl_link.make_out_room(2 * lib.ENG_ROOM_DXL)
+            self.imu_link.make_out_room(2 * lib.ENG_ROOM_IMU)
+            return False
+        self._sync()
+        if rc == _ENG_EMIT:  # as _steps ends: what the GX4 streams at this tick
+            k = self.k
+            self.imu.tick(k, k * self.dt, self.imu_reading())
+            return False
+        if ce.fallback:
+            ce.fallback = 0
+            cb = self._cbus
+            assert cb is not None
+            cb._python_packet(bytes(ffi.buffer(cb.c.fallback, cb.c.fallback_at)), cb.c.t)
+        return rc == _ENG_PYTHON or ce.phase != lib.ENG_PH_HOPS
 
     # -- inputs and outputs
     def feed_dxl(self, data: bytes, start: float | None = None, end: float | None = None):
@@ -296,6 +480,8 @@ class Engine:
         lower bound): the output queued now, and the first byte of the IMU's next packet
         (its grid point, behind what the link still sends). Host bytes already received
         or a pending fault may bring output: their times bound it too."""
+        if self._c_ready():
+            return lib.eng_quiet_until(self._ce)
         return min(
             self.dxl_link.next_output_time(), self.imu_link.next_output_time(), self._unasked()
         )
@@ -307,6 +493,8 @@ class Engine:
         answer only a whole packet. The other bounds: the IMU's next host byte, the next
         fault, the grid point of the IMU's next packet. A lower bound: the devices have to
         be met there (an AVR co-simulation, sim_hw/avr_bridge.py)."""
+        if self._c_ready():
+            return lib.eng_next_output_start(self._ce, bus_packet_end)
         t = min(
             bus_packet_end,
             self.imu_link.next_input_time(),
@@ -322,6 +510,8 @@ class Engine:
         next burst of queued output (its bytes go to the host together, as a lockstep
         client gets them), or the earliest the IMU's next packet, a fault or a host byte
         still on the wire can change what is queued."""
+        if self._c_ready():
+            return lib.eng_next_release_time(self._ce)
         return min(self.dxl_link.burst_end(), self.imu_link.burst_end(), self._unasked())
 
     def _unasked(self) -> float:
@@ -341,13 +531,28 @@ class Engine:
     def advance_to(self, t: float) -> None:
         if not t >= self.t:
             raise ValueError(f"advance_to({t}): time runs forward only (now {self.t})")
+        ce = self._ce
+        while self._c_ready():
+            rc = lib.eng_advance_to(ce, t)
+            self._stale = True
+            if rc == _ENG_DONE:
+                return
+            if self._service(rc) and self._py_advance_to(t, once=True):
+                return
+        self._py_advance_to(t)
+
+    def _py_advance_to(self, t: float, once: bool = False) -> bool:
+        """advance_to's loop in Python (the reference); ``once``: one iteration. True
+        when t is reached."""
         while True:
             g_next = (self.k + 1) * self.dt
             self._events_until(min(t, g_next))
             if g_next > t:
-                break
+                self.t = t
+                return True
             self._steps(self._stretch(t))
-        self.t = t
+            if once:
+                return False
 
     def advance_until_output(self, t_max: float) -> float:
         """Advance until some device output has fully arrived, then to the end of that
@@ -360,6 +565,44 @@ class Engine:
         that are grid points with nothing else due is one stretch of grid steps."""
         if not t_max >= self.t:
             raise ValueError(f"advance_until_output({t_max}): time runs forward only")
+        ce = self._ce
+        while self._c_ready():
+            rc = lib.eng_until_output(ce, t_max)
+            self._stale = True
+            if rc == _ENG_DONE:
+                return self.t
+            final, target, finish = ce.final, ce.target, rc == _ENG_FINISH
+            if not self._service(rc):
+                if final:
+                    self.advance_to(target)
+                    return self.t
+                continue
+            if final:  # in the last advance_to(target): Python's iteration, then on
+                self._py_advance_to(target, once=True)
+                self.advance_to(target)
+                return self.t
+            if ce.phase == lib.ENG_PH_UNTIL and finish:
+                self._finish_hop(ce.hop, ce.out, ce.g_next, t_max)
+            elif ce.phase == lib.ENG_PH_UNTIL:
+                reached = self._py_until_output(t_max, once=True)
+                if reached is not None:
+                    return reached
+        result = self._py_until_output(t_max)
+        assert result is not None
+        return result
+
+    def _finish_hop(self, hop: float, out: float, g_next: float, t_max: float) -> None:
+        """The rest of an iteration of advance_until_output the C began (its events up to
+        ``hop``, then the stretch), as the Python loop goes on."""
+        self._events_until(hop)
+        if g_next <= hop:
+            self._steps(self._stretch(min(out, t_max)))
+            hop = self.k * self.dt
+        self.t = hop
+
+    def _py_until_output(self, t_max: float, once: bool = False) -> float | None:
+        """advance_until_output's loop in Python (the reference); ``once``: one iteration,
+        None if t_max is not reached and no output has arrived."""
         dxl, imu = self.dxl_link, self.imu_link
         while self.t < t_max:
             o_dxl, o_imu = dxl.next_output_time(), imu.next_output_time()
@@ -380,6 +623,8 @@ class Engine:
                 self._steps(self._stretch(min(out, t_max)))
                 hop = self.k * self.dt
             self.t = hop
+            if once:
+                return None
         return self.t
 
     def _input_hops(self, g_next: float, bound: float) -> None:
@@ -460,6 +705,7 @@ class Engine:
     def _events_until(self, limit: float) -> None:
         while self._faults and self._faults[0].t <= limit:
             self._apply_fault(self._faults.pop(0))
+            self._ce.t_fault = self._faults[0].t if self._faults else math.inf
         if self._cbus is not None and self.dxl_link.next_input_time() <= limit:
             self._cbus.take(math.inf, limit, False)
         for link, handle in ((self.dxl_link, self._dxl_byte), (self.imu_link, self._imu_byte)):
@@ -509,6 +755,7 @@ class Engine:
             self._cbus = None
         self._faults.append(fault)
         self._faults.sort(key=lambda f: f.t)
+        self._ce.t_fault = self._faults[0].t
 
     def reset_upright(self) -> None:
         """Stand the robot up where it lies, at rest (``omburo sim-hw``'s reset).
@@ -619,9 +866,7 @@ class Engine:
             setattr(imu, f"k_{name}", 1.0 - math.exp(-self.dt / lag) if lag > 0.0 else 0.0)
         self._law_keys: list[bytes | None] = [None, None]
         self._f_body = ffi.new("double[3]")
-        self._noise = np.empty(0)
-        self._noise_ptr = ffi.NULL
-        self._noise_at = 0
+        self._noise = np.empty(0)  # the block of sensor noise (engine_t's noise points in)
 
     def _init_drive(self, law: Any, s: Mx64Servo) -> None:
         """servo_law_t's drive fields from the servo's DriveParams and state."""
@@ -648,11 +893,10 @@ class Engine:
     def _steps(self, n: int) -> None:
         """n grid steps (a stretch with nothing due between them, see _stretch)."""
         per_step = self._noise_per_step
-        if self._noise_at == len(self._noise):
-            self._noise = self.sensor_rng.standard_normal(per_step * NOISE_BLOCK_STEPS)
-            self._noise_ptr = ffi.from_buffer("double[]", self._noise)
-            self._noise_at = 0
-        n = min(n, (len(self._noise) - self._noise_at) // per_step)
+        ce = self._ce
+        if ce.noise_at == ce.noise_len:
+            self._new_noise_block()
+        n = min(n, (ce.noise_len - ce.noise_at) // per_step)
         cb = self._cbus
         for i, (law, s) in enumerate(zip(self._laws, self.servos, strict=True)):
             # the law follows from the control table and the forced alarms: only a bus
@@ -682,8 +926,8 @@ class Engine:
         self._f_body[0], self._f_body[1], self._f_body[2] = f
         g = self._grid
         lib.sim_grid_steps(self.plant._p, g, self._laws, self._imu_model, self._f_body,
-                           self._noise_ptr + self._noise_at, self.dt, n)  # fmt: skip
-        self._noise_at += per_step * n
+                           ce.noise + ce.noise_at, self.dt, n)  # fmt: skip
+        ce.noise_at += per_step * n
         self.k += n
         for i, (law, s) in enumerate(zip(self._laws, self.servos, strict=True)):
             s.temperature, s.tau, s.current_A = law.temperature, law.tau, law.current
@@ -692,7 +936,7 @@ class Engine:
                 st.theta_m, st.omega_m, st.current = law.theta_m, law.omega_m, law.i_loop
                 st.speed_est, st.last_angle = law.speed_est, law.last_angle
                 st.has_angle = bool(law.has_angle)
-            s.voltage_V = law.voltage
+            s.voltage_V = ce.voltage[i] = law.voltage
             if law.cut:
                 law.mode = int(ServoMode.OFF)
                 if cb is not None:
@@ -700,14 +944,18 @@ class Engine:
                 else:
                     s._set(REG["torque_enable"], 0)
                     self._law_keys[i] = s.law_inputs()
-            self.tau[i], self.u[i] = g.tau[i], g.u[i]
-        self.fallen = bool(g.fallen)
-        if g.has_contact:  # as Plant.advance reports it
-            self.contact = self.plant.report(g.contact)
+        # tau, u, fallen and contact are views of the grid's (sim_grid_t)
         if self.imu.next_emission(self.k - 1) == self.k:
             r = ffi.unpack(g.reading, 15)  # Python floats: the same numbers the GX4 packs
             self.imu.tick(self.k, self.k * self.dt,
                           ImuReading(r[0:3], r[3:6], r[6:9], r[9:12], r[12:15]))  # fmt: skip
+
+    def _new_noise_block(self) -> None:
+        """The next NOISE_BLOCK_STEPS steps' standard normals, for both loops."""
+        ce = self._ce
+        self._noise = self.sensor_rng.standard_normal(self._noise_per_step * NOISE_BLOCK_STEPS)
+        ce.noise = ffi.from_buffer("double[]", self._noise)
+        ce.noise_len, ce.noise_at = len(self._noise), 0
 
     def imu_reading(self) -> ImuReading:
         """The IMU's sample at the last grid point: what a MIP poll reports now."""
@@ -739,6 +987,7 @@ class ReferenceEngine(Engine):
     Engine must give the same run (tests/sim_hw/test_sim_hw_batch.py)."""
 
     bus_model = "python"  # the C bus reads the C grid's servo laws
+    loop_model = "python"  # the C loop runs the C grid
 
     def _init_grid(self) -> None:
         cfg = self.config
@@ -803,6 +1052,11 @@ class ReferenceEngine(Engine):
 
 _DXL_DONE, _DXL_OUTPUT, _DXL_FALLBACK, _DXL_FULL = (
     lib.DXL_DONE, lib.DXL_OUTPUT, lib.DXL_FALLBACK, lib.DXL_FULL
+)  # fmt: skip
+# the order of the grid's reading (sim_grid_t.reading: 5 x 3 numbers, as ImuReading's)
+_READING_FIELDS = [f.name for f in dataclasses.fields(ImuReading)]
+_ENG_DONE, _ENG_PYTHON, _ENG_FINISH, _ENG_NOISE, _ENG_ROOM, _ENG_EMIT = (
+    lib.ENG_DONE, lib.ENG_PYTHON, lib.ENG_FINISH, lib.ENG_NOISE, lib.ENG_ROOM, lib.ENG_EMIT
 )  # fmt: skip
 
 
@@ -947,29 +1201,26 @@ class _CBus:
         Python is handled here by the Python bus."""
         eng = self.eng
         link, c = eng.dxl_link, self.c
-        queue = link._in
+        lc = link.c
         for k, s in enumerate(eng.servos):  # what refresh reads (Mx64Servo's own values)
             p = c.present[k]
             p[0], p[1], p[2], p[3] = s.tau, s.current_A, s.voltage_V, s.temperature
             p[4] = s.drive_state.speed_est
         while True:
-            ts = array("d", [t for t, _ in queue])
-            bs = bytes([b for _, b in queue])
-            c.tx_free, c.link_baud, c.byte_time = link.tx_free, link.baud, link.byte_time
+            c.tx_free, c.link_baud, c.byte_time = lc.tx_free, lc.baud, lc.byte_time
             c.out_n = 0
-            rc = lib.dxl_bus_take(self.tab, c, ffi.from_buffer("double[]", ts), bs, len(bs),
+            h = lc.in_head
+            rc = lib.dxl_bus_take(self.tab, c, lc.in_t + h, lc.in_b + h, lc.in_tail - h,
                                   hard, bound, int(check),
                                   min(link.next_output_time(), eng.imu_link.next_output_time()),
                                   eng._grid, eng._laws, self._taken)  # fmt: skip
             taken = self._taken[0]
-            for _ in range(taken):
-                queue.popleft()
+            lc.in_head = h + taken
             n = c.out_n
             if n:
-                link._out_t += ffi.unpack(c.out_t, n)
-                link._out_b += ffi.buffer(c.out_b, n)
-                link.bytes_out += n
-            link.tx_free = c.tx_free
+                link.make_out_room(n)
+                lib.link_append(lc, c.out_t, c.out_b, n)
+            lc.tx_free = c.tx_free
             if taken:
                 eng.t = c.t
             bound = c.bound
@@ -985,7 +1236,7 @@ class _CBus:
                 continue
             if rc == _DXL_FULL:
                 continue
-            if c.packets != eng.bus.stats.packets:  # only a packet changes them
+            if c.packets != eng._bus.stats.packets:  # only a packet changes them
                 self._extras_to_python()  # Registered, the counters: what Python reads
             return rc, bound
 

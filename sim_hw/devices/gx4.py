@@ -174,7 +174,10 @@ class Gx4:
         self.stream_stopped = False  # fault: commands answered, no data
         self.nan_values = False  # fault: data fields carry NaN, checksums still right
         self.framer = _MipFramer()
-        self.stats = Gx4Stats()
+        self._stats = Gx4Stats()
+        # Called before the counters are read: the engine's C loop (sim_hw/csrc/engine.c)
+        # counts the streamed packets on its side and adds them here then.
+        self.stats_source: Callable[[Gx4Stats], None] | None = None
         self._periods: list[int] = []  # next_emission's packet periods for _periods_of
         self._periods_of: Gx4Settings | None = None
         self.on_packet: Callable[[int, float, float], None] | None = None  # set, start, end
@@ -185,6 +188,13 @@ class Gx4:
         self._command_t = 0.0
         self.link.baud = float(self.current.baud)
         self._turn = mounting_turn(self.config.mounting)  # None: the default mounting
+
+    @property
+    def stats(self) -> Gx4Stats:
+        """The device's counters (up to date: the engine's C loop's are added first)."""
+        if self.stats_source is not None:
+            self.stats_source(self._stats)
+        return self._stats
 
     # -- host bytes
     def on_byte(self, t: float, b: int) -> None:
@@ -401,6 +411,15 @@ class Gx4:
         settings (None: nothing streams). Only commands and faults change it."""
         if not self.streaming:
             return None
+        periods = self.packet_periods()
+        if len(periods) == 1:
+            n = periods[0]
+            return (k // n + 1) * n
+        return min(((k // n + 1) * n for n in periods), default=None)
+
+    def packet_periods(self) -> list[int]:
+        """The streamed packets' periods in base-rate ticks with the present settings
+        (sorted, distinct; whether the device streams at all is ``streaming``)."""
         cur = self.current
         if cur is not self._periods_of:  # settings are frozen: a change is a new object
             periods: list[int] = []
@@ -410,11 +429,7 @@ class Gx4:
                 per = IMU_BASE_RATE_HZ // FILTER_BASE_RATE_HZ
                 periods += [per * n for _, n in cur.filter_format]
             self._periods, self._periods_of = sorted(set(periods)), cur
-        periods = self._periods
-        if len(periods) == 1:
-            n = periods[0]
-            return (k // n + 1) * n
-        return min(((k // n + 1) * n for n in periods), default=None)
+        return self._periods
 
     def tick(self, k: int, t: float, reading: ImuReading) -> None:
         """IMU base-rate tick k (at t = k / 1000 s): send the fields that are due."""
@@ -452,7 +467,8 @@ class Gx4:
             self.on_packet(dset, start, end)
 
 
-_FIELD_READING = {
+# the ImuReading field a data field carries, by (descriptor set, descriptor)
+FIELD_READING = {
     (0x80, 0x04): "accel_g",
     (0x80, 0x05): "gyro_rad_s",
     (0x80, 0x0C): "euler_rpy_rad",
@@ -463,7 +479,7 @@ _FIELD_READING = {
 
 def _vector(dset: int, d: int, r: ImuReading) -> list[float]:
     """The reading a field carries (the 0x82 fields with valid flag 1)."""
-    return [float(x) for x in getattr(r, _FIELD_READING[dset if dset == 0x80 else 0x82, d])]
+    return [float(x) for x in getattr(r, FIELD_READING[dset if dset == 0x80 else 0x82, d])]
 
 
 def _raw_fields(packet: bytes) -> list[mip.MipField]:

@@ -17,13 +17,12 @@ writes faster than the baud carries fills it, and what does not fit is lost and 
 
 from __future__ import annotations
 
-import bisect
-import itertools
 import math
-from collections import deque
 from dataclasses import dataclass, fields
 
 import numpy as np
+
+from .._plant import ffi, lib
 
 BITS_PER_BYTE = 10  # 8N1
 # Host bytes the line holds on their way to the device: written, not yet arrived at wire
@@ -38,6 +37,9 @@ BITS_PER_BYTE = 10  # 8N1
 # fit is dropped and counted as an overrun. At 1 Mbps 4096 bytes are 41 ms of wire time,
 # at 115200 baud 0.36 s.
 RX_LINE_CAPACITY = 4096
+# The C queues' first sizes (bytes); they grow as needed (Link.make_in_room, make_out_room)
+_IN_START = 8192
+OUT_START = 65536
 
 
 def byte_time(baud: float) -> float:
@@ -122,6 +124,10 @@ class Link:
 
     ``receive`` stamps the host's bytes (device input); ``send`` schedules device output;
     ``take_output(t)`` hands over the output bytes that have fully arrived by ``t``.
+
+    The queues live in C (``link_t``, sim_hw/csrc/link.c) so that the engine's C loop
+    (sim_hw/csrc/engine.c) works on them directly; this class is their Python view, and
+    the faults are drawn here and handed to the C as per-byte gaps.
     """
 
     def __init__(
@@ -138,26 +144,86 @@ class Link:
         if rx_capacity < 1:
             raise ValueError(f"{name} rx_capacity: at least one byte, got {rx_capacity}")
         self.name = name
-        self.baud = float(baud)
         self.rx_capacity = rx_capacity
-        self.rx_overruns = 0  # host bytes lost because the line was full
         rng = rng if rng is not None else np.random.default_rng(0)
         rx_rng, tx_rng = rng.spawn(2)
         self.rx_faults = FaultInjector(rx_faults or ByteFaults(), rx_rng)
         self.tx_faults = FaultInjector(tx_faults or ByteFaults(), tx_rng)
-        self._in: deque[tuple[float, int]] = deque()
-        self._in_end = -math.inf  # arrival time of the last received byte
-        # output queue: arrival times (non-decreasing) and bytes from index _out_head on
-        self._out_t: list[float] = []
-        self._out_b = bytearray()
-        self._out_head = 0
-        self.tx_free = 0.0  # when the device's transmitter is free again
-        self.bytes_in = 0
-        self.bytes_out = 0
+        self.c = c = ffi.new("link_t *")
+        c.rx_capacity = rx_capacity
+        c.in_end = -math.inf
+        self._in_arrays = (ffi.new("double[]", _IN_START), ffi.new("unsigned char[]", _IN_START))
+        c.in_t, c.in_b = self._in_arrays
+        c.in_cap = _IN_START
+        self._out_arrays = (
+            ffi.new("double[]", OUT_START), ffi.new("unsigned char[]", OUT_START)
+        )  # fmt: skip
+        c.out_t, c.out_b = self._out_arrays
+        c.out_cap = OUT_START
+        self.baud = float(baud)
+
+    # the link's figures, held in the C struct
+    @property
+    def baud(self) -> float:
+        return self.c.baud
+
+    @baud.setter
+    def baud(self, value: float) -> None:
+        self.c.baud = value
+        self.c.byte_time = byte_time(value)
 
     @property
     def byte_time(self) -> float:
-        return byte_time(self.baud)
+        return self.c.byte_time
+
+    @property
+    def tx_free(self) -> float:
+        """When the device's transmitter is free again."""
+        return self.c.tx_free
+
+    @tx_free.setter
+    def tx_free(self, value: float) -> None:
+        self.c.tx_free = value
+
+    @property
+    def bytes_in(self) -> int:
+        return self.c.bytes_in
+
+    @property
+    def bytes_out(self) -> int:
+        return self.c.bytes_out
+
+    @property
+    def rx_overruns(self) -> int:
+        """Host bytes lost because the line was full."""
+        return self.c.rx_overruns
+
+    # -- room in the C arrays (grown here: the C never allocates)
+    def make_in_room(self, n: int) -> None:
+        c = self.c
+        if c.in_tail + n <= c.in_cap:
+            return
+        live = c.in_tail - c.in_head
+        if live + n <= c.in_cap:
+            lib.link_compact_in(c, ffi.NULL, ffi.NULL, 0)
+            return
+        cap = max(2 * c.in_cap, 2 * (live + n))
+        arrays = (ffi.new("double[]", cap), ffi.new("unsigned char[]", cap))
+        lib.link_compact_in(c, arrays[0], arrays[1], cap)
+        self._in_arrays = arrays
+
+    def make_out_room(self, n: int) -> None:
+        c = self.c
+        if c.out_tail + n <= c.out_cap:
+            return
+        live = c.out_tail - c.out_head
+        if live + n <= c.out_cap:
+            lib.link_compact_out(c, ffi.NULL, ffi.NULL, 0)
+            return
+        cap = max(2 * c.out_cap, 2 * (live + n))
+        arrays = (ffi.new("double[]", cap), ffi.new("unsigned char[]", cap))
+        lib.link_compact_out(c, arrays[0], arrays[1], cap)
+        self._out_arrays = arrays
 
     # -- host -> device
     def receive(self, data: bytes, start: float | None = None, end: float | None = None) -> None:
@@ -172,116 +238,84 @@ class Link:
         ``rx_capacity`` byte times."""
         if not data:
             return
-        bt = self.byte_time
-        items = self.rx_faults.apply(bytes(data))
-        n = len(items)
+        if self.rx_faults.faults.active:
+            items = self.rx_faults.apply(bytes(data))
+            data_b = bytes(b for b, _ in items)
+            gaps = ffi.new("double[]", [g for _, g in items])
+        else:
+            data_b, gaps = bytes(data), ffi.NULL
+        n = len(data_b)
         if start is None:
             if end is None:
                 raise ValueError("receive needs start or end")
-            start = end - n * bt
-        idle_end = start + n * bt  # when the chunk would have ended on an idle line
-        waiting = 0  # queued bytes due after idle_end: they wait for the line
-        for t_q, _ in reversed(self._in):
-            if t_q <= idle_end or waiting >= self.rx_capacity:
-                break
-            waiting += 1
-        t = max(start, self._in_end)
-        kept = 0
-        for b, gap in items:
-            t_b = t + (gap + bt)  # as t += gap + bt: the same rounding
-            if t_b > idle_end:
-                if waiting >= self.rx_capacity:  # the line is full: this byte and the rest lost
-                    break
-                waiting += 1
-            t = t_b
-            self._in.append((t, b))
-            kept += 1
-        self.rx_overruns += n - kept
-        if kept:
-            self._in_end = t
-        self.bytes_in += len(data)
+            start = end - n * self.c.byte_time
+        self.make_in_room(n)
+        lib.link_receive(self.c, data_b, gaps, n, len(data), start)
 
     def next_input_time(self) -> float:
-        return self._in[0][0] if self._in else math.inf
+        return lib.link_next_input_time(self.c)
 
     @property
     def last_input_time(self) -> float:
         """Arrival time of the last host byte received so far (-inf: none yet)."""
-        return self._in_end
+        return self.c.in_end
 
     def pop_input(self, until: float) -> tuple[float, int] | None:
-        if self._in and self._in[0][0] <= until:
-            return self._in.popleft()
+        c = self.c
+        h = c.in_head
+        if h < c.in_tail and c.in_t[h] <= until:
+            c.in_head = h + 1
+            return c.in_t[h], c.in_b[h]
         return None
 
     def peek_input(self, n: int) -> list[tuple[float, int]]:
         """The next n (or fewer) received bytes, (arrival time, byte), left in place."""
-        return list(itertools.islice(self._in, n))
+        c = self.c
+        h = c.in_head
+        m = min(n, c.in_tail - h)
+        if m <= 0:
+            return []
+        return list(zip(ffi.unpack(c.in_t + h, m), ffi.unpack(c.in_b + h, m), strict=True))
 
     def drop_input(self, n: int) -> None:
-        for _ in range(n):
-            self._in.popleft()
+        c = self.c
+        if n > c.in_tail - c.in_head:
+            raise IndexError("drop_input: fewer bytes queued")
+        c.in_head += n
 
     # -- device -> host
     def send(self, data: bytes, earliest: float) -> float:
         """Queue ``data`` to start no earlier than ``earliest``; returns its end time."""
-        bt = self.byte_time
-        t0 = max(earliest, self.tx_free)
-        t = t0
         if self.tx_faults.faults.active:
-            for b, gap in self.tx_faults.apply(bytes(data)):
-                t += gap + bt
-                self._out_t.append(t)
-                self._out_b.append(b)
-        elif data:
-            # the same running sum as above with no gaps (t += 0.0 + bt, byte by byte)
-            times = list(itertools.accumulate(itertools.repeat(0.0 + bt, len(data)), initial=t))
-            del times[0]
-            self._out_t += times
-            self._out_b += data
-            t = times[-1]
+            items = self.tx_faults.apply(bytes(data))
+            out = bytes(b for b, _ in items)
+            gaps = ffi.new("double[]", [g for _, g in items])
+        else:
+            out, gaps = bytes(data), ffi.NULL
+        self.make_out_room(len(out))
         # the transmitter is busy for the bytes it meant to send (drops are line losses)
-        self.tx_free = max(t, t0 + len(data) * bt)
-        self.bytes_out += len(data)
-        return self.tx_free
+        return lib.link_send(self.c, out, gaps, len(out), len(data), earliest)
 
     def backlog(self, now: float) -> float:
         """Seconds of output still to go out after ``now``."""
-        return max(0.0, self.tx_free - now)
+        return max(0.0, self.c.tx_free - now)
 
     def next_output_time(self) -> float:
-        h = self._out_head
-        return self._out_t[h] if h < len(self._out_t) else math.inf
+        return lib.link_next_output_time(self.c)
 
     def burst_end(self) -> float:
         """Arrival time of the last byte of the run of output that starts with the next
         byte and goes on back to back (each byte ends within 1.5 byte times of the one
         before: the line idles less than half a byte between them)."""
-        times, h = self._out_t, self._out_head
-        if h >= len(times):
-            return math.inf
-        limit = 1.5 * self.byte_time
-        end = times[h]
-        for t in itertools.islice(times, h, None):
-            if t - end > limit:
-                break
-            end = t
-        return end
+        return lib.link_burst_end(self.c)
 
     def take_output(self, until: float) -> tuple[bytes, list[float]]:
         """The output bytes that have fully arrived by ``until``, and their arrival times."""
-        times, h = self._out_t, self._out_head
-        j = bisect.bisect_right(times, until, h)
-        if j == h:
+        c = self.c
+        n = lib.link_arrived(c, until)
+        if not n:
             return b"", []
-        data, arrived = bytes(self._out_b[h:j]), times[h:j]
-        if j == len(times):
-            times.clear()
-            self._out_b.clear()
-            j = 0
-        elif j > 4096:  # drop what was taken now and then
-            del times[:j]
-            del self._out_b[:j]
-            j = 0
-        self._out_head = j
+        h = c.out_head
+        data, arrived = bytes(ffi.buffer(c.out_b + h, n)), ffi.unpack(c.out_t + h, n)
+        lib.link_consume(c, n)
         return data, arrived

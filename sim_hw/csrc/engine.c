@@ -1,0 +1,374 @@
+/* The device engine's advance in C (engine.h): sim_hw/devices/engine.py's loop and
+ * sim_hw/devices/gx4.py's streaming, step by step in the same order with the same
+ * floating-point operations. Each function names the Python it stands for. */
+#include "engine.h"
+
+#include <float.h>
+#include <math.h>
+#include <stdint.h>
+#include <string.h>
+
+/* Python's min(a, b) and max(a, b) of two floats: the first unless the second is strictly
+ * smaller (larger). */
+static double py_min(double a, double b) { return b < a ? b : a; }
+static double py_max(double a, double b) { return b > a ? b : a; }
+
+/* Engine._grid_index: the largest j with j dt <= t (j dt < t if strict) */
+static long long grid_index(double t, double dt, int strict) {
+    if (t == INFINITY || !(t / dt < 4.0e18)) return 1LL << 62; /* inf (and NaN, huge) */
+    if (!(t / dt > -4.0e18)) return 0;
+    long long j = (long long)(t / dt); /* int(): towards zero */
+    while ((double)(j + 1) * dt < t || (!strict && (double)(j + 1) * dt == t)) j++;
+    while (j > 0 && ((double)j * dt > t || (strict && (double)j * dt == t))) j--;
+    return j;
+}
+
+/* Gx4.next_emission: the first tick after k at which a packet is due (-1: none) */
+long long eng_next_emission(const engine_t *e, long long k) {
+    if (!e->streaming || e->n_periods == 0) return -1;
+    long long best = -1;
+    for (int i = 0; i < e->n_periods; i++) {
+        long long n = e->periods[i];
+        long long at = (k / n + 1) * n; /* k >= 0: // is / */
+        if (best < 0 || at < best) best = at;
+    }
+    return best;
+}
+
+/* Engine._unasked */
+static double unasked(const engine_t *e) {
+    double t = py_min(py_min(link_next_input_time(e->dxl), link_next_input_time(e->imu_link)),
+                      e->t_fault);
+    long long k = eng_next_emission(e, e->k);
+    if (k >= 0) {
+        const link_t *l = e->imu_link;
+        t = py_min(t, py_max((double)k * e->dt, l->tx_free) + l->byte_time);
+    }
+    return t;
+}
+
+double eng_quiet_until(const engine_t *e) {
+    return py_min(py_min(link_next_output_time(e->dxl), link_next_output_time(e->imu_link)),
+                  unasked(e));
+}
+
+double eng_next_release_time(const engine_t *e) {
+    return py_min(py_min(link_burst_end(e->dxl), link_burst_end(e->imu_link)), unasked(e));
+}
+
+double eng_next_output_start(const engine_t *e, double bus_packet_end) {
+    double t = py_min(py_min(bus_packet_end, link_next_input_time(e->imu_link)), e->t_fault);
+    long long k = eng_next_emission(e, e->k);
+    if (k >= 0) t = py_min(t, (double)k * e->dt);
+    return t;
+}
+
+/* Room for what an iteration may queue (the arrays are compacted first) */
+static int room(link_t *l, long need) {
+    if (l->out_cap - l->out_tail >= need) return 1;
+    link_compact_out(l, NULL, NULL, 0);
+    return l->out_cap - l->out_tail >= need;
+}
+
+static int iteration_start(engine_t *e) {
+    if (e->noise_at == e->noise_len) return ENG_NOISE;
+    if (!room(e->dxl, ENG_ROOM_DXL) || !room(e->imu_link, ENG_ROOM_IMU)) return ENG_ROOM;
+    return ENG_DONE;
+}
+
+/* _CBus.take: host bytes of the bus link to the C bus while t < hard and t <= *bound;
+ * *result: DXL_DONE or DXL_OUTPUT. Returns ENG_DONE, or ENG_FINISH with a packet for
+ * Python (e->fallback) or too little room. */
+static int take(engine_t *e, double hard, double *bound, int check, int *result) {
+    dxl_bus_t *c = e->bus;
+    link_t *l = e->dxl;
+    for (int k = 0; k < 2; k++) { /* what refresh reads (Mx64Servo's own values) */
+        const servo_law_t *law = &e->laws[k];
+        double *p = c->present[k];
+        p[0] = law->tau;
+        p[1] = law->current;
+        p[2] = e->voltage[k];
+        p[3] = law->temperature;
+        p[4] = law->drive ? law->speed_est : e->speed_est[k];
+    }
+    for (;;) {
+        if (!room(l, DXL_OUT_MAX)) return ENG_FINISH;
+        c->tx_free = l->tx_free;
+        c->link_baud = l->baud;
+        c->byte_time = l->byte_time;
+        c->out_n = 0;
+        double next_out = py_min(link_next_output_time(l), link_next_output_time(e->imu_link));
+        int taken = 0;
+        int rc = dxl_bus_take(e->tab, c, l->in_t + l->in_head, l->in_b + l->in_head,
+                              (int)(l->in_tail - l->in_head), hard, *bound, check, next_out,
+                              e->grid, e->laws, &taken);
+        l->in_head += taken;
+        if (c->out_n) link_append(l, c->out_t, c->out_b, c->out_n);
+        l->tx_free = c->tx_free;
+        if (taken) e->t = c->t;
+        *bound = c->bound;
+        if (rc == DXL_FALLBACK) {
+            e->fallback = 1;
+            return ENG_FINISH;
+        }
+        if (rc == DXL_FULL) continue;
+        *result = rc;
+        return ENG_DONE;
+    }
+}
+
+/* Engine._events_until(limit) with no fault and no IMU host byte at or before limit (the
+ * caller checks): the bus's bytes up to limit. */
+static int events_until(engine_t *e, double limit) {
+    if (link_next_input_time(e->dxl) <= limit) {
+        int result;
+        return take(e, INFINITY, &limit, 0, &result);
+    }
+    return ENG_DONE;
+}
+
+/* Engine._force: the push over the step that starts at t0 (the last one listed wins) */
+static void force(const engine_t *e, double t0, double f[3]) {
+    f[0] = f[1] = f[2] = 0.0;
+    for (int i = 0; i < e->n_push; i++) {
+        const double *p = e->push + 5 * i;
+        if (p[0] <= t0 && t0 < p[1]) {
+            f[0] = p[2];
+            f[1] = p[3];
+            f[2] = p[4];
+        }
+    }
+}
+
+/* Engine._stretch */
+static long long stretch(const engine_t *e, double limit) {
+    long long k = e->k;
+    double events = py_min(py_min(e->t_fault, link_next_input_time(e->dxl)),
+                           link_next_input_time(e->imu_link));
+    long long a = grid_index(limit, e->dt, 0), b = grid_index(events, e->dt, 1);
+    long long n = (b < a ? b : a) - k;
+    double t0 = (double)k * e->dt;
+    double edge = INFINITY;
+    for (int i = 0; i < e->n_edge; i++)
+        if (e->edge[i] > t0) {
+            edge = e->edge[i];
+            break;
+        }
+    long long m = grid_index(edge, e->dt, 1) - k + 1; /* steps starting before the edge */
+    if (m < n) n = m;
+    long long emit = eng_next_emission(e, k);
+    if (emit >= 0 && emit - k < n) n = emit - k;
+    return n > 1 ? n : 1;
+}
+
+/* big-endian float32 of a double (struct ">f"); 0 if it does not fit (Python raises) */
+static int pack_f32(double v, unsigned char *out) {
+    if (isfinite(v) && fabs(v) > FLT_MAX) return 0;
+    float f = (float)v;
+    uint32_t u;
+    memcpy(&u, &f, 4);
+    out[0] = (unsigned char)(u >> 24);
+    out[1] = (unsigned char)(u >> 16);
+    out[2] = (unsigned char)(u >> 8);
+    out[3] = (unsigned char)u;
+    return 1;
+}
+
+/* mip.vector_data_packet of the due fields; its length, 0 if Python has to build it */
+static int data_packet(const engine_t *e, int set, const int *desc, const int *at, int valid,
+                       const int *due, int n_due, unsigned char *pk) {
+    int n = 4;
+    double nan3[3] = {NAN, NAN, NAN}; /* the NaN-values fault: np.full(3, np.nan) */
+    for (int i = 0; i < n_due; i++) {
+        int j = due[i];
+        int flen = valid ? 16 : 14;
+        if (n - 4 + flen > 255) return 0; /* longer than a payload: Python raises */
+        const double *v = e->nan_values ? nan3 : e->grid->reading + at[j];
+        pk[n] = (unsigned char)flen;
+        pk[n + 1] = (unsigned char)desc[j];
+        for (int c = 0; c < 3; c++)
+            if (!pack_f32(v[c], pk + n + 2 + 4 * c)) return 0;
+        if (valid) {
+            pk[n + 14] = (unsigned char)(valid >> 8);
+            pk[n + 15] = (unsigned char)valid;
+        }
+        n += flen;
+    }
+    pk[0] = 0x75;
+    pk[1] = 0x65;
+    pk[2] = (unsigned char)set;
+    pk[3] = (unsigned char)(n - 4);
+    unsigned a = 0, b = 0; /* mip.fletcher */
+    for (int i = 0; i < n; i++) {
+        a = (a + pk[i]) & 0xFF;
+        b = (b + a) & 0xFF;
+    }
+    pk[n] = (unsigned char)a;
+    pk[n + 1] = (unsigned char)b;
+    return n + 2;
+}
+
+/* Gx4._emit of a built packet */
+static void emit(engine_t *e, int set, const unsigned char *pk, int n, double t) {
+    link_t *l = e->imu_link;
+    double backlog = py_max(0.0, l->tx_free - t); /* Link.backlog */
+    if (backlog > e->max_backlog) {
+        e->overruns++;
+        return;
+    }
+    link_send(l, pk, NULL, n, n, t);
+    if (set == e->imu_set)
+        e->imu_packets++;
+    else
+        e->filter_packets++;
+}
+
+/* Gx4.tick(k, k dt, the grid's reading): ENG_EMIT (nothing done) if Python has to */
+static int gx4_tick(engine_t *e, long long k) {
+    if (!e->emit_c) return ENG_EMIT;
+    double t = (double)k * e->dt;
+    int due[ENG_FMT_MAX], n_due = 0, fdue[ENG_FMT_MAX], n_fdue = 0;
+    unsigned char pk[2][272];
+    int n0 = 0, n1 = 0;
+    if (e->imu_stream && e->n_imu) {
+        for (int i = 0; i < e->n_imu; i++)
+            if (k % e->imu_dec[i] == 0) due[n_due++] = i;
+        if (n_due && !(n0 = data_packet(e, e->imu_set, e->imu_desc, e->imu_at, 0, due, n_due,
+                                        pk[0])))
+            return ENG_EMIT;
+    }
+    if (e->filter_stream && e->n_filter && k % e->filter_per == 0) {
+        for (int i = 0; i < e->n_filter; i++)
+            if ((k / e->filter_per) % e->filter_dec[i] == 0) fdue[n_fdue++] = i;
+        if (n_fdue && !(n1 = data_packet(e, e->filter_set, e->filter_desc, e->filter_at,
+                                         e->filter_valid, fdue, n_fdue, pk[1])))
+            return ENG_EMIT;
+    }
+    if (n0) emit(e, e->imu_set, pk[0], n0, t);
+    if (n1) emit(e, e->filter_set, pk[1], n1, t);
+    return ENG_DONE;
+}
+
+/* Engine._steps(n) with the C bus (the caller has checked that noise is left) */
+static int steps(engine_t *e, long long n) {
+    sim_grid_t *g = e->grid;
+    int per_step = g->noise_per_step;
+    long left = (e->noise_len - e->noise_at) / per_step;
+    if (n > left) n = left;
+    for (int i = 0; i < 2; i++) {
+        /* the law follows from the control table (dxl_bus.c); steady_alarm_bits reads the
+         * voltage; the temperature is the law's own */
+        e->bus->present[i][2] = e->voltage[i];
+        dxl_servo_law(e->tab, e->bus, i, &e->laws[i]);
+        e->laws[i].cut = 0;
+    }
+    force(e, (double)e->k * e->dt, e->f_body);
+    sim_grid_steps(e->plant, g, e->laws, e->imu, e->f_body, e->noise + e->noise_at, e->dt,
+                   (int)n);
+    e->noise_at += per_step * (long)n;
+    e->k += n;
+    for (int i = 0; i < 2; i++) {
+        servo_law_t *law = &e->laws[i];
+        e->voltage[i] = law->voltage;
+        if (law->cut) {
+            law->mode = SERVO_OFF;
+            dxl_servo_cut(e->tab, e->bus, i);
+        }
+    }
+    if (eng_next_emission(e, e->k - 1) == e->k) return gx4_tick(e, e->k);
+    return ENG_DONE;
+}
+
+/* Engine._input_hops: ENG_PYTHON when an IMU byte or a fault comes first */
+static int input_hops(engine_t *e, double g_next, double bound) {
+    for (;;) {
+        double t_dxl = link_next_input_time(e->dxl), t_imu = link_next_input_time(e->imu_link);
+        double t_in = py_min(t_dxl, t_imu);
+        if (!(t_in < g_next && t_in <= bound)) return ENG_DONE;
+        double t_fault = e->t_fault;
+        if (!(t_dxl < t_imu && t_dxl < t_fault)) return ENG_PYTHON;
+        int result = DXL_DONE;
+        int rc = take(e, py_min(py_min(g_next, t_imu), t_fault), &bound, 1, &result);
+        if (rc) return rc;
+        if (result == DXL_OUTPUT) return ENG_DONE;
+    }
+}
+
+/* Engine.advance_to's loop (t >= e->t checked by the caller) */
+static int advance(engine_t *e, double t) {
+    for (;;) {
+        int rc = iteration_start(e);
+        if (rc) return rc;
+        double g_next = (double)(e->k + 1) * e->dt;
+        double limit = py_min(t, g_next);
+        e->phase = ENG_PH_ADVANCE;
+        if (e->t_fault <= limit || link_next_input_time(e->imu_link) <= limit)
+            return ENG_PYTHON;
+        rc = events_until(e, limit);
+        if (rc) return rc;
+        if (g_next > t) break;
+        rc = steps(e, stretch(e, t));
+        if (rc) return rc;
+    }
+    e->t = t;
+    return ENG_DONE;
+}
+
+int eng_advance_to(engine_t *e, double t) {
+    e->final = 0;
+    e->fallback = 0;
+    return advance(e, t);
+}
+
+int eng_until_output(engine_t *e, double t_max) {
+    e->final = 0;
+    e->fallback = 0;
+    while (e->t < t_max) {
+        int rc = iteration_start(e);
+        if (rc) return rc;
+        double o_dxl = link_next_output_time(e->dxl);
+        double o_imu = link_next_output_time(e->imu_link);
+        if (o_dxl <= e->t || o_imu <= e->t) { /* output has arrived */
+            double end = -INFINITY;
+            int first = 1;
+            if (o_dxl <= e->t) {
+                end = link_burst_end(e->dxl);
+                first = 0;
+            }
+            if (o_imu <= e->t) {
+                double b = link_burst_end(e->imu_link);
+                end = first ? b : py_max(end, b);
+            }
+            e->target = py_min(py_max(end, e->t), t_max);
+            rc = advance(e, e->target);
+            e->final = rc != ENG_DONE;
+            return rc;
+        }
+        double out = py_min(o_dxl, o_imu);
+        double g_next = (double)(e->k + 1) * e->dt;
+        double t_in =
+            py_min(link_next_input_time(e->dxl), link_next_input_time(e->imu_link));
+        if (t_in < g_next && t_in <= out && t_in <= t_max) {
+            e->phase = ENG_PH_HOPS;
+            rc = input_hops(e, g_next, py_min(out, t_max));
+            if (rc == ENG_PYTHON) e->phase = ENG_PH_UNTIL; /* from the iteration's start */
+            if (rc) return rc;
+            continue;
+        }
+        double hop = py_min(py_min(py_min(g_next, out), t_in), t_max);
+        e->phase = ENG_PH_UNTIL;
+        if (e->t_fault <= hop || link_next_input_time(e->imu_link) <= hop) return ENG_PYTHON;
+        e->hop = hop;
+        e->out = out;
+        e->g_next = g_next;
+        rc = events_until(e, hop);
+        if (rc) return rc;
+        if (g_next <= hop) {
+            rc = steps(e, stretch(e, py_min(out, t_max)));
+            hop = (double)e->k * e->dt;
+        }
+        e->t = hop;
+        if (rc) return rc;
+    }
+    return ENG_DONE;
+}

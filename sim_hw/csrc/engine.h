@@ -1,0 +1,90 @@
+/* The device engine's advance in C: sim_hw/devices/engine.py's Engine.advance_until_output
+ * and advance_to (their hops, _input_hops, _stretch, _events_until, _steps) and the GX4's
+ * streamed data packets (sim_hw/devices/gx4.py Gx4.next_emission, tick, _emit), on the
+ * links' C queues (link.h), the C bus (dxl_bus.h) and the C grid (plant.h).
+ *
+ * It runs while what it does not model cannot happen: any step that needs Python (a host
+ * byte on the IMU link: a MIP command; a device fault; a bus packet the C bus leaves to
+ * Python; a new block of sensor noise; more room in a link's arrays; a streamed packet the
+ * C does not pack) makes it return with a code (ENG_*) at a point where the Python loop
+ * takes over for one iteration and then calls it again. The Python loop stays the
+ * reference (Engine(loop="python")); tests/sim_hw/test_engine_c.py runs both. */
+#ifndef OMBURO_ENGINE_H
+#define OMBURO_ENGINE_H
+
+#include "dxl_bus.h"
+#include "link.h"
+#include "plant.h"
+
+// @cffi-begin
+#define ENG_FMT_MAX 128 /* entries of a message format the C streams (a MIP field holds 84) */
+/* Free output room (bytes) an iteration starts with: one staged hand-over of the C bus
+ * (DXL_OUT_MAX) twice over on the bus's link; two data packets (<= 261 bytes each) on
+ * the IMU's. */
+#define ENG_ROOM_DXL 32768
+#define ENG_ROOM_IMU 1024
+
+enum {
+    ENG_DONE = 0,
+    ENG_PYTHON = 1, /* Python runs one iteration of the loop (phase), from its start */
+    ENG_FINISH = 2, /* Python ends the iteration begun (phase; the fallback packet first) */
+    ENG_NOISE = 3,  /* a new block of sensor noise, then call again */
+    ENG_ROOM = 4,   /* more output room in the links' arrays, then call again */
+    ENG_EMIT = 5    /* Python sends what the GX4 streams at tick k, then call again */
+};
+enum { ENG_PH_HOPS = 0, ENG_PH_UNTIL = 1, ENG_PH_ADVANCE = 2 };
+
+typedef struct {
+    /* the grid (Engine._steps) */
+    const plant_params_t *plant;
+    sim_grid_t *grid;
+    servo_law_t *laws;        /* [2] */
+    imu_model_t *imu;
+    double *f_body;           /* [3] */
+    double dt;
+    long long k;              /* grid index: plant time k dt */
+    double t;                 /* simulated time */
+    /* the C bus and the links */
+    const dxl_table_t *tab;
+    dxl_bus_t *bus;
+    link_t *dxl, *imu_link;
+    double voltage[2];        /* each Mx64Servo.voltage_V */
+    double speed_est[2];      /* drive_state.speed_est of a servo without a drive train */
+    /* the sensor noise block drawn in Python (noise_per_step normals a step) */
+    const double *noise;
+    long noise_len, noise_at;
+    /* pushes: t, end, fx, fy, fz each, in the configuration's order; their edges sorted */
+    int n_push, n_edge;
+    const double *push, *edge;
+    double t_fault;           /* the next device fault's time (inf: none) */
+    /* the GX4's streaming with its present settings (gx4.Gx4) */
+    int streaming;            /* not idle, muted or stopped */
+    int imu_stream, filter_stream, nan_values;
+    int emit_c;               /* 1: the C packs the streamed packets; 0: ENG_EMIT */
+    int filter_per;           /* IMU_BASE_RATE_HZ // FILTER_BASE_RATE_HZ */
+    int imu_set, filter_set;  /* 0x80, 0x82 */
+    int n_imu, n_filter;      /* the message formats: descriptor, decimation, the reading's */
+    int imu_desc[ENG_FMT_MAX], imu_dec[ENG_FMT_MAX], imu_at[ENG_FMT_MAX]; /* offset */
+    int filter_desc[ENG_FMT_MAX], filter_dec[ENG_FMT_MAX], filter_at[ENG_FMT_MAX];
+    int filter_valid;         /* the 0x82 fields' valid flag */
+    int n_periods;
+    long long periods[2 * ENG_FMT_MAX]; /* the packet periods in ticks, sorted, distinct */
+    double max_backlog;       /* MAX_BACKLOG_S */
+    long long imu_packets, filter_packets, overruns; /* Gx4Stats, added since the last sync */
+    /* out, with ENG_PYTHON / ENG_FINISH: the iteration's hop, first output, next grid
+     * point; final: the return came from advance_until_output's last advance_to(target) */
+    int phase, fallback, final;
+    double hop, out, g_next, target;
+} engine_t;
+
+int eng_until_output(engine_t *e, double t_max);
+int eng_advance_to(engine_t *e, double t);
+/* Engine.quiet_until, next_release_time, next_output_start, the GX4's next packet tick
+ * after k (-1: none) */
+double eng_quiet_until(const engine_t *e);
+double eng_next_release_time(const engine_t *e);
+double eng_next_output_start(const engine_t *e, double bus_packet_end);
+long long eng_next_emission(const engine_t *e, long long k);
+// @cffi-end
+
+#endif
