@@ -17,6 +17,7 @@ writes faster than the baud carries fills it, and what does not fit is lost and 
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, fields
 
@@ -65,8 +66,8 @@ class ByteFaults:
             if f.name != "delay_s" and v > 1:
                 raise ValueError(f"fault {f.name}: a rate is at most 1, got {v}")
 
-    @property
-    def active(self) -> bool:
+    @functools.cached_property
+    def active(self) -> bool:  # (frozen: worked out once; Link.receive asks every chunk)
         return any((self.corrupt, self.drop, self.insert, self.delay))
 
     @classmethod
