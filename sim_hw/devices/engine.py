@@ -268,6 +268,7 @@ class Engine:
         self.imu.reading_source = self.imu_reading  # what a MIP poll reports now
         self.sensor_rng = sensor_rng
         self._contact: ContactReport | None = None
+        self._contact_k, self._contact_at_k = -1, None  # the grid's report, built once
         self.fallen = False
         self._faults = sorted(cfg.device_faults, key=lambda f: f.t)
         ce.t_fault = self._faults[0].t if self._faults else math.inf
@@ -321,7 +322,12 @@ class Engine:
     def contact(self) -> ContactReport | None:
         """What the last grid step saw at the contact (None before the first)."""
         g = self._grid
-        return self.plant.report(g.contact) if g.has_contact else self._contact
+        if not g.has_contact:
+            return self._contact
+        k = self._ce.k  # only a grid step changes it, and every step moves k
+        if self._contact_k != k:
+            self._contact_k, self._contact_at_k = k, self.plant.report(g.contact)
+        return self._contact_at_k
 
     @contact.setter
     def contact(self, value: ContactReport | None) -> None:
