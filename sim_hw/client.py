@@ -232,6 +232,33 @@ class LockstepClient:
         """
         self.sock.sendall(_ADVANCE_HEAD + ADVANCE.pack(t, t_at, *dxl, *imu, flags))
 
+    def read_advance_raw(
+        self,
+    ) -> tuple[float, int, int, float, tuple[Any, ...] | None, tuple[Any, ...] | None, bool]:
+        """The answer to the advance ``send_advance`` sent, as it came: a runner's loop
+        takes its fields without a dictionary.
+
+        Returns
+        -------
+        tuple
+            ``t``, the dxl and imu counts, ``quiet`` (NaN: none), the ``state_at`` and
+            ``state`` snapshots as SNAPSHOT's fields (t, state (8), wheel_xy (2), fallen,
+            lifted_off, slipped; None when not sent), ``stopped``.
+
+        Raises
+        ------
+        RuntimeError
+            The device process refused the advance (its message).
+        """
+        kind = self._take(1)[0]
+        if kind == BINARY_ERROR:
+            (n,) = U16.unpack(self._take(2))
+            raise RuntimeError(f"sim-hw: {self._take(n).decode(errors='replace')}")
+        t, n_dxl, n_imu, quiet, got = REPLY.unpack(self._take(REPLY.size))
+        snap_at = SNAPSHOT.unpack(self._take(SNAPSHOT.size)) if got & REPLY_STATE_AT else None
+        snap = SNAPSHOT.unpack(self._take(SNAPSHOT.size)) if got & REPLY_STATE else None
+        return t, n_dxl, n_imu, quiet, snap_at, snap, bool(got & REPLY_STOPPED)
+
     def read_advance(self) -> dict[str, Any]:
         """The answer to the advance ``send_advance`` sent, as ``advance`` returns it.
 
@@ -241,20 +268,13 @@ class LockstepClient:
             ``t``, ``dxl``, ``imu`` (counts), ``quiet`` (when given), ``state_at`` and
             ``state`` (snapshots, when sent), ``stopped``.
         """
-        kind = self._take(1)[0]
-        if kind == BINARY_ERROR:
-            (n,) = U16.unpack(self._take(2))
-            raise RuntimeError(f"sim-hw: {self._take(n).decode(errors='replace')}")
-        t, n_dxl, n_imu, quiet, got = REPLY.unpack(self._take(REPLY.size))
+        t, n_dxl, n_imu, quiet, snap_at, snap, stopped = self.read_advance_raw()
         reply: dict[str, Any] = {"ok": True, "t": t, "dxl": n_dxl, "imu": n_imu}
-        if got & (REPLY_STATE_AT | REPLY_STATE):
-            for key, bit in (("state_at", REPLY_STATE_AT), ("state", REPLY_STATE)):
-                if got & bit:
-                    v = SNAPSHOT.unpack(self._take(SNAPSHOT.size))
-                    reply[key] = {"t": v[0], "state": list(v[1:9]),
-                                  "wheel_xy": list(v[9:11]), "fallen": v[11],
-                                  "lifted_off": v[12], "slipped": v[13]}  # fmt: skip
-        if got & REPLY_STOPPED:
+        for key, v in (("state_at", snap_at), ("state", snap)):
+            if v is not None:
+                reply[key] = {"t": v[0], "state": list(v[1:9]), "wheel_xy": list(v[9:11]),
+                              "fallen": v[11], "lifted_off": v[12], "slipped": v[13]}  # fmt: skip
+        if stopped:
             reply["stopped"] = True
         if quiet == quiet:  # not NaN
             reply["quiet"] = quiet

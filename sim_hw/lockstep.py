@@ -20,6 +20,11 @@ and {"op": "binary"}: from its answer on, an advance may come as a packed frame 
 ADVANCE, answered b"A" + REPLY + snapshots, or b"E" + length + message) and JSON lines
 carry a b"J" in front; LockstepClient(path, binary=True) speaks it. Bad requests get
 {"ok": false, "error": ...} and change nothing; requests are bounded (MAX_* below).
+
+What each request does to the devices is ``LockstepCore``'s (bytes in, bytes out, no ptys):
+the server here wraps it with the ptys and the socket, and the host target's in-process
+lockstep (host/targets/fil.py, ``--link inproc``) calls it directly, so both give the same
+run.
 """
 
 from __future__ import annotations
@@ -34,10 +39,11 @@ import stat
 import struct
 import sys
 import tempfile
-from typing import Any
+from collections.abc import Callable, Sequence
+from typing import Any, NamedTuple
 
-from .devices.engine import DeviceFault
-from .process import DeviceProcess
+from .devices.engine import DeviceFault, Engine
+from .process import DeviceProcess, Devices
 from .transport import wait_readable
 
 LOCKSTEP_READ_TIMEOUT_S = 5.0  # for the announced bytes of a request to reach the pty
@@ -65,6 +71,7 @@ REPLY = struct.Struct("<dIIdB")  # t, dxl count, imu count, quiet (NaN: none), f
 REPLY_STATE_AT, REPLY_STATE, REPLY_STOPPED = 1, 2, 4  # the snapshots follow in this order
 SNAPSHOT = struct.Struct("<11d3?")  # t, state (8), wheel_xy (2), fallen, lifted_off, slipped
 U16 = struct.Struct("<H")
+NOW = object()  # LockstepCore.fault's time when none is given: the present time
 
 
 def check_control_path(path: str) -> None:
@@ -103,6 +110,202 @@ def check_control_path(path: str) -> None:
     raise ValueError(f"--control {path}: another process listens on it")
 
 
+def brief_snapshot(eng: Engine) -> tuple[Any, ...]:
+    """Engine.snapshot's t, state (8), wheel_xy (2), fallen, lifted_off and slipped as one
+    flat tuple, the fields of SNAPSHOT (a binary answer's snapshot, the in-process
+    runner's): the same numbers, without the dictionary."""
+    c = eng.contact
+    s = eng.state.tolist()
+    return (eng.t, *s, *eng.plant.wheel_xy(s), eng.fallen,
+            bool(c.lifted_off) if c else False, bool(c.slipped) if c else False)  # fmt: skip
+
+
+class Advance(NamedTuple):
+    """What an advance gives back (``LockstepCore.advance``).
+
+    Attributes
+    ----------
+    t : float
+        The time reached (s): the request's, or earlier with ADVANCE_UNTIL_OUTPUT.
+    dxl, imu : bytes
+        The output that has fully arrived by ``t`` on each link (taken off the link).
+    dxl_times, imu_times : list of float
+        Each of those bytes' arrival time (s).
+    quiet : float
+        The earliest time output can arrive if the host sends nothing more (NaN when the
+        advance stopped at ``state_at``).
+    state_at, state : object or None
+        The snapshot at ``state_at`` and at ``t`` (the snapshot function's), when taken.
+    stopped : bool
+        The robot had fallen at ``state_at``: nothing more happened.
+    """
+
+    t: float
+    dxl: bytes
+    imu: bytes
+    dxl_times: list[float]
+    imu_times: list[float]
+    quiet: float
+    state_at: Any
+    state: Any
+    stopped: bool
+
+
+class LockstepCore:
+    """What a lockstep request does to the devices, bytes in and bytes out: the one
+    definition of an advance (state_at, until output, the snapshot, quiet, a fall) and of
+    the other requests (state, fault, reset), whoever carries the bytes. The socket server
+    (``LockstepServer``) reads the announced bytes from its ptys, calls this and writes the
+    output back; a runner in its own process (host/targets/fil.py, ``--link inproc``) calls
+    it directly with the bytes its firmware wrote.
+
+    Parameters
+    ----------
+    devices : Devices
+        The engine and its fall and reset bookkeeping (sim_hw/process.py).
+    """
+
+    def __init__(self, devices: Devices) -> None:
+        self.devices = devices
+        self.engine = devices.engine
+
+    def check_advance(self, t: float, t_at: float = math.nan) -> None:
+        """Refuse an advance to ``t`` (with ``state_at`` ``t_at``, NaN: none) before
+        anything happens.
+
+        Raises
+        ------
+        ValueError
+            ``t`` not finite, before the present time or more than MAX_ADVANCE_S past it;
+            ``t_at`` outside [now, t].
+        """
+        eng = self.engine
+        if not (math.isfinite(t) and t >= eng.t):
+            raise ValueError(f"t = {t}: must be >= the present time {eng.t}")
+        if t - eng.t > MAX_ADVANCE_S:
+            raise ValueError(f"t = {t}: at most {MAX_ADVANCE_S} s past the present time "
+                             f"{eng.t} in one advance")  # fmt: skip
+        if not (math.isnan(t_at) or eng.t <= t_at <= t):
+            raise ValueError(f"state_at = {t_at}: must be in [{eng.t}, {t}]")
+
+    def advance(
+        self,
+        t: float,
+        t_at: float = math.nan,
+        dxl: Sequence[tuple[float | None, bytes]] = (),
+        imu: Sequence[tuple[float | None, bytes]] = (),
+        flags: int = 0,
+        snapshot: Callable[[Engine], Any] = brief_snapshot,
+    ) -> Advance:
+        """Feed the host's bytes, move time, take the output.
+
+        Parameters
+        ----------
+        t : float
+            Where to go (s).
+        t_at : float
+            NaN, or ``state_at``: the host ran its firmware at that time without asking
+            first (an earlier answer's ``quiet`` said no output comes before it); get
+            there first, as an advance until output to it would, and give the state there.
+        dxl, imu : sequence of (float or None, bytes)
+            The host's bytes of each link, in chunks: the first byte starts at the chunk's
+            time, the rest follow at wire speed (None: at the present time, after
+            ``state_at``).
+        flags : int
+            ADVANCE_UNTIL_OUTPUT: stop early, at the end of the first burst of device output
+            (Engine.advance_until_output); ADVANCE_STATE_AT_T: the snapshot at ``t`` only
+            when the advance reached ``t`` (a client that stops early for output does not
+            need it then).
+        snapshot : callable
+            The snapshot taken (``brief_snapshot``, ``Engine.snapshot``, a packer).
+
+        Returns
+        -------
+        Advance
+
+        Raises
+        ------
+        ValueError
+            ``check_advance``'s refusals; device output arrives before ``state_at``.
+        """
+        dev, eng = self.devices, self.engine
+        dev.reset_if_requested()
+        self.check_advance(t, t_at)
+        got_at = None
+        if t_at == t_at:  # not NaN
+            if eng.advance_until_output(t_at) != t_at or eng.quiet_until() <= t_at:
+                raise ValueError(f"state_at = {t_at}: device output arrives before it")
+            got_at = snapshot(eng)
+            if eng.fallen:  # the client stops there: nothing more happens
+                dev.check_fall()
+                return Advance(t_at, b"", b"", [], [], math.nan, got_at, None, True)
+        for chunks, feed in ((dxl, eng.feed_dxl), (imu, eng.feed_imu)):
+            for start, data in chunks:
+                if data:
+                    feed(data, start=eng.t if start is None else start)
+        t_req = t
+        if flags & ADVANCE_UNTIL_OUTPUT:
+            t = eng.advance_until_output(t)
+        else:
+            eng.advance_to(t)
+        out_dxl, times_dxl = eng.dxl_link.take_output(t)
+        out_imu, times_imu = eng.imu_link.take_output(t)
+        got = snapshot(eng) if not flags & ADVANCE_STATE_AT_T or t == t_req else None
+        quiet = eng.quiet_until()
+        dev.check_fall()
+        return Advance(t, out_dxl, out_imu, times_dxl, times_imu, quiet, got_at, got, False)
+
+    def state(self) -> dict[str, Any]:
+        """The "state" request's answer: the time, Engine.snapshot and the devices' counts."""
+        self.devices.reset_if_requested()
+        eng = self.engine
+        return {"ok": True, "t": eng.t, "state": eng.snapshot(), **self.stats()}
+
+    def fault(self, kind: Any, sid: Any = None, t: Any = NOW) -> None:
+        """Inject a device fault (Engine.inject) at ``t`` (``NOW``: the present time).
+
+        Raises
+        ------
+        TypeError, ValueError
+            A kind that is not a string, an ID that is not an integer, no servo with that
+            ID, a time that is not a number, an unknown kind (DeviceFault).
+        """
+        eng = self.engine
+        self.devices.reset_if_requested()
+        if not isinstance(kind, str) or not (sid is None or type(sid) is int):
+            raise TypeError(f"fault: kind is a string and id an integer, got {kind!r}, {sid!r}")
+        fault = DeviceFault(_number(eng.t if t is NOW else t, "t"), kind, sid)  # type: ignore[arg-type]
+        if sid is not None and sid not in eng.config.ids:
+            raise ValueError(f"fault {kind}: no servo with ID {sid} (IDs {list(eng.config.ids)})")
+        eng.inject(fault)
+
+    def reset(self) -> dict[str, Any]:
+        """The robot upright where it lies, at rest (Engine.reset_upright)."""
+        self.devices.reset()
+        eng = self.engine
+        return {"ok": True, "t": eng.t, "state": eng.snapshot()}
+
+    def stats(self) -> dict[str, Any]:
+        """The devices' counts: the bus's and the IMU's, the byte faults per link and
+        direction, when the fall was seen, host bytes lost to a full line, output nobody
+        read."""
+        eng = self.engine
+        return {
+            "dxl_bus": vars(eng.bus.stats),
+            "imu_stats": vars(eng.imu.stats),
+            "faults": {
+                "dxl_rx": eng.dxl_link.rx_faults.counts,
+                "dxl_tx": eng.dxl_link.tx_faults.counts,
+                "imu_rx": eng.imu_link.rx_faults.counts,
+                "imu_tx": eng.imu_link.tx_faults.counts,
+            },
+            "fell_at": self.devices.fell_at,  # when the fall was seen (None: standing)
+            # host bytes lost because the line was full (sim_hw/devices/wire.py)
+            "overruns": {"dxl_rx": eng.dxl_link.rx_overruns, "imu_rx": eng.imu_link.rx_overruns},
+            "dropped": dict(self.devices.dropped),  # output nobody read (its pty full)
+        }
+
+
 class LockstepServer:
     """The control socket of a ``--lockstep`` device process.
 
@@ -117,6 +320,7 @@ class LockstepServer:
     def __init__(self, proc: DeviceProcess, control: str | None = None) -> None:
         self.proc = proc
         self.engine = proc.engine
+        self.core = LockstepCore(proc)  # what each request does (the same in-process)
         self.dxl, self.imu = proc.dxl, proc.imu
         self.path = control or os.path.join(
             tempfile.gettempdir(), f"omburo-simhw-{os.getpid()}.sock"
@@ -177,9 +381,7 @@ class LockstepServer:
                         break
                     self.proc.busy = True
                     try:
-                        self.proc.reset_if_requested()
                         answer = self._binary_advance(buf[1:end])
-                        self.proc.check_fall()
                     finally:
                         self.proc.busy = False
                     self._send_then_write(conn, answer)
@@ -201,9 +403,7 @@ class LockstepServer:
                     req = json.loads(line[1:] if binary else line)
                     if not isinstance(req, dict):
                         raise TypeError(f"a request is a JSON object, got {line[:40]!r}")
-                    self.proc.reset_if_requested()
                     reply = self._request(req)
-                    self.proc.check_fall()
                 except REQUEST_ERRORS as exc:
                     reply, req = _error(exc), {}
                 finally:
@@ -235,192 +435,93 @@ class LockstepServer:
     def _binary_advance(self, frame: bytes) -> bytes:
         """A binary advance (BINARY_ADVANCE): the same request and answer as the JSON
         advance it stands for, packed (the floats are the same doubles: JSON's repr of a
-        float reads back exactly)."""
+        float reads back exactly), the snapshots without the dictionaries in between."""
         t, t_at, d_start, d_n, i_start, i_n, flags = ADVANCE.unpack(frame)
-        eng = self.engine
-        if (
-            math.isfinite(t)
-            and t >= eng.t
-            and not t - eng.t > MAX_ADVANCE_S  # _request's checks, the same expressions
-            and math.isfinite(d_start)
-            and math.isfinite(i_start)
-            and d_n <= MAX_ANNOUNCED_BYTES
-            and i_n <= MAX_ANNOUNCED_BYTES
-            and (math.isnan(t_at) or eng.t <= t_at <= t)
-        ):
-            try:
-                return self._fast_advance(t, t_at, d_start, d_n, i_start, i_n, flags)
-            except REQUEST_ERRORS as exc:
-                msg = f"{type(exc).__name__}: {exc}".encode()[:0xFFFF]
-                return bytes((BINARY_ERROR,)) + U16.pack(len(msg)) + msg
-        req: dict[str, Any] = {
-            "op": "advance",
-            "t": t,
-            "dxl": [[d_start, d_n]],
-            "imu": [[i_start, i_n]],
-            "until_output": bool(flags & ADVANCE_UNTIL_OUTPUT),
-            "state": "at_t" if flags & ADVANCE_STATE_AT_T else "always",
-        }
-        if not math.isnan(t_at):
-            req["state_at"] = t_at
-        try:
-            rep = self._request(req)
+        try:  # _request's checks, in its order, before anything happens
+            self.core.check_advance(t)
+            for key, start, n in (("dxl", d_start, d_n), ("imu", i_start, i_n)):
+                _chunks([[start, n]], 0.0, key)
+            self.core.check_advance(t, t_at)
+            rep = self.core.advance(
+                t, t_at, self._read([(d_start, d_n)], self.dxl),
+                self._read([(i_start, i_n)], self.imu), flags, self._snapshot,
+            )  # fmt: skip
         except REQUEST_ERRORS as exc:
             msg = f"{type(exc).__name__}: {exc}".encode()[:0xFFFF]
             return bytes((BINARY_ERROR,)) + U16.pack(len(msg)) + msg
-        out = [b""]
-        flags = 0
-        for key, bit in (("state_at", REPLY_STATE_AT), ("state", REPLY_STATE)):
-            if key in rep:
-                snap = rep[key]
-                flags3 = (snap["fallen"], snap["lifted_off"], snap["slipped"])
-                out.append(SNAPSHOT.pack(snap["t"], *snap["state"], *snap["wheel_xy"], *flags3))
-                flags |= bit
-        if rep.get("stopped"):
-            flags |= REPLY_STOPPED
-        quiet = rep.get("quiet", math.nan)
-        head = REPLY.pack(rep["t"], rep["dxl"], rep["imu"], quiet, flags)
-        out[0] = bytes((BINARY_ADVANCE,)) + head
-        return b"".join(out)
+        self._write_later(rep)
+        got = (REPLY_STATE_AT if rep.state_at is not None else 0) | (
+            REPLY_STATE if rep.state is not None else 0
+        )
+        if rep.stopped:
+            got |= REPLY_STOPPED
+        head = REPLY.pack(rep.t, len(rep.dxl), len(rep.imu), rep.quiet, got)
+        return b"".join((bytes((BINARY_ADVANCE,)), head, rep.state_at or b"", rep.state or b""))
 
-    def _fast_advance(self, t: float, t_at: float, d_start: float, d_n: int, i_start: float,
-                      i_n: int, flags: int) -> bytes:  # fmt: skip
-        """_request's advance for a binary frame whose fields are all in range (checked by
-        the caller; anything else takes the general path and its errors): the same steps in
-        the same order, the answer packed without the dictionaries in between."""
-        eng = self.engine
-        out = [b""]
-        got = 0
-        if not math.isnan(t_at):  # as _request's state_at
-            if eng.advance_until_output(t_at) != t_at or eng.quiet_until() <= t_at:
-                raise ValueError(f"state_at = {t_at}: device output arrives before it")
-            out.append(self._snapshot())
-            got = REPLY_STATE_AT
-            if eng.fallen:
-                head = REPLY.pack(t_at, 0, 0, math.nan, got | REPLY_STOPPED)
-                return bytes((BINARY_ADVANCE,)) + head + out[1]
-        if d_n:
-            eng.feed_dxl(self.dxl.read_exactly(d_n, LOCKSTEP_READ_TIMEOUT_S), start=d_start)
-        if i_n:
-            eng.feed_imu(self.imu.read_exactly(i_n, LOCKSTEP_READ_TIMEOUT_S), start=i_start)
-        t_req = t
-        if flags & ADVANCE_UNTIL_OUTPUT:
-            t = eng.advance_until_output(t)
-        else:
-            eng.advance_to(t)
-        counts = []
-        for end, link in ((self.dxl, eng.dxl_link), (self.imu, eng.imu_link)):
-            data, _ = link.take_output(t)
-            if data:  # written after the answer is sent (_send_then_write)
-                self._unwritten.append((end, data))
-            counts.append(len(data))
-        if not flags & ADVANCE_STATE_AT_T or t == t_req:
-            out.append(self._snapshot())
-            got |= REPLY_STATE
-        head = REPLY.pack(t, counts[0], counts[1], eng.quiet_until(), got)
-        out[0] = bytes((BINARY_ADVANCE,)) + head
-        return b"".join(out)
+    @staticmethod
+    def _snapshot(eng: Engine) -> bytes:
+        """The SNAPSHOT of brief_snapshot: t, state, wheel_xy, fallen, lifted_off, slipped."""
+        return SNAPSHOT.pack(*brief_snapshot(eng))
 
-    def _snapshot(self) -> bytes:
-        """The SNAPSHOT of Engine.snapshot's t, state, wheel_xy, fallen, lifted_off, slipped."""
-        eng = self.engine
-        c = eng.contact
-        s = eng.state.tolist()
-        return SNAPSHOT.pack(eng.t, *s, *eng.plant.wheel_xy(s), eng.fallen,
-                             bool(c.lifted_off) if c else False,
-                             bool(c.slipped) if c else False)  # fmt: skip
+    def _read(
+        self, chunks: list[tuple[float | None, int]], end: Any
+    ) -> list[tuple[float | None, bytes]]:
+        """The announced bytes of each chunk, read from the link's pty."""
+        return [
+            (start, end.read_exactly(n, LOCKSTEP_READ_TIMEOUT_S)) for start, n in chunks if n > 0
+        ]
+
+    def _write_later(self, rep: Advance) -> None:
+        """The output an answer counts, written to the ptys after it (_send_then_write)."""
+        if rep.dxl:
+            self._unwritten.append((self.dxl, rep.dxl))
+        if rep.imu:
+            self._unwritten.append((self.imu, rep.imu))
 
     def _request(self, req: dict[str, Any]) -> dict[str, Any]:
-        eng = self.engine
+        core = self.core
         op = req.get("op")
         if op == "state":
-            return {"ok": True, "t": eng.t, "state": eng.snapshot(), **self._stats()}
+            return core.state()
         if op in ("stop", "binary"):  # binary: _serve_client switches after the answer
             return {"ok": True}
         if op == "reset":  # upright where it lies, at rest (Engine.reset_upright)
-            self.proc.reset()
-            return {"ok": True, "t": eng.t, "state": eng.snapshot()}
+            return core.reset()
         if op == "fault":
-            kind, sid = req["kind"], req.get("id")
-            if not isinstance(kind, str) or not (sid is None or type(sid) is int):
-                raise TypeError(f"fault: kind is a string and id an integer, got {kind!r}, {sid!r}")
-            fault = DeviceFault(_number(req.get("t", eng.t), "t"), kind, sid)  # type: ignore[arg-type]
-            if sid is not None and sid not in eng.config.ids:
-                raise ValueError(
-                    f"fault {kind}: no servo with ID {sid} (IDs {list(eng.config.ids)})"
-                )
-            eng.inject(fault)
+            core.fault(req["kind"], req.get("id"), req.get("t", NOW))
             return {"ok": True}
         if op != "advance":
             raise ValueError(f"unknown op {op!r}")
         t = _number(req["t"], "t")
-        if not (math.isfinite(t) and t >= eng.t):
-            raise ValueError(f"t = {t}: must be >= the present time {eng.t}")
-        if t - eng.t > MAX_ADVANCE_S:
-            raise ValueError(f"t = {t}: at most {MAX_ADVANCE_S} s past the present time "
-                             f"{eng.t} in one advance")  # fmt: skip
-        announced = {key: _chunks(req.get(key, 0), eng.t, key) for key in ("dxl", "imu")}
-        reply: dict[str, Any] = {"ok": True}
+        core.check_advance(t)  # every check before anything happens, in this order
+        announced = {key: _chunks(req.get(key, 0), self.engine.t, key) for key in ("dxl", "imu")}
+        t_at = math.nan
         if req.get("state_at") is not None:
-            # the client ran its firmware at state_at without asking first (an earlier
-            # answer's "quiet" said no output comes before it): get there, as an advance
-            # until output to state_at would, and give the state there
             t_at = _number(req["state_at"], "state_at")
-            if not eng.t <= t_at <= t:
-                raise ValueError(f"state_at = {t_at}: must be in [{eng.t}, {t}]")
-            if eng.advance_until_output(t_at) != t_at or eng.quiet_until() <= t_at:
-                raise ValueError(f"state_at = {t_at}: device output arrives before it")
-            reply["state_at"] = eng.snapshot()
-            if eng.fallen:  # the client stops there: nothing more happens
-                return {**reply, "t": t_at, "dxl": 0, "imu": 0, "stopped": True}
-        for key, end, feed in (
-            ("dxl", self.dxl, eng.feed_dxl),
-            ("imu", self.imu, eng.feed_imu),
-        ):
-            # a bare count: the bytes started at the present time (after state_at)
-            chunks = announced[key]
-            for start, n in [(eng.t, req.get(key, 0))] if chunks is None else chunks:
-                if n > 0:
-                    feed(end.read_exactly(n, LOCKSTEP_READ_TIMEOUT_S), start=start)
-        if req.get("until_output"):
-            # stop early, at the end of the first burst of device output (see
-            # Engine.advance_until_output): the client runs its firmware then
-            t = eng.advance_until_output(t)
-        else:
-            eng.advance_to(t)
-        reply["t"] = t
-        for key, end, link in (
-            ("dxl", self.dxl, eng.dxl_link),
-            ("imu", self.imu, eng.imu_link),
-        ):
-            data, times = link.take_output(t)
-            if data:  # written after the answer is sent (_send_then_write)
-                self._unwritten.append((end, data))
-            reply[key] = len(data)
-            if req.get("times"):
-                reply[f"{key}_times"] = times
-        # "state": "at_t": only when the advance reached T (a client that stops early
-        # for output does not need it then, and the snapshot is most of the answer)
-        if req.get("state", "always") != "at_t" or t == float(req["t"]):
-            reply["state"] = eng.snapshot()
-        reply["quiet"] = eng.quiet_until()
-        return reply
-
-    def _stats(self) -> dict[str, Any]:
-        eng = self.engine
-        return {
-            "dxl_bus": vars(eng.bus.stats),
-            "imu_stats": vars(eng.imu.stats),
-            "faults": {
-                "dxl_rx": eng.dxl_link.rx_faults.counts,
-                "dxl_tx": eng.dxl_link.tx_faults.counts,
-                "imu_rx": eng.imu_link.rx_faults.counts,
-                "imu_tx": eng.imu_link.tx_faults.counts,
-            },
-            "fell_at": self.proc.fell_at,  # when the fall was seen (None: standing)
-            # host bytes lost because the line was full (sim_hw/devices/wire.py)
-            "overruns": {"dxl_rx": eng.dxl_link.rx_overruns, "imu_rx": eng.imu_link.rx_overruns},
+            core.check_advance(t, t_at)
+        # a bare count: the bytes started at the present time (after state_at)
+        feed = {
+            key: self._read([(None, req.get(key, 0))] if chunks is None else list(chunks), end)
+            for (key, chunks), end in zip(announced.items(), (self.dxl, self.imu), strict=True)
         }
+        flags = (ADVANCE_UNTIL_OUTPUT if req.get("until_output") else 0) | (
+            ADVANCE_STATE_AT_T if req.get("state", "always") == "at_t" else 0
+        )
+        rep = core.advance(t, t_at, feed["dxl"], feed["imu"], flags, Engine.snapshot)
+        reply: dict[str, Any] = {"ok": True}
+        if rep.state_at is not None:
+            reply["state_at"] = rep.state_at
+        if rep.stopped:  # the client stops there: nothing more happens
+            return {**reply, "t": rep.t, "dxl": 0, "imu": 0, "stopped": True}
+        reply["t"] = rep.t
+        self._write_later(rep)
+        reply["dxl"], reply["imu"] = len(rep.dxl), len(rep.imu)
+        if req.get("times"):
+            reply["dxl_times"], reply["imu_times"] = rep.dxl_times, rep.imu_times
+        if rep.state is not None:
+            reply["state"] = rep.state
+        reply["quiet"] = rep.quiet
+        return reply
 
 
 def _error(exc: BaseException) -> dict[str, Any]:

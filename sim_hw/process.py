@@ -42,7 +42,58 @@ class StopRequestedError(Exception):
     """SIGINT or SIGTERM came while a request was being answered: the process ends."""
 
 
-class DeviceProcess:
+class Devices:
+    """The engine and what a driver keeps beside it, without ports: when the robot fell, a
+    reset asked for, output nobody read. The lockstep core (sim_hw/lockstep.py
+    ``LockstepCore``) runs on it, in the device process (``DeviceProcess`` adds the ptys)
+    or in a runner's own process (host/targets/fil.py, ``--link inproc``).
+
+    Parameters
+    ----------
+    config : EngineConfig
+        The simulated robot and its devices.
+    quiet : bool
+        Keep the notes (the robot fell, a reset) off stderr: a runner in its own process
+        would otherwise print what the device process's stderr holds.
+    """
+
+    def __init__(self, config: EngineConfig, quiet: bool = False) -> None:
+        self.engine = Engine(config)
+        self.quiet = quiet
+        self.dropped = {"dxl": 0, "imu": 0}  # output nobody read
+        self.fell_at: float | None = None  # when the fall was seen (s, simulated)
+        self.reset_requested = False  # RESET_SIGNAL came: reset before the next step
+
+    def note(self, text: str) -> None:
+        """One line on stderr (unless ``quiet``)."""
+        if not self.quiet:
+            print(text, file=sys.stderr, flush=True)
+
+    def check_fall(self) -> None:
+        """Say once on stderr that the robot fell (it then lies still until a reset)."""
+        eng = self.engine
+        if eng.fallen and self.fell_at is None:
+            self.fell_at = eng.t
+            pitch, roll = (math.degrees(float(v)) for v in eng.state[:2])
+            self.note(f"sim-hw: the robot fell at t = {eng.t:.3f} s (pitch {pitch:.1f} deg, "
+                      f"roll {roll:.1f} deg); it lies still until a reset "
+                      f'({{"op": "reset"}} in lockstep, or kill -USR1 {os.getpid()})')  # fmt: skip
+
+    def reset(self) -> None:
+        """Stand the robot up where it lies (Engine.reset_upright) and say so on stderr."""
+        self.reset_requested = False
+        self.engine.reset_upright()
+        if self.fell_at is not None:
+            self.note(f"sim-hw: reset: upright again at t = {self.engine.t:.3f} s")
+        self.fell_at = None
+
+    def reset_if_requested(self) -> None:
+        """Apply a reset that RESET_SIGNAL asked for (between steps, never inside one)."""
+        if self.reset_requested:
+            self.reset()
+
+
+class DeviceProcess(Devices):
     """The engine and the two ptys it speaks on (the MX-64 bus, the IMU).
 
     Parameters
@@ -61,7 +112,7 @@ class DeviceProcess:
         imu_port: str | None = None,
         state_log: str | None = None,
     ) -> None:
-        self.engine = Engine(config)
+        super().__init__(config)
         self.trace = trace
         # an existing tty (a USB-serial adapter) where given, else a pty of our own
         self.dxl: PtyEnd | TtyEnd = (
@@ -80,10 +131,7 @@ class DeviceProcess:
         self.mode = "realtime"
         self._stop_r, self._stop_w = os.pipe()
         os.set_blocking(self._stop_w, False)
-        self.dropped = {"dxl": 0, "imu": 0}  # output nobody read
         self.busy = False  # a lockstep request is being answered: a signal interrupts it
-        self.fell_at: float | None = None  # when the fall was seen (s, simulated)
-        self.reset_requested = False  # RESET_SIGNAL came: reset before the next step
 
     @property
     def stop_fd(self) -> int:
@@ -124,31 +172,6 @@ class DeviceProcess:
         if self.trace is not None and data:
             self.trace.write(f"{t:10.6f} {what} {data.hex(' ')}\n")
             self.trace.flush()
-
-    def check_fall(self) -> None:
-        """Say once on stderr that the robot fell (it then lies still until a reset)."""
-        eng = self.engine
-        if eng.fallen and self.fell_at is None:
-            self.fell_at = eng.t
-            pitch, roll = (math.degrees(float(v)) for v in eng.state[:2])
-            print(f"sim-hw: the robot fell at t = {eng.t:.3f} s (pitch {pitch:.1f} deg, "
-                  f"roll {roll:.1f} deg); it lies still until a reset "
-                  f'({{"op": "reset"}} in lockstep, or kill -USR1 {os.getpid()})',
-                  file=sys.stderr, flush=True)  # fmt: skip
-
-    def reset(self) -> None:
-        """Stand the robot up where it lies (Engine.reset_upright) and say so on stderr."""
-        self.reset_requested = False
-        self.engine.reset_upright()
-        if self.fell_at is not None:
-            print(f"sim-hw: reset: upright again at t = {self.engine.t:.3f} s",
-                  file=sys.stderr, flush=True)  # fmt: skip
-        self.fell_at = None
-
-    def reset_if_requested(self) -> None:
-        """Apply a reset that RESET_SIGNAL asked for (between steps, never inside one)."""
-        if self.reset_requested:
-            self.reset()
 
     def stop(self) -> None:
         """Ask the running loop to return (safe from a signal handler)."""

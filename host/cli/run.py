@@ -40,6 +40,7 @@ PROFILE_HELP = (
 
 # The options of the targets that take them (make_target's keyword arguments).
 TARGET_OPTIONS = {
+    "host": ("link",),
     "simavr": ("elf", "robot"),
     "board": ("board_port", "dxl_port", "imu_port", "robot"),
 }
@@ -195,7 +196,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
     names = sorted(EXPERIMENTS) if args.experiment == "all" else [args.experiment]
     target = target_from_args(
         args.target, args.clock, elf=args.elf, robot=args.robot, board_port=args.board_port,
-        dxl_port=args.dxl_port, imu_port=args.imu_port,
+        dxl_port=args.dxl_port, imu_port=args.imu_port, link=args.link,
     )  # fmt: skip
     options = _scenario_options(args)
     if args.experiment == "all" and options:
@@ -329,13 +330,20 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--target",
         choices=list(TARGETS),
         default=next(iter(TARGETS)),
-        help="host: firmware over ptys (default); sil: the core alone; "
+        help="host: the whole firmware, host build (default); sil: the core alone; "
         "simavr: the AVR binary in simavr",
     )
     p.add_argument(
         "--clock",
         choices=("lockstep", "realtime"),
         help="lockstep (default) or realtime (host only)",
+    )
+    p.add_argument(
+        "--link",
+        choices=("inproc", "pty"),  # host/targets/fil.py LINKS
+        help="--target host, lockstep: inproc (default: the simulated devices in this "
+        "process, handed the firmware's bytes) or pty (a forked sim-hw over two ptys, "
+        "the same run; real time always runs over ptys)",
     )
     p.add_argument("--seed", type=seed, default=0, help="seed of every run (default 0)")
     p.add_argument("--duration", type=seconds, help="seconds of robot time per run")

@@ -7,7 +7,7 @@ parameters, builds the one ``SimulatedRobot`` of them (host/targets/robot.py) an
 | name | what runs | module |
 |---|---|---|
 | ``sil`` | the C core alone against the plant, sensors quantized as the real ones | sil.py |
-| ``host`` | the host build of the whole firmware, over ptys, against ``omburo sim-hw`` | fil.py |
+| ``host`` | the host build of the whole firmware against sim-hw (in-process or ptys) | fil.py |
 | ``simavr`` | the ELF of ``make firmware`` in libsimavr, bridged to the same devices | simavr.py |
 
 Every field of ``Scenario`` is either honoured by a target or refused before the run with
@@ -154,10 +154,22 @@ class HostTarget(Target):
         "--imu-noise), not a rate noise of its own",
     }
 
+    def __init__(self, clock: str | None = None, link: str | None = None) -> None:
+        """``link``: how the firmware reaches the devices (host/targets/fil.py ``LINKS``;
+        None: in-process in lockstep, ptys in real time)."""
+        super().__init__(clock)
+        from omburo.host.targets.fil import DEFAULT_LINK, LINKS
+
+        if link is not None and link not in LINKS:
+            raise ValueError(f"--link {link!r}: one of {', '.join(LINKS)}")
+        if self.clock == "realtime" and link not in (None, "pty"):
+            raise ValueError(f"--link {link}: lockstep only (real time runs over ptys)")
+        self.link = link or (DEFAULT_LINK if self.clock == "lockstep" else "pty")
+
     def _run(self, sc: Scenario, seed: int, params: PlantParams, progress: Progress | None) -> Run:
         from omburo.host.targets.fil import run_fil
 
-        return run_fil(sc, seed=seed, clock=self.clock, params=params, progress=progress)
+        return run_fil(sc, seed, self.clock, params, progress, self.link)
 
 
 class SimavrTarget(Target):

@@ -22,12 +22,14 @@ Two clocks:
 
 from __future__ import annotations
 
+import argparse
 import math
 import os
 import select
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 import serial
@@ -51,10 +53,13 @@ from omburo.host.firmware.telemetry import (
 )
 from omburo.host.targets.robot import SimulatedRobot, robot_for, sim_hw_args, switch_off_pi
 from omburo.sim_hw import kinematics
+from omburo.sim_hw.cli import add_arguments, config_from_args
 from omburo.sim_hw.client import LockstepClient, SimHwProcess, wait_readable
+from omburo.sim_hw.devices.engine import EngineConfig
 from omburo.sim_hw.devices.motor import COUNTS_PER_REV
-from omburo.sim_hw.lockstep import ADVANCE_STATE_AT_T, ADVANCE_UNTIL_OUTPUT
+from omburo.sim_hw.lockstep import ADVANCE_STATE_AT_T, ADVANCE_UNTIL_OUTPUT, LockstepCore
 from omburo.sim_hw.params import PAPER, PlantParams
+from omburo.sim_hw.process import Devices
 from omburo.sim_hw.realtime import realtime_scheduling
 from omburo.sim_hw.sensors import true_euler
 
@@ -65,6 +70,12 @@ READ_TIMEOUT_S = 5.0  # a pty read that waits longer means the device process is
 # stretch before a tick is polled instead (measured in tests/bench/bench_fil.py).
 SPIN_BEFORE_TICK_S = 0.3e-3
 RT_PRIORITY = 50  # SCHED_FIFO priority of the runner and the device process, if permitted
+# How the firmware's bytes reach the simulated devices in lockstep (``omburo run --link``):
+# the engine in this process, handed the bytes (the default: the same run as over ptys,
+# tests/host/test_fil_links.py), or a forked ``omburo sim-hw`` over two ptys. Real time
+# runs over ptys only.
+LINKS = ("inproc", "pty")
+DEFAULT_LINK = "inproc"
 
 
 def good_frames(stream: bytes) -> int:
@@ -96,6 +107,8 @@ class _Log:
     attitude: list[tuple[float, float]]
     cmd: list[tuple[float, ...]]  # host/experiments/logs.py TARGET_COLUMNS, per tick
     xy: list[list[float]] = field(default_factory=list)  # wheel_xy: rolled plus slid (m)
+    lifted: bool = False  # the wheel left the ground at a tick
+    slip_periods: int = 0  # ticks at which the contact slipped
 
     @classmethod
     def empty(cls) -> _Log:
@@ -148,22 +161,26 @@ def run_fil(
     clock: str = "lockstep",
     params: PlantParams = PAPER,
     progress: Callable[[float], None] | None = None,
+    link: str | None = None,
 ) -> Run:
-    """Run one scenario with the firmware over ptys; deterministic for a seed in lockstep.
+    """Run one scenario with the whole firmware; deterministic for a seed in lockstep.
 
     Parameters
     ----------
     sc : Scenario
         What to run; its simulated robot is ``robot_for(sc, seed, params)``, given to the
-        device process as sim-hw options (``sim_hw_args``).
+        devices as sim-hw options (``sim_hw_args``).
     seed : int
-        Seed of the device process's random choices.
+        Seed of the devices' random choices.
     clock : {"lockstep", "realtime"}
         One simulated clock, or the wall clock at 125 Hz.
     params : PlantParams
         Must be Table II's (the device process simulates the paper's robot).
     progress : callable, optional
         Called with the simulated time (s) once a simulated second.
+    link : {"inproc", "pty"} or None
+        How the firmware's bytes reach the devices (``LINKS``; None: ``inproc`` in
+        lockstep, ``pty`` in real time, its only link).
 
     Returns
     -------
@@ -174,23 +191,22 @@ def run_fil(
     UnsupportedScenarioError
         A scenario field the host target cannot honour (``HostTarget.refuses``).
     ValueError
-        An unknown clock, or plant parameters other than Table II's.
+        An unknown clock or link, ``inproc`` in real time, or plant parameters other than
+        Table II's.
     """
     from omburo.host.targets import HostTarget
 
-    HostTarget(clock).check(sc, params)
-    robot = robot_for(sc, seed, params)
-    args = sim_hw_args(robot)
+    target = HostTarget(clock, link)
+    target.check(sc, params)
     if clock == "lockstep":
-        args.append("--lockstep")
-    # lockstep: forked, no interpreter start-up (0.2 s, a fifth of a 10 s run); real time:
-    # a process of its own, as it then gets a CPU and a scheduling policy of its own
-    with SimHwProcess(args, fork=clock == "lockstep") as proc:
+        return run_lockstep(sc, seed, params, progress, target.link)[0]
+    robot = robot_for(sc, seed, params)
+    # real time: a process of its own, as it then gets a CPU and a scheduling policy of
+    # its own
+    with SimHwProcess(sim_hw_args(robot)) as proc:
         dxl = _open_port(proc.info["dynamixel"])
         imu = _open_port(proc.info["imu"])
         try:
-            if clock == "lockstep":
-                return _lockstep(sc, proc, dxl, imu, robot, progress)
             with realtime_scheduling(proc.proc.pid, RT_PRIORITY) as notes:
                 run = _realtime(sc, dxl, imu, robot, progress)
             run.extra["realtime_tuning"] = "; ".join(notes)
@@ -198,6 +214,116 @@ def run_fil(
         finally:
             dxl.close()
             imu.close()
+
+
+def run_lockstep(
+    sc: Scenario,
+    seed: int = 0,
+    params: PlantParams = PAPER,
+    progress: Callable[[float], None] | None = None,
+    link: str = DEFAULT_LINK,
+) -> tuple[Run, dict[str, Any]]:
+    """``run_fil`` in lockstep (the scenario already checked), with the devices' own
+    account at the end: the "state" request's answer (sim_hw/lockstep.py
+    ``LockstepCore.state``: the plant's snapshot, the bus's and the IMU's counts, the byte
+    faults per link, overruns, output nobody read, when the fall was seen), the same on
+    either link (tests/host/test_fil_links.py).
+
+    Parameters
+    ----------
+    sc, seed, params, progress
+        As ``run_fil``'s.
+    link : {"inproc", "pty"}
+        ``LINKS``.
+
+    Returns
+    -------
+    tuple of (Run, dict)
+    """
+    robot = robot_for(sc, seed, params)
+    args = [*sim_hw_args(robot), "--lockstep"]
+    if link == "inproc":
+        return _lockstep(sc, _InProcess(args), robot, progress)
+    if link != "pty":
+        raise ValueError(f"--link {link!r}: one of {', '.join(LINKS)}")
+    # forked, no interpreter start-up (0.2 s, a fifth of a 10 s run)
+    with SimHwProcess(args, fork=True) as proc, _OverPtys(proc) as dev:
+        return _lockstep(sc, dev, robot, progress)
+
+
+def engine_config_of(args: list[str]) -> EngineConfig:
+    """The EngineConfig that ``omburo sim-hw ARGS`` builds: sim-hw's own parser and mapping
+    (sim_hw/cli.py), so that the in-process devices are the device process's."""
+    parser = argparse.ArgumentParser(prog="sim-hw", add_help=False)
+    add_arguments(parser)
+    return config_from_args(parser.parse_args(args))
+
+
+# One advance's answer as the runner's loop takes it: t reached, the bytes each link
+# delivered, quiet, the snapshots at state_at and at t (brief_snapshot's fields, or None)
+_Answer = tuple[float, bytes, bytes, float, "tuple[Any, ...] | None", "tuple[Any, ...] | None"]
+_FLAGS = ADVANCE_UNTIL_OUTPUT | ADVANCE_STATE_AT_T  # state "at_t": the log needs it at ticks
+
+
+class _InProcess:
+    """The devices in the runner's own process: LockstepCore on an Engine built from the
+    same sim-hw options, the firmware's bytes handed over as they are."""
+
+    def __init__(self, args: list[str]) -> None:
+        self.core = LockstepCore(Devices(engine_config_of(args), quiet=True))
+
+    def advance(self, t: float, t_at: float, start: float, dxl: bytes, imu: bytes) -> _Answer:
+        r = self.core.advance(
+            t, t_at, ((start, dxl),) if dxl else (), ((start, imu),) if imu else (), _FLAGS
+        )
+        return r.t, r.dxl, r.imu, r.quiet, r.state_at, r.state
+
+    def state(self) -> dict[str, Any]:
+        return self.core.state()
+
+    def stop(self) -> None:
+        pass
+
+
+class _OverPtys:
+    """The forked device process: the firmware's bytes over two ptys, each advance as a
+    binary frame on the control socket (sim_hw/lockstep.py's server around the same core)."""
+
+    def __init__(self, proc: SimHwProcess) -> None:
+        self.dxl = _open_port(proc.info["dynamixel"])
+        self.imu = _open_port(proc.info["imu"])
+        self.client = LockstepClient(proc.info["control"], binary=True)
+
+    def advance(self, t: float, t_at: float, start: float, dxl: bytes, imu: bytes) -> _Answer:
+        if dxl:
+            _write_all(self.dxl, dxl)
+        if imu:
+            _write_all(self.imu, imu)
+        client = self.client
+        client.send_advance(t, t_at, (start, len(dxl)), (start, len(imu)), _FLAGS)
+        t, n_dxl, n_imu, quiet, snap_at, snap, _ = client.read_advance_raw()
+        return (
+            t,
+            _read_exactly(self.dxl, n_dxl),
+            _read_exactly(self.imu, n_imu),
+            quiet,
+            snap_at,
+            snap,
+        )
+
+    def state(self) -> dict[str, Any]:
+        return self.client.request(op="state")
+
+    def stop(self) -> None:
+        self.client.request(op="stop")
+
+    def __enter__(self) -> _OverPtys:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.client.close()
+        self.dxl.close()
+        self.imu.close()
 
 
 class _Board:
@@ -256,102 +382,102 @@ class _Board:
 
 def _lockstep(
     sc: Scenario,
-    proc: SimHwProcess,
-    dxl: serial.Serial,
-    imu: serial.Serial,
+    dev: _InProcess | _OverPtys,
     robot: SimulatedRobot,
     progress: Callable[[float], None] | None,
-) -> Run:
+) -> tuple[Run, dict[str, Any]]:
     board = _Board(sc)
-    log = _Log.empty()
+    # per logged tick: the time, the brief snapshot there, what the firmware saw (raw
+    # theta words), the velocity command, the goal words and u (raw), the servos' torques
+    ticks: list[tuple[Any, ...]] = []
     end_us = round(sc.duration_s * 1e6)
     t_us = 0
     out_dxl = out_imu = b""
-    lifted = False
-    slip_periods = 0
-    # A tick the runner ran before the device process got there: when an answer's
-    # "quiet" says no output arrives before the next tick and the firmware sent nothing,
-    # the advance to the tick would only bring the plant's state there. The firmware
-    # ticks at once; the next request asks for that state on its way (state_at): one
-    # round trip a period fewer, the same run.
-    ahead: tuple[float, tuple[float, float], tuple[float, float]] | None = None
+    # A tick the runner ran before the devices got there: when an answer's "quiet" says
+    # no output arrives before the next tick and the firmware sent nothing, the advance
+    # to the tick would only bring the plant's state there. The firmware ticks at once;
+    # the next advance asks for that state on its way (state_at): one advance a period
+    # fewer, the same run.
+    ahead: tuple[Any, ...] | None = None
+    nan = math.nan
+    nan2 = (nan, nan)
+    app = board.fw.app
+    sens, out = app.sens, app.out
+    per_second = progress is not None
 
-    # The ticks' true attitudes are worked out while the device process works on the next
-    # advance (between sending it and reading its answer): the same numbers, off the path
-    pending: list[list[float]] = []
+    def row(t_s: float, snap: tuple[Any, ...], tau: tuple[float, float]) -> bool:
+        th, goal, u = sens.theta, out.goal_torque, out.u
+        ticks.append((t_s, snap, th[0], th[1], board.v_cmd, goal[0], goal[1], u[0], u[1], tau))
+        if per_second and len(ticks) % TICKS_PER_S == 0:
+            progress(t_s)  # type: ignore[misc]
+        return bool(snap[11])  # fallen
 
-    def attitudes() -> None:
-        for state in pending:
-            roll, pitch, _ = true_euler(np.array(state), sc.incline)
-            log.attitude.append((pitch, roll))
-        pending.clear()
+    while t_us < end_us:
+        target = min(board.next_tick_us, end_us)
+        t, got_dxl, got_imu, quiet, snap_at, snap = dev.advance(
+            target * 1e-6, nan if ahead is None else ahead[0], t_us * 1e-6, out_dxl, out_imu
+        )
+        if ahead is not None:
+            ticks.append((*ahead[:1], snap_at, *ahead[1:]))
+            if per_second and len(ticks) % TICKS_PER_S == 0:
+                progress(ahead[0])  # type: ignore[misc]
+            if snap_at[11]:  # fallen
+                break
+            ahead = None
+        # the devices' clock is exact; the firmware's is in whole microseconds
+        t_us = max(t_us, math.ceil(t * 1e6 - 1e-3))
+        out_dxl, out_imu, ticked = board.run(t_us, got_dxl, got_imu)
+        if ticked:
+            tau = nan2
+            if snap is None:  # stopped for output within a microsecond of t
+                full = dev.state()["state"]
+                snap = _brief(full)
+                tau = (float(full["tau"][0]), float(full["tau"][1]))
+            if row(t_us * 1e-6, snap, tau):
+                break
+        elif (
+            not (out_dxl or out_imu)
+            and target < end_us
+            and quiet > target * 1e-6
+            and math.ceil(target * 1e-6 * 1e6 - 1e-3) == target
+        ):
+            t_us = target
+            out_dxl, out_imu, ticked = board.run(t_us, b"", b"")
+            assert ticked
+            th, goal, u = sens.theta, out.goal_torque, out.u
+            ahead = (t_us * 1e-6, th[0], th[1], board.v_cmd, goal[0], goal[1], u[0], u[1], nan2)
+    final = dev.state()
+    dev.stop()
+    run = _run(sc, _log_of(ticks, sc), board, robot.params)
+    run.extra["servo_tau_end_Nm"] = final["state"]["tau"]  # what the motors apply at the end
+    return run, final
 
-    def row(t_s: float, seen: tuple[float, float], v_cmd: tuple[float, float], snap) -> bool:
-        nonlocal lifted, slip_periods
-        state = snap["state"]
+
+def _brief(snap: dict[str, Any]) -> tuple[Any, ...]:
+    """Engine.snapshot's dictionary as brief_snapshot's tuple (sim_hw/lockstep.py)."""
+    return (snap["t"], *snap["state"], *snap["wheel_xy"], snap["fallen"], snap["lifted_off"],
+            snap["slipped"])  # fmt: skip
+
+
+def _log_of(ticks: list[tuple[Any, ...]], sc: Scenario) -> _Log:
+    """The log of the ticks' rows, worked out once at the end: the true attitudes from the
+    logged states, the raw words in their units (powers of two: the same numbers as
+    scaling each as it came)."""
+    log = _Log.empty()
+    lsb = 1.0 / (1 << TORQUE_FRAC)
+    for t_s, snap, th0, th1, v_cmd, g0, g1, u0, u1, tau in ticks:
+        state = list(snap[1:9])
         log.t.append(t_s)
         log.state.append(state)
-        log.xy.append(snap["wheel_xy"])
-        log.imu.append(seen)
+        log.xy.append(list(snap[9:11]))
+        log.imu.append((th0 * ANGLE_LSB, th1 * ANGLE_LSB))
         log.v_cmd.append(v_cmd)
-        pending.append(state)
-        log.cmd.append(board.commands(snap.get("tau", (math.nan, math.nan))))
-        lifted |= bool(snap["lifted_off"])
-        slip_periods += bool(snap["slipped"])
-        if progress is not None and len(log.t) % TICKS_PER_S == 0:
-            progress(t_s)
-        return bool(snap["fallen"])
-
-    with LockstepClient(proc.info["control"], binary=True) as client:
-        while t_us < end_us:
-            target = min(board.next_tick_us, end_us)
-            if out_dxl:
-                _write_all(dxl, out_dxl)
-            if out_imu:
-                _write_all(imu, out_imu)
-            # client.advance(target s, dxl=[[t_us s, n]], imu=.., until_output=True,
-            # state="at_t" (the log needs it at the ticks), state_at=ahead's time), sent as
-            # its binary frame; the attitudes meanwhile
-            start = t_us * 1e-6
-            client.send_advance(
-                target * 1e-6,
-                math.nan if ahead is None else ahead[0],
-                (start, len(out_dxl)),
-                (start, len(out_imu)),
-                ADVANCE_UNTIL_OUTPUT | ADVANCE_STATE_AT_T,
-            )
-            attitudes()
-            rep = client.read_advance()
-            if ahead is not None:
-                if row(*ahead, rep["state_at"]):
-                    break
-                ahead = None
-            # the device process's clock is exact; the firmware's is in whole microseconds
-            t_us = max(t_us, math.ceil(rep["t"] * 1e6 - 1e-3))
-            got_dxl = _read_exactly(dxl, rep["dxl"])
-            got_imu = _read_exactly(imu, rep["imu"])
-            out_dxl, out_imu, ticked = board.run(t_us, got_dxl, got_imu)
-            if ticked:
-                if "state" not in rep:  # stopped for output within a microsecond of t
-                    rep["state"] = client.request(op="state")["state"]
-                if row(t_us * 1e-6, board.imu_seen(), board.v_cmd, rep["state"]):
-                    break
-            elif (
-                not (out_dxl or out_imu)
-                and target < end_us
-                and rep["quiet"] > target * 1e-6
-                and math.ceil(target * 1e-6 * 1e6 - 1e-3) == target
-            ):
-                t_us = target
-                out_dxl, out_imu, ticked = board.run(t_us, b"", b"")
-                assert ticked
-                ahead = (t_us * 1e-6, board.imu_seen(), board.v_cmd)
-        attitudes()
-        final = client.request(op="state")["state"]
-        client.request(op="stop")
-    run = _run(sc, log, board, robot.params, lifted, slip_periods)
-    run.extra["servo_tau_end_Nm"] = final["tau"]  # what the motors apply at the end
-    return run
+        roll, pitch, _ = true_euler(state, sc.incline)  # type: ignore[arg-type]
+        log.attitude.append((pitch, roll))
+        log.cmd.append((g0, g1, u0 * lsb, u1 * lsb, float(tau[0]), float(tau[1])))
+        log.lifted |= bool(snap[12])
+        log.slip_periods += bool(snap[13])
+    return log
 
 
 def _realtime(
@@ -410,7 +536,7 @@ def _realtime(
         left = board.next_tick_us * 1e-6 - (time.monotonic() - start)
         timeout = min(left - SPIN_BEFORE_TICK_S, 2e-3) if left > SPIN_BEFORE_TICK_S else 0.0
         select.select([dxl.fileno(), imu.fileno()], [], [], timeout)
-    run = _run(sc, log, board, robot.params, False, 0)
+    run = _run(sc, log, board, robot.params)
     run.extra["tick_periods_s"] = periods
     return run
 
@@ -420,8 +546,6 @@ def _run(
     log: _Log,
     board: _Board,
     params: PlantParams,
-    lifted: bool,
-    slip_periods: int,
 ) -> Run:
     if not log.t:
         raise RuntimeError("firmware-in-the-loop: the run ended before the first tick")
@@ -437,8 +561,8 @@ def _run(
         imu_pitch_roll=np.array(log.imu, dtype=float),
         attitude=np.array(log.attitude, dtype=float),
         faults=board.faults,
-        lifted_off=lifted,
-        slip_time_s=slip_periods * CONTROL_PERIOD_US * 1e-6,
+        lifted_off=log.lifted,
+        slip_time_s=log.slip_periods * CONTROL_PERIOD_US * 1e-6,
         extra={
             "log": dict(zip(TARGET_COLUMNS, np.array(log.cmd, dtype=float).T, strict=True)),
             "app_state": board.fw.state,
