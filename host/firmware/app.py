@@ -89,6 +89,8 @@ class FirmwareApp:
         self.app: Any = ffi.new("app_t *")
         lib.app_init(self.app)
         self._buf = ffi.new(f"uint8_t[{HOST_BUFFER}]")
+        # the parsers' byte counts, kept as cdata views into the app (poll reads them)
+        self._dxl, self._mip = self.app.dxl, self.app.mip
 
     # --- the wires
     def push(self, port: int, data: bytes) -> int:
@@ -99,9 +101,13 @@ class FirmwareApp:
 
     def pop(self, port: int) -> bytes:
         """Everything the app has transmitted on a port since the last pop."""
-        out = bytearray()
-        while n := lib.hal_host_tx_pop(port, self._buf, HOST_BUFFER):
-            out += ffi.buffer(self._buf, n)[:]
+        buf = self._buf
+        n = lib.hal_host_tx_pop(port, buf, HOST_BUFFER)
+        if n < HOST_BUFFER:  # the ring is empty now (hal_host.c ring_get): the usual case
+            return ffi.buffer(buf, n)[:] if n else b""
+        out = bytearray(ffi.buffer(buf, n))
+        while n := lib.hal_host_tx_pop(port, buf, HOST_BUFFER):
+            out += ffi.buffer(buf, n)[:]
         return bytes(out)
 
     # --- the clock and the tick
@@ -122,13 +128,41 @@ class FirmwareApp:
     def poll(self, max_polls: int = 64) -> int:
         """app_poll until a pass reads no byte (each pass reads at most rx_budget bytes per
         port); returns the passes made."""
-        a = self.app
+        a, d, m, app_poll = self.app, self._dxl, self._mip, lib.app_poll
         for k in range(1, max_polls + 1):
-            before = (a.dxl.n_bytes, a.mip.n_bytes)
-            lib.app_poll(a)
-            if (a.dxl.n_bytes, a.mip.n_bytes) == before:
+            before_d, before_m = d.n_bytes, m.n_bytes
+            app_poll(a)
+            if d.n_bytes == before_d and m.n_bytes == before_m:
                 return k
         return max_polls
+
+    def instant(
+        self, t_us: int, from_dxl: bytes, from_imu: bytes, ticks: int = 0, from_pc: bytes = b""
+    ) -> tuple[bytes, bytes, bytes]:
+        """One instant of a runner's board, the calls a board's instant makes in its order:
+        the bytes that arrived on the bus and the IMU ports (``push``), the clock
+        (``set_time_us``), ``ticks`` 125 Hz ticks (``add_ticks``), bytes from the PC on the
+        telemetry port, ``poll``, and what the app sent since (``pop``).
+
+        Returns
+        -------
+        tuple of bytes
+            What the app sent on the telemetry, bus and IMU ports.
+        """
+        push = lib.hal_host_rx_push
+        if from_dxl:
+            push(PORT_DXL, from_dxl, len(from_dxl))
+        if from_imu:
+            push(PORT_IMU, from_imu, len(from_imu))
+        self.now_us = t_us
+        lib.hal_host_set_micros(t_us & 0xFFFFFFFF)
+        if ticks:
+            self.add_ticks(ticks)
+        if from_pc:
+            push(PORT_TELEMETRY, from_pc, len(from_pc))
+        self.poll()
+        pop = self.pop
+        return pop(PORT_TELEMETRY), pop(PORT_DXL), pop(PORT_IMU)
 
     def poll_once(self) -> None:
         lib.app_poll(self.app)

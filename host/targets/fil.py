@@ -36,7 +36,7 @@ import serial
 
 from omburo.host.experiments.logs import TARGET_COLUMNS
 from omburo.host.experiments.scenarios import Run, Scenario
-from omburo.host.firmware.app import PORT_DXL, PORT_IMU, PORT_TELEMETRY, FirmwareApp
+from omburo.host.firmware.app import FirmwareApp
 from omburo.host.firmware.facts import (
     ANGLE_FRAC,
     CONTROL_PERIOD_US,
@@ -48,7 +48,6 @@ from omburo.host.firmware.telemetry import (
     LENGTH,
     SYNC,
     VERSION,
-    fletcher,
     velocity_command,
 )
 from omburo.host.targets.robot import SimulatedRobot, robot_for, sim_hw_args, switch_off_pi
@@ -57,7 +56,12 @@ from omburo.sim_hw.cli import add_arguments, config_from_args
 from omburo.sim_hw.client import LockstepClient, SimHwProcess, wait_readable
 from omburo.sim_hw.devices.engine import EngineConfig
 from omburo.sim_hw.devices.motor import COUNTS_PER_REV
-from omburo.sim_hw.lockstep import ADVANCE_STATE_AT_T, ADVANCE_UNTIL_OUTPUT, LockstepCore
+from omburo.sim_hw.lockstep import (
+    ADVANCE_STATE_AT_T,
+    ADVANCE_UNTIL_OUTPUT,
+    Advance,
+    LockstepCore,
+)
 from omburo.sim_hw.params import PAPER, PlantParams
 from omburo.sim_hw.process import Devices
 from omburo.sim_hw.realtime import realtime_scheduling
@@ -81,20 +85,39 @@ DEFAULT_LINK = "inproc"
 def good_frames(stream: bytes) -> int:
     """The telemetry frames in a byte stream with the right sync, length, version and
     checksum: what TelemetryStream decodes, scanned the way it scans (a bad candidate
-    skips one byte), without building each frame with construct (~90 us a frame, more
-    than the rest of the runner's work in a period)."""
-    n, i, end = 0, 0, len(stream) - FRAME_SIZE
-    while (i := stream.find(SYNC, i)) >= 0 and i <= end:
-        frame = stream[i : i + FRAME_SIZE]
-        if (
-            frame[2] == LENGTH
-            and frame[3] == VERSION
-            and int.from_bytes(frame[-2:], "big") == fletcher(frame[:-2])
-        ):
+    skips one byte), without building each frame with construct (~90 us a frame).
+
+    Every candidate's checks are worked out at once with numpy: MIP's Fletcher sums over
+    the m bytes from i are a = sum x_k and b = sum (m - (k - i)) x_k = (m + i) sum x_k -
+    sum k x_k, both from running sums, in uint64 (wrapping modulo 2^64 keeps them right
+    modulo 256; the sums of protocol/mip.py fletcher)."""
+    end = len(stream) - FRAME_SIZE
+    if end < 0:
+        return 0
+    x = np.frombuffer(stream, dtype=np.uint8)
+    m = FRAME_SIZE - 2  # the checksummed bytes: sync to the last payload byte
+    i = np.flatnonzero((x[: end + 1] == SYNC[0]) & (x[1 : end + 2] == SYNC[1]))
+    if not len(i):
+        return 0
+    x64 = x.astype(np.uint64)
+    s1 = np.concatenate((np.zeros(1, np.uint64), np.cumsum(x64)))
+    s2 = np.concatenate(
+        (np.zeros(1, np.uint64), np.cumsum(x64 * np.arange(len(x), dtype=np.uint64)))
+    )
+    i64 = i.astype(np.uint64)
+    total = s1[i + m] - s1[i]
+    a = total & np.uint64(0xFF)
+    b = ((np.uint64(m) + i64) * total - (s2[i + m] - s2[i])) & np.uint64(0xFF)
+    ok = (x[i + 2] == LENGTH) & (x[i + 3] == VERSION) & (a == x[i + m]) & (b == x[i + m + 1])
+    # the scan accepts a good candidate unless it lies inside the frame accepted before
+    good = i[ok]
+    if len(good) < 2 or bool(np.all(np.diff(good) >= FRAME_SIZE)):
+        return len(good)  # none inside another: the usual stream
+    n, next_free = 0, 0
+    for k in good.tolist():
+        if k >= next_free:
             n += 1
-            i += FRAME_SIZE
-        else:
-            i += 1
+            next_free = k + FRAME_SIZE
     return n
 
 
@@ -259,24 +282,16 @@ def engine_config_of(args: list[str]) -> EngineConfig:
     return config_from_args(parser.parse_args(args))
 
 
-# One advance's answer as the runner's loop takes it: t reached, the bytes each link
-# delivered, quiet, the snapshots at state_at and at t (brief_snapshot's fields, or None)
-_Answer = tuple[float, bytes, bytes, float, "tuple[Any, ...] | None", "tuple[Any, ...] | None"]
 _FLAGS = ADVANCE_UNTIL_OUTPUT | ADVANCE_STATE_AT_T  # state "at_t": the log needs it at ticks
 
 
 class _InProcess:
     """The devices in the runner's own process: LockstepCore on an Engine built from the
-    same sim-hw options, the firmware's bytes handed over as they are."""
+    same sim-hw options; ``advance`` is the core's, handed the firmware's bytes as they are."""
 
     def __init__(self, args: list[str]) -> None:
         self.core = LockstepCore(Devices(engine_config_of(args), quiet=True))
-
-    def advance(self, t: float, t_at: float, start: float, dxl: bytes, imu: bytes) -> _Answer:
-        r = self.core.advance(
-            t, t_at, ((start, dxl),) if dxl else (), ((start, imu),) if imu else (), _FLAGS
-        )
-        return r.t, r.dxl, r.imu, r.quiet, r.state_at, r.state
+        self.advance = self.core.advance
 
     def state(self) -> dict[str, Any]:
         return self.core.state()
@@ -287,29 +302,34 @@ class _InProcess:
 
 class _OverPtys:
     """The forked device process: the firmware's bytes over two ptys, each advance as a
-    binary frame on the control socket (sim_hw/lockstep.py's server around the same core)."""
+    binary frame on the control socket (sim_hw/lockstep.py's server around the same core);
+    ``advance`` takes and gives what LockstepCore.advance does (no byte times)."""
 
     def __init__(self, proc: SimHwProcess) -> None:
         self.dxl = _open_port(proc.info["dynamixel"])
         self.imu = _open_port(proc.info["imu"])
         self.client = LockstepClient(proc.info["control"], binary=True)
 
-    def advance(self, t: float, t_at: float, start: float, dxl: bytes, imu: bytes) -> _Answer:
-        if dxl:
-            _write_all(self.dxl, dxl)
-        if imu:
-            _write_all(self.imu, imu)
+    def advance(
+        self,
+        t: float,
+        t_at: float,
+        dxl: tuple[tuple[float, bytes], ...],
+        imu: tuple[tuple[float, bytes], ...],
+        flags: int,
+    ) -> Advance:
+        # at most one chunk a link (the runner's): its start and its count go in the frame
+        d_start, d = dxl[0] if dxl else (0.0, b"")
+        i_start, i = imu[0] if imu else (0.0, b"")
+        if d:
+            _write_all(self.dxl, d)
+        if i:
+            _write_all(self.imu, i)
         client = self.client
-        client.send_advance(t, t_at, (start, len(dxl)), (start, len(imu)), _FLAGS)
-        t, n_dxl, n_imu, quiet, snap_at, snap, _ = client.read_advance_raw()
-        return (
-            t,
-            _read_exactly(self.dxl, n_dxl),
-            _read_exactly(self.imu, n_imu),
-            quiet,
-            snap_at,
-            snap,
-        )
+        client.send_advance(t, t_at, (d_start, len(d)), (i_start, len(i)), flags)
+        t, n_dxl, n_imu, quiet, snap_at, snap, stopped = client.read_advance_raw()
+        got_dxl, got_imu = _read_exactly(self.dxl, n_dxl), _read_exactly(self.imu, n_imu)
+        return Advance(t, got_dxl, got_imu, [], [], quiet, snap_at, snap, stopped)
 
     def state(self) -> dict[str, Any]:
         return self.client.request(op="state")
@@ -339,34 +359,30 @@ class _Board:
         self.next_tick_us = CONTROL_PERIOD_US
         self.faults: set[int] = set()
         self.torque_off_us: int | None = None  # when the firmware first left RUN
+        self.velocity = sc.velocity
+        self.app = self.fw.app
 
     def run(self, t_us: int, from_dxl: bytes, from_imu: bytes) -> tuple[bytes, bytes, bool]:
         """Deliver bytes, move the clock, tick when due, poll; returns what it sent and
         whether this instant was a tick."""
-        fw = self.fw
-        if from_dxl:
-            fw.push(PORT_DXL, from_dxl)
-        if from_imu:
-            fw.push(PORT_IMU, from_imu)
-        fw.set_time_us(t_us)
         ticked = t_us >= self.next_tick_us
+        command = b""
         if ticked:
-            fw.add_ticks(1)
             self.next_tick_us += CONTROL_PERIOD_US
-            if self.sc.velocity is not None:
-                v = self.sc.velocity(t_us * 1e-6)
+            if self.velocity is not None:
+                v = self.velocity(t_us * 1e-6)
                 if v != self.v_cmd:  # the engineer's PC sends a new command
-                    fw.push(PORT_TELEMETRY, velocity_command(*v))
+                    command = velocity_command(*v)
                     self.v_cmd = v
-        fw.poll()
-        if telemetry := fw.pop(PORT_TELEMETRY):
+        telemetry, out_dxl, out_imu = self.fw.instant(t_us, from_dxl, from_imu, ticked, command)
+        if telemetry:
             self.telemetry += telemetry
-        app = fw.app
+        app = self.app
         if app.fault:
             self.faults.add(int(app.fault) * 16 + int(app.core.fault))
             if self.torque_off_us is None:
                 self.torque_off_us = t_us
-        return fw.pop(PORT_DXL), fw.pop(PORT_IMU), ticked
+        return out_dxl, out_imu, ticked
 
     def commands(self, applied: tuple[float, float]) -> tuple[float, ...]:
         """The last step's goal words and u (N m), and the torques the servos applied."""
@@ -402,23 +418,25 @@ def _lockstep(
     nan = math.nan
     nan2 = (nan, nan)
     app = board.fw.app
-    sens, out = app.sens, app.out
+    # views into the app's structs (cdata): read at each tick, no lookup on the way
+    th, goal, u = app.sens.theta, app.out.goal_torque, app.out.u
     per_second = progress is not None
-
-    def row(t_s: float, snap: tuple[Any, ...], tau: tuple[float, float]) -> bool:
-        th, goal, u = sens.theta, out.goal_torque, out.u
-        ticks.append((t_s, snap, th[0], th[1], board.v_cmd, goal[0], goal[1], u[0], u[1], tau))
-        if per_second and len(ticks) % TICKS_PER_S == 0:
-            progress(t_s)  # type: ignore[misc]
-        return bool(snap[11])  # fallen
+    advance = dev.advance
+    run = board.run
+    none = ()
 
     while t_us < end_us:
         target = min(board.next_tick_us, end_us)
-        t, got_dxl, got_imu, quiet, snap_at, snap = dev.advance(
-            target * 1e-6, nan if ahead is None else ahead[0], t_us * 1e-6, out_dxl, out_imu
+        start = t_us * 1e-6
+        t, got_dxl, got_imu, _, _, quiet, snap_at, snap, _ = advance(
+            target * 1e-6,
+            nan if ahead is None else ahead[0],
+            ((start, out_dxl),) if out_dxl else none,
+            ((start, out_imu),) if out_imu else none,
+            _FLAGS,
         )
         if ahead is not None:
-            ticks.append((*ahead[:1], snap_at, *ahead[1:]))
+            ticks.append((ahead[0], snap_at, *ahead[1:]))
             if per_second and len(ticks) % TICKS_PER_S == 0:
                 progress(ahead[0])  # type: ignore[misc]
             if snap_at[11]:  # fallen
@@ -426,14 +444,18 @@ def _lockstep(
             ahead = None
         # the devices' clock is exact; the firmware's is in whole microseconds
         t_us = max(t_us, math.ceil(t * 1e6 - 1e-3))
-        out_dxl, out_imu, ticked = board.run(t_us, got_dxl, got_imu)
+        out_dxl, out_imu, ticked = run(t_us, got_dxl, got_imu)
         if ticked:
             tau = nan2
             if snap is None:  # stopped for output within a microsecond of t
                 full = dev.state()["state"]
                 snap = _brief(full)
                 tau = (float(full["tau"][0]), float(full["tau"][1]))
-            if row(t_us * 1e-6, snap, tau):
+            t_s = t_us * 1e-6
+            ticks.append((t_s, snap, th[0], th[1], board.v_cmd, goal[0], goal[1], u[0], u[1], tau))
+            if per_second and len(ticks) % TICKS_PER_S == 0:
+                progress(t_s)  # type: ignore[misc]
+            if snap[11]:  # fallen
                 break
         elif (
             not (out_dxl or out_imu)
@@ -442,15 +464,14 @@ def _lockstep(
             and math.ceil(target * 1e-6 * 1e6 - 1e-3) == target
         ):
             t_us = target
-            out_dxl, out_imu, ticked = board.run(t_us, b"", b"")
+            out_dxl, out_imu, ticked = run(t_us, b"", b"")
             assert ticked
-            th, goal, u = sens.theta, out.goal_torque, out.u
             ahead = (t_us * 1e-6, th[0], th[1], board.v_cmd, goal[0], goal[1], u[0], u[1], nan2)
     final = dev.state()
     dev.stop()
-    run = _run(sc, _log_of(ticks, sc), board, robot.params)
-    run.extra["servo_tau_end_Nm"] = final["state"]["tau"]  # what the motors apply at the end
-    return run, final
+    result = _run(sc, _log_of(ticks, sc), board, robot.params)
+    result.extra["servo_tau_end_Nm"] = final["state"]["tau"]  # what the motors apply at the end
+    return result, final
 
 
 def _brief(snap: dict[str, Any]) -> tuple[Any, ...]:

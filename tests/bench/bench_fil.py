@@ -1,21 +1,24 @@
-"""Firmware-in-the-loop: lockstep speed over the ptys (target >= 50x real time on the realistic
-robot, issue 17; issue 13 asks >= 20x) and the
-real-time clock's 125 Hz period (target: p99 jitter under 1 ms, no missed cycle, 60 s).
+"""Firmware-in-the-loop: lockstep speed (target >= 50x real time on the realistic robot, issue
+17; issue 13 asks >= 20x) on both links of the host target, and the real-time clock's 125 Hz
+period (target: p99 jitter under 1 ms, no missed cycle, 60 s).
 
 ``python tests/bench/bench_fil.py [lockstep|realtime|all] [--runs N] [--profile P] [--json]``
-prints Markdown (default: all), or one JSON object with ``--json``. The machine is shared and
-noisy: lockstep is timed over N runs (default 3) and reported as the median and the best,
-and by CPU time (the runner's and the device process's, which take turns: their sum bounds
-the speed on an idle machine whatever else runs); the device process's start-up (forked
-from the runner, as run_fil does in lockstep: ~0.01 s; a new interpreter's imports took
-~0.2 s) is timed apart, as it is the same for any length of run. ``--profile`` is the robot's
-imperfection profile (sim-hw --profile; default realistic, issue 17's figure).
+prints Markdown (default: all), or one JSON object with ``--json``. Lockstep runs on the
+host target's two links (host/targets/fil.py ``LINKS``): ``inproc``, its default (the
+devices in the runner's process: issue 17's row), and ``pty`` (the forked device process
+over two ptys). The machine is shared and noisy: each is timed over N runs (default 3),
+reported as the median and the best, and by CPU time (over ptys the runner's and the device
+process's, which take turns: their sum bounds the speed on an idle machine whatever else
+runs). In-process, one more run measures the devices' share: the CPU time inside
+``LockstepCore.advance`` and ``state`` (the engine, and the core's few lines around it) per
+8 ms period, the rest being the runner's own (the firmware's calls, its loop and log). The
+forked device process's start-up is timed apart, as it is the same for any length of run.
+``--profile`` is the robot's imperfection profile (default realistic, issue 17's figure).
 """
 
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
 import os
 import statistics
@@ -25,35 +28,20 @@ from typing import Any
 import numpy as np
 
 import omburo.host.targets.fil as fil
-from omburo.host.experiments.scenarios import Scenario, station_keeping
-from omburo.host.targets.fil import run_fil
+from omburo.host.experiments.scenarios import station_keeping
+from omburo.host.targets.fil import LINKS, run_fil, run_lockstep
 from omburo.sim_hw.client import SimHwProcess
 
 PERIOD_S = 0.008
 # Lockstep speed on the realistic robot: issue 17's target, and issue 13's floor
 TARGET_X, FLOOR_X = 50, 20
+DURATIONS_S = (10.0, 30.0)
 
 
 def startup_s() -> float:
     start = time.perf_counter()
-    with SimHwProcess(["--lockstep"], fork=True):  # as run_fil starts it in lockstep
+    with SimHwProcess(["--lockstep"], fork=True):  # as run_lockstep starts it over ptys
         return time.perf_counter() - start
-
-
-def with_profile(sc: Scenario, profile: str) -> Scenario:
-    """The scenario on the robot with ``profile``: its own field once Scenario has one,
-    else the device process's --profile option added to what the host target passes."""
-    if "profile" in {f.name for f in dataclasses.fields(Scenario)}:
-        return sc.with_(profile=profile)
-    if not getattr(fil.sim_hw_args, "_bench_profile", None):
-        plain = fil.sim_hw_args
-
-        def args(robot: Any) -> list[str]:
-            return [*plain(robot), f"--profile={args._bench_profile}"]  # type: ignore[attr-defined]
-
-        fil.sim_hw_args = args  # type: ignore[assignment]
-    fil.sim_hw_args._bench_profile = profile  # type: ignore[attr-defined]
-    return sc
 
 
 def cpu_s() -> tuple[float, float]:
@@ -62,27 +50,64 @@ def cpu_s() -> tuple[float, float]:
     return t.user + t.system, t.children_user + t.children_system
 
 
+def devices_share_s(duration: float, profile: str) -> tuple[float, float]:
+    """One in-process run: (CPU s inside LockstepCore's calls, CPU s of the whole run)."""
+    core = fil.LockstepCore
+    spent = [0.0]
+    plain = {name: getattr(core, name) for name in ("advance", "state")}
+
+    def timed(name: str) -> Any:
+        def call(*args: Any, **kw: Any) -> Any:
+            c = time.thread_time()
+            try:
+                return plain[name](*args, **kw)
+            finally:
+                spent[0] += time.thread_time() - c
+
+        return call
+
+    sc = station_keeping().with_(duration_s=duration, profile=profile)
+    try:
+        for name in plain:
+            setattr(core, name, timed(name))
+        c0 = time.thread_time()
+        run_lockstep(sc, 0, link="inproc")
+        total = time.thread_time() - c0
+    finally:
+        for name, f in plain.items():
+            setattr(core, name, f)
+    return spent[0], total
+
+
 def lockstep(runs: int, profile: str) -> dict[str, Any]:
     start = statistics.median(startup_s() for _ in range(3))
     out: dict[str, Any] = {"profile": profile, "startup_s": start, "runs": runs, "rows": []}
-    for duration in (10.0, 30.0):
-        walls, runner, device = [], [], []
-        for _ in range(runs):
-            sc = with_profile(station_keeping().with_(duration_s=duration), profile)
-            c0, t0 = cpu_s(), time.perf_counter()
-            run_fil(sc, seed=0, clock="lockstep")
-            walls.append(time.perf_counter() - t0)
-            c1 = cpu_s()
-            runner.append(c1[0] - c0[0])
-            device.append(c1[1] - c0[1])
-        med, best = statistics.median(walls), min(walls)
-        cpu = statistics.median(r + d for r, d in zip(runner, device, strict=True))
-        out["rows"].append({
-            "duration_s": duration, "speed_median": duration / med, "speed_best": duration / best,
-            "wall_median_s": med, "cpu_runner_s": statistics.median(runner),
-            "cpu_device_s": statistics.median(device), "speed_cpu": duration / cpu,
-            "target": TARGET_X, "floor": FLOOR_X,
-        })  # fmt: skip
+    for link in LINKS:
+        for duration in DURATIONS_S:
+            walls, runner, device = [], [], []
+            sc = station_keeping().with_(duration_s=duration, profile=profile)
+            for _ in range(runs):
+                c0, t0 = cpu_s(), time.perf_counter()
+                run_lockstep(sc, 0, link=link)
+                walls.append(time.perf_counter() - t0)
+                c1 = cpu_s()
+                runner.append(c1[0] - c0[0])
+                device.append(c1[1] - c0[1])
+            med, best = statistics.median(walls), min(walls)
+            cpu = statistics.median(r + d for r, d in zip(runner, device, strict=True))
+            row = {
+                "link": link, "duration_s": duration, "speed_median": duration / med,
+                "speed_best": duration / best, "wall_median_s": med,
+                "cpu_runner_s": statistics.median(runner),
+                "cpu_device_s": statistics.median(device), "speed_cpu": duration / cpu,
+                "target": TARGET_X, "floor": FLOOR_X,
+            }  # fmt: skip
+            if link == "inproc":
+                devices, total = devices_share_s(duration, profile)
+                periods = duration / PERIOD_S
+                row["devices_us_per_period"] = devices / periods * 1e6
+                row["runner_us_per_period"] = (total - devices) / periods * 1e6
+            out["rows"].append(row)
     return out
 
 
@@ -91,15 +116,29 @@ def lockstep_table(out: dict[str, Any]) -> None:
     print("|---|---|---|---|---|")
     start, runs = out["startup_s"], out["runs"]
     for r in out["rows"]:
-        duration, med = r["duration_s"], r["wall_median_s"]
-        print(f"| lockstep speed, {duration:g} s station keeping, {out['profile']} robot |"
-              f" {r['speed_median']:.1f} | x real time | >= {TARGET_X} | issue 17's target"
-              f" (issue 13: >= {FLOOR_X}); median of {runs}; best"
-              f" {r['speed_best']:.1f}x; {med:.2f} s wall, of which {start:.2f} s the device"
-              f" process's start-up ({duration / (med - start):.1f}x without it) |")  # fmt: skip
-        print(f"| lockstep speed by CPU time, {duration:g} s | {r['speed_cpu']:.1f} | x real"
-              f" time | - | runner {r['cpu_runner_s']:.2f} s + device process"
-              f" {r['cpu_device_s']:.2f} s of CPU (they take turns) |")  # fmt: skip
+        duration, med, link = r["duration_s"], r["wall_median_s"], r["link"]
+        if link == "inproc":
+            print(f"| lockstep speed, {duration:g} s station keeping, {out['profile']} robot |"
+                  f" {r['speed_median']:.1f} | x real time | >= {TARGET_X} | issue 17's target"
+                  f" (issue 13: >= {FLOOR_X}): the host target's default link, in-process;"
+                  f" median of {runs}; best {r['speed_best']:.1f}x; {med:.2f} s wall"
+                  " |")  # fmt: skip
+            print(f"| lockstep speed by CPU time, {duration:g} s | {r['speed_cpu']:.1f} | x real"
+                  f" time | - | {r['cpu_runner_s']:.2f} s of CPU, one process |")  # fmt: skip
+            print(f"| lockstep in-process, {duration:g} s: devices / runner per 8 ms period |"
+                  f" {r['devices_us_per_period']:.0f} / {r['runner_us_per_period']:.0f} | us"
+                  f" of CPU | <= 160 together | inside LockstepCore (the engine) / the rest"
+                  f" (firmware calls, loop, log); one run |")  # fmt: skip
+        else:
+            print(f"| lockstep speed over ptys, {duration:g} s station keeping,"
+                  f" {out['profile']} robot | {r['speed_median']:.1f} | x real time | - |"
+                  f" --link pty: the forked device process; median of {runs}; best"
+                  f" {r['speed_best']:.1f}x; {med:.2f} s wall, of which {start:.2f} s the"
+                  f" device process's start-up ({duration / (med - start):.1f}x without"
+                  " it) |")  # fmt: skip
+            print(f"| lockstep speed over ptys by CPU time, {duration:g} s | {r['speed_cpu']:.1f}"
+                  f" | x real time | - | runner {r['cpu_runner_s']:.2f} s + device process"
+                  f" {r['cpu_device_s']:.2f} s of CPU (they take turns) |")  # fmt: skip
 
 
 def realtime(as_json: bool = False) -> dict[str, Any]:
@@ -156,7 +195,7 @@ def main() -> None:
         p.error(f"--runs: at least 1, got {args.runs}")
     figures: dict[str, Any] = {}
     if not args.json:
-        print("### Firmware-in-the-loop over pseudo-terminals (host/targets/fil.py)")
+        print("### Firmware-in-the-loop (host/targets/fil.py)")
         print()
     if args.what in ("lockstep", "all"):
         figures["lockstep"] = lockstep(args.runs, args.profile)

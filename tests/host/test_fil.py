@@ -9,6 +9,8 @@ import sys
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from omburo.host.experiments.scenarios import disturbance, station_keeping, velocity_tracking
 from omburo.host.targets.fil import run_fil
@@ -138,3 +140,35 @@ def test_a_real_time_run_reports_the_wheel_position_of_every_tick() -> None:
     assert run.xy.shape == (len(run.t), 2)
     m = run.metrics()
     assert np.isfinite(m["circle_diameter_m"])
+
+
+def _frame(k: int) -> bytes:
+    from omburo.host.firmware.telemetry import COUNTER_NAMES, TelemetryFrame, encode_frame
+
+    counters = dict.fromkeys(COUNTER_NAMES, k)
+    f = TelemetryFrame(k % 256, k * 7919, (1, -1), (2, -2), (3, 4), (5, 6), (7, 8), (9, -9),
+                       8, 1, 6, 21, 1, 0, 0, 0, 0, (0, 0), counters)  # fmt: skip
+    return encode_frame(f)
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.lists(st.one_of(st.binary(max_size=12), st.integers(0, 300),
+                          st.tuples(st.integers(0, 300), st.integers(0, 75), st.integers(0, 7)),
+                          st.just(b"\xa5\x5a")), max_size=30))  # fmt: skip
+def test_frames_counted_for_any_stream(parts) -> None:
+    """good_frames against TelemetryStream on any mix of garbage, whole frames, frames with
+    a flipped bit and stray sync pairs (its sums are worked out in bulk with numpy)."""
+    from omburo.host.firmware.telemetry import TelemetryStream
+    from omburo.host.targets.fil import good_frames
+
+    stream = bytearray()
+    for p in parts:
+        if isinstance(p, bytes):
+            stream += p
+        elif isinstance(p, int):
+            stream += _frame(p)
+        else:
+            frame = bytearray(_frame(p[0]))
+            frame[p[1] % len(frame)] ^= 1 << p[2]
+            stream += frame
+    assert good_frames(bytes(stream)) == len(TelemetryStream().feed(bytes(stream)))
