@@ -91,6 +91,10 @@ class FirmwareApp:
         self._buf = ffi.new(f"uint8_t[{HOST_BUFFER}]")
         # the parsers' byte counts, kept as cdata views into the app (poll reads them)
         self._dxl, self._mip = self.app.dxl, self.app.mip
+        # what omb_host_instant empties the three transmit rings into (``instant``)
+        self._out = ffi.new(f"uint8_t[{3 * HOST_BUFFER}]")
+        self._out_view = ffi.buffer(self._out)
+        self._n_out = ffi.new("uint16_t[3]")
 
     # --- the wires
     def push(self, port: int, data: bytes) -> int:
@@ -141,28 +145,24 @@ class FirmwareApp:
     ) -> tuple[bytes, bytes, bytes]:
         """One instant of a runner's board, the calls a board's instant makes in its order:
         the bytes that arrived on the bus and the IMU ports (``push``), the clock
-        (``set_time_us``), ``ticks`` 125 Hz ticks (``add_ticks``), bytes from the PC on the
-        telemetry port, ``poll``, and what the app sent since (``pop``).
+        (``set_time_us``), ``ticks`` 125 Hz ticks (0..255, ``add_ticks``), bytes from the PC
+        on the telemetry port, ``poll``, and what the app sent since (``pop``), in one C
+        call (host/firmware/csrc/runner.c): ~1 us instead of ~4 us of Python's calls.
 
         Returns
         -------
         tuple of bytes
             What the app sent on the telemetry, bus and IMU ports.
         """
-        push = lib.hal_host_rx_push
-        if from_dxl:
-            push(PORT_DXL, from_dxl, len(from_dxl))
-        if from_imu:
-            push(PORT_IMU, from_imu, len(from_imu))
         self.now_us = t_us
-        lib.hal_host_set_micros(t_us & 0xFFFFFFFF)
-        if ticks:
-            self.add_ticks(ticks)
-        if from_pc:
-            push(PORT_TELEMETRY, from_pc, len(from_pc))
-        self.poll()
-        pop = self.pop
-        return pop(PORT_TELEMETRY), pop(PORT_DXL), pop(PORT_IMU)
+        n = self._n_out
+        lib.omb_host_instant(self.app, t_us & 0xFFFFFFFF, from_dxl, len(from_dxl),
+                             from_imu, len(from_imu), ticks, from_pc, len(from_pc), 64,
+                             self._out, n)  # fmt: skip
+        out, h = self._out_view, HOST_BUFFER
+        a, b, c = n[0], n[1], n[2]
+        return (out[:a] if a else b"", out[h : h + b] if b else b"",
+                out[2 * h : 2 * h + c] if c else b"")  # fmt: skip
 
     def poll_once(self) -> None:
         lib.app_poll(self.app)

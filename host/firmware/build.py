@@ -37,6 +37,10 @@ SOURCE_DIRS = ["core", "protocol", "board", "board/host", "app"]
 WARNINGS = ["-std=c99", "-Wall", "-Wextra", "-Werror", "-Wconversion", "-Wcast-qual", "-Wundef",
             "-Wshadow", "-pedantic"]  # fmt: skip
 SANITIZE = ["-fsanitize=address,undefined", "-fno-sanitize-recover=all", "-fno-omit-frame-pointer"]
+# Host only, beside the firmware: the runner's instant in one call (csrc/runner.h), built
+# with the app (it drives app_poll and the host board as the runner's Python would).
+RUNNER_DIR = Path(__file__).resolve().parent / "csrc"
+RUNNER = [RUNNER_DIR / "runner.c", RUNNER_DIR / "runner.h"]
 
 
 def firmware_sources(dirs: list[str] = SOURCE_DIRS) -> list[Path]:
@@ -65,6 +69,7 @@ def sources_present() -> bool:
 def source_stamp(dirs: list[str] = SOURCE_DIRS) -> str:
     """Hash of what the extension is compiled from: C files, headers, this script."""
     files = [*firmware_sources(dirs), *firmware_headers(dirs), Path(__file__).resolve()]
+    files += RUNNER if "app" in dirs else []
     return _extensions().source_stamp(files, ROOT)
 
 
@@ -113,7 +118,9 @@ def check_firmware_warnings(dirs: list[str] = SOURCE_DIRS) -> None:
     """Compile every firmware source of ``dirs`` alone with WARNINGS (syntax and semantics,
     no code); raise RuntimeError with the compiler's messages if any warning comes."""
     cc = shlex.split(sysconfig.get_config_var("CC") or "cc")
-    cmd = [*cc, *WARNINGS, "-fsyntax-only", f"-I{FIRMWARE}", *map(str, firmware_sources(dirs))]
+    runner = [str(RUNNER[0])] if "app" in dirs else []
+    cmd = [*cc, *WARNINGS, "-fsyntax-only", f"-I{FIRMWARE}", *map(str, firmware_sources(dirs)),
+           *runner]  # fmt: skip
     proc = subprocess.run(cmd, capture_output=True, text=True)
     if proc.returncode != 0:
         raise RuntimeError(f"the firmware's C fails its warnings:\n{proc.stderr}")
@@ -126,18 +133,21 @@ def make_ffi(
     builds (cffi compiles those from inside their output folder)."""
     ffi = cffi.FFI()
     headers = firmware_headers(dirs)
-    ffi.cdef(cdef_text(headers))
+    runner = "app" in dirs
+    ffi.cdef(cdef_text(headers + RUNNER[1:] if runner else headers))
     ext = _extensions()
     ffi.cdef(ext.STAMP_CDEF)
     includes = "\n".join(f'#include "{h.relative_to(FIRMWARE)}"' for h in headers)
+    includes += '\n#include "runner.h"' if runner else ""
     includes += ext.stamp_source(source_stamp(dirs))
     check_firmware_warnings(dirs)
     flags = [*EXTENSION_WARNINGS, "-O2"] + (SANITIZE if sanitize else [])
+    sources = firmware_sources(dirs) + (RUNNER[:1] if runner else [])
     ffi.set_source(
         module_name,
         includes,
-        sources=[str(p if absolute else p.relative_to(ROOT)) for p in firmware_sources(dirs)],
-        include_dirs=[str(FIRMWARE if absolute else FIRMWARE.relative_to(ROOT))],
+        sources=[str(p if absolute else p.relative_to(ROOT)) for p in sources],
+        include_dirs=[str(d if absolute else d.relative_to(ROOT)) for d in (FIRMWARE, RUNNER_DIR)],
         extra_compile_args=flags,
         extra_link_args=SANITIZE if sanitize else [],
     )
