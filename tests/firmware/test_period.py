@@ -23,13 +23,15 @@ ROOT = Path(__file__).resolve().parents[2]
 
 
 def _copy_checkout(dst: Path) -> Path:
-    """The parts a build and a design need: firmware/, host/gains.toml, the cffi builder and
-    the source stamps it compiles in (sim_hw/extensions.py)."""
+    """The parts a build and a design need: firmware/, host/gains.toml, the cffi builder (and
+    the runner's C it builds in, host/firmware/csrc) and the source stamps it compiles in
+    (sim_hw/extensions.py)."""
     shutil.copytree(ROOT / "firmware", dst / "firmware")
     (dst / "host" / "firmware").mkdir(parents=True)
     (dst / "sim_hw").mkdir()
     shutil.copy(ROOT / "host" / "gains.toml", dst / "host" / "gains.toml")
     shutil.copy(ROOT / "host" / "firmware" / "build.py", dst / "host" / "firmware" / "build.py")
+    shutil.copytree(ROOT / "host" / "firmware" / "csrc", dst / "host" / "firmware" / "csrc")
     shutil.copy(ROOT / "sim_hw" / "extensions.py", dst / "sim_hw" / "extensions.py")
     return dst
 
