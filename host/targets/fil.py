@@ -1,23 +1,26 @@
-"""Firmware-in-the-loop: the whole firmware (host build) against the simulated robot over
-pseudo-terminals.
+"""Firmware-in-the-loop: the whole firmware (host build) against the simulated robot, its
+bytes handed to the simulated devices in this process or crossing pseudo-terminals.
 
-The firmware application (firmware/app over firmware/board/host, through cffi) talks to a
-separate ``omburo sim-hw`` process (sim_hw/process.py: the plant, two MX-64 on a 1 Mbps
-RS-485 bus, a 3DM-GX4-25 at 115200) through two ptys opened with pyserial, exactly as it
-would talk to /dev/ttyUSB0: every IMU sample and every torque command crosses a pty as
-Dynamixel 1.0 or MIP bytes. The runner plays the rest of the board (its clock and its
-125 Hz tick) and the engineer's PC on the telemetry port (velocity commands in, telemetry
-frames out).
+The firmware application (firmware/app over firmware/board/host, through cffi) talks to the
+devices of ``omburo sim-hw`` (the plant, two MX-64 on a 1 Mbps RS-485 bus, a 3DM-GX4-25 at
+115200): every IMU sample and every torque command is Dynamixel 1.0 or MIP bytes. The
+runner plays the rest of the board (its clock and its 125 Hz tick) and the engineer's PC on
+the telemetry port (velocity commands in, telemetry frames out).
 
 Two clocks:
 
-- ``lockstep``: one simulated clock. The runner asks the device process to advance until
-  its next burst of output has arrived (or to the next tick), hands those bytes to the
+- ``lockstep``: one simulated clock. The runner asks the devices to advance until their
+  next burst of output has arrived (or to the next tick), hands those bytes to the
   firmware at that instant, and stamps what the firmware writes with the same instant, so
   byte timing, plant and firmware share one time line: a seed gives the same run every time,
-  as fast as the machine allows.
+  as fast as the machine allows. Two links (``LINKS``), one run: ``inproc`` (default) calls
+  sim_hw/lockstep.py's LockstepCore on an Engine in this process; ``pty`` forks
+  ``omburo sim-hw --lockstep`` and writes the bytes to its two ptys, opened with pyserial
+  exactly as /dev/ttyUSB0 would be, each advance a frame on its control socket (the server
+  there wraps the same core).
 - ``realtime``: wall-clock 125 Hz, as a bench test against a real board would run; the
-  device process runs in real time and the runner polls the firmware continuously.
+  device process runs in real time on its ptys and the runner polls the firmware
+  continuously.
 """
 
 from __future__ import annotations

@@ -1,5 +1,6 @@
-"""Firmware-in-the-loop over pseudo-terminals (host/targets/fil.py): the whole host build of the
-firmware against the simulated devices of `omburo sim-hw`, in lockstep."""
+"""Firmware-in-the-loop (host/targets/fil.py): the whole host build of the firmware against the
+simulated devices of `omburo sim-hw`, in lockstep (the default link, in-process;
+tests/host/test_fil_links.py shows the pty link gives the same runs) and in real time."""
 
 from __future__ import annotations
 
