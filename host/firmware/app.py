@@ -89,6 +89,12 @@ class FirmwareApp:
         self.app: Any = ffi.new("app_t *")
         lib.app_init(self.app)
         self._buf = ffi.new(f"uint8_t[{HOST_BUFFER}]")
+        # the parsers' byte counts, kept as cdata views into the app (poll reads them)
+        self._dxl, self._mip = self.app.dxl, self.app.mip
+        # what omb_host_instant empties the three transmit rings into (``instant``)
+        self._out = ffi.new(f"uint8_t[{3 * HOST_BUFFER}]")
+        self._out_view = ffi.buffer(self._out)
+        self._n_out = ffi.new("uint16_t[3]")
 
     # --- the wires
     def push(self, port: int, data: bytes) -> int:
@@ -99,9 +105,13 @@ class FirmwareApp:
 
     def pop(self, port: int) -> bytes:
         """Everything the app has transmitted on a port since the last pop."""
-        out = bytearray()
-        while n := lib.hal_host_tx_pop(port, self._buf, HOST_BUFFER):
-            out += ffi.buffer(self._buf, n)[:]
+        buf = self._buf
+        n = lib.hal_host_tx_pop(port, buf, HOST_BUFFER)
+        if n < HOST_BUFFER:  # the ring is empty now (hal_host.c ring_get): the usual case
+            return ffi.buffer(buf, n)[:] if n else b""
+        out = bytearray(ffi.buffer(buf, n))
+        while n := lib.hal_host_tx_pop(port, buf, HOST_BUFFER):
+            out += ffi.buffer(buf, n)[:]
         return bytes(out)
 
     # --- the clock and the tick
@@ -122,13 +132,37 @@ class FirmwareApp:
     def poll(self, max_polls: int = 64) -> int:
         """app_poll until a pass reads no byte (each pass reads at most rx_budget bytes per
         port); returns the passes made."""
-        a = self.app
+        a, d, m, app_poll = self.app, self._dxl, self._mip, lib.app_poll
         for k in range(1, max_polls + 1):
-            before = (a.dxl.n_bytes, a.mip.n_bytes)
-            lib.app_poll(a)
-            if (a.dxl.n_bytes, a.mip.n_bytes) == before:
+            before_d, before_m = d.n_bytes, m.n_bytes
+            app_poll(a)
+            if d.n_bytes == before_d and m.n_bytes == before_m:
                 return k
         return max_polls
+
+    def instant(
+        self, t_us: int, from_dxl: bytes, from_imu: bytes, ticks: int = 0, from_pc: bytes = b""
+    ) -> tuple[bytes, bytes, bytes]:
+        """One instant of a runner's board, the calls a board's instant makes in its order:
+        the bytes that arrived on the bus and the IMU ports (``push``), the clock
+        (``set_time_us``), ``ticks`` 125 Hz ticks (0..255, ``add_ticks``), bytes from the PC
+        on the telemetry port, ``poll``, and what the app sent since (``pop``), in one C
+        call (host/firmware/csrc/runner.c): ~1 us instead of ~4 us of Python's calls.
+
+        Returns
+        -------
+        tuple of bytes
+            What the app sent on the telemetry, bus and IMU ports.
+        """
+        self.now_us = t_us
+        n = self._n_out
+        lib.omb_host_instant(self.app, t_us & 0xFFFFFFFF, from_dxl, len(from_dxl),
+                             from_imu, len(from_imu), ticks, from_pc, len(from_pc), 64,
+                             self._out, n)  # fmt: skip
+        out, h = self._out_view, HOST_BUFFER
+        a, b, c = n[0], n[1], n[2]
+        return (out[:a] if a else b"", out[h : h + b] if b else b"",
+                out[2 * h : 2 * h + c] if c else b"")  # fmt: skip
 
     def poll_once(self) -> None:
         lib.app_poll(self.app)
