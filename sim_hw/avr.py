@@ -22,6 +22,8 @@ from pathlib import Path
 from types import ModuleType
 from typing import Any
 
+from omburo.sim_hw.extensions import OutOfTreeBuildError
+
 F_CPU = 16_000_000
 CPU_STATES = {
     0: "limbo",
@@ -81,6 +83,8 @@ def load_ffi() -> ModuleType:
 
         _module = _simavr
         return _module
+    except OutOfTreeBuildError:  # OMBURO_FFI_DIR names a folder without it: no other build
+        raise
     except ImportError:
         pass
     outdir = _build_dir()

@@ -11,6 +11,13 @@ again into ``build/ffi/`` of the checkout, once per stamp, with a one-line note 
 and that build is imported instead. If that cannot be done, :class:`StaleExtensionError`
 names ``make setup``. A stale result is never given silently.
 
+Out of tree: with ``OMBURO_FFI_DIR`` set (:data:`OUT_OF_TREE_ENV`; ``make test-sanitized``
+sets it to ``build/asan``), every registered extension is imported from that folder, as
+``<leaf><suffix>`` (``_plant.abi3.so``), built there by its build script's ``--outdir DIR
+[--sanitize]`` (:func:`build_out_of_tree`). A folder without it, or with a build of other
+sources, is an :class:`OutOfTreeBuildError`: never a silent fall back to the installed
+build, which would run the tests meant for the sanitized C on the unsanitized one.
+
 This module uses only the standard library: the build scripts load it by path, since the
 package is not importable while pip builds it.
 """
@@ -42,9 +49,21 @@ STAMP_CDEF = "const char *omb_source_stamp(void);"
 
 STAMP_DIGITS = 16
 
+OUT_OF_TREE_ENV = "OMBURO_FFI_DIR"
+"""The variable naming the folder of out-of-tree builds (the sanitized ones)."""
+
+SANITIZE = ("-fsanitize=address,undefined", "-fno-sanitize-recover=all", "-fno-omit-frame-pointer")
+"""Compile and link flags of the sanitized builds of every extension: ASan and UBSan, and the
+first report ends the process (``-fno-sanitize-recover=all``: UBSan does not go on)."""
+
 
 class StaleExtensionError(ImportError):
     """An extension was built from other sources than the checkout's and cannot be rebuilt."""
+
+
+class OutOfTreeBuildError(StaleExtensionError):
+    """``OMBURO_FFI_DIR`` names a folder without a build of the checkout's sources of an
+    extension: the caller must not fall back to another build (say so, exit 2)."""
 
 
 def source_stamp(files: Iterable[Path], root: Path) -> str:
@@ -204,22 +223,135 @@ def load(fullname: str, builder: str) -> ModuleType:
     return module
 
 
+def _other_sources(module_file: str, builder: str) -> str | None:
+    """Why an out-of-tree build is not of the checkout's sources, or None if it is."""
+    if os.environ.get("OMBURO_FFI_OTHER_SOURCES") == "1":
+        return None
+    script = _builder(builder)
+    if not script.sources_present():
+        return None
+    want, have = script.source_stamp(), stamp_of_file(Path(module_file))
+    if have == want:
+        return None
+    return (
+        f"{module_file} was built from other C sources than the checkout's (stamp {have} != {want})"
+    )
+
+
 def check_out_of_tree(module_file: str, builder: str, rebuild_hint: str) -> None:
     """Refuse an out-of-tree build (``OMBURO_FFI_DIR``) of other sources than the checkout's.
 
     ``OMBURO_FFI_OTHER_SOURCES=1`` says the build is of other sources on purpose (a test that
     builds a changed copy of the firmware and loads it here): then it is not checked."""
-    if os.environ.get("OMBURO_FFI_OTHER_SOURCES") == "1":
-        return
+    why = _other_sources(module_file, builder)
+    if why is not None:
+        raise StaleExtensionError(f"{why}: rebuild it ({rebuild_hint})")
+
+
+def out_of_tree_file(outdir: Path, leaf: str) -> Path | None:
+    """The extension ``leaf`` (``"_plant"``) built into ``outdir``, or None."""
+    for suffix in importlib.machinery.EXTENSION_SUFFIXES:
+        if (outdir / f"{leaf}{suffix}").is_file():
+            return outdir / f"{leaf}{suffix}"
+    return None
+
+
+def _build_command(builder: str, outdir: Path) -> str:
     script = _builder(builder)
-    if not script.sources_present():
-        return
-    want, have = script.source_stamp(), stamp_of_file(Path(module_file))
-    if have != want:
-        raise StaleExtensionError(
-            f"{module_file} was built from other C sources than the checkout's "
-            f"(stamp {have} != {want}): rebuild it ({rebuild_hint})"
+    rel = Path(script.__file__).resolve().relative_to(Path(script.ROOT).resolve())
+    return f"python {rel.as_posix()} --outdir {outdir} [--sanitize]"
+
+
+def out_of_tree_spec(fullname: str, builder: str, outdir: Path) -> importlib.machinery.ModuleSpec:
+    """The spec of ``fullname`` from the out-of-tree folder ``outdir`` (``OMBURO_FFI_DIR``).
+
+    Raises
+    ------
+    OutOfTreeBuildError
+        ``outdir`` has no build of ``fullname``, or one of other sources than the checkout's.
+    """
+    leaf = fullname.rsplit(".", 1)[-1]
+    so = out_of_tree_file(outdir, leaf)
+    if so is None:
+        raise OutOfTreeBuildError(
+            f"{OUT_OF_TREE_ENV}={outdir} has no build of {fullname} ({leaf}.*.so): build it "
+            f"({_build_command(builder, outdir)}) or unset {OUT_OF_TREE_ENV}"
         )
+    why = _other_sources(str(so), builder)
+    if why is not None:
+        raise OutOfTreeBuildError(f"{why}: rebuild it ({_build_command(builder, outdir)})")
+    loader = importlib.machinery.ExtensionFileLoader(fullname, str(so))
+    spec = importlib.util.spec_from_file_location(fullname, so, loader=loader)
+    assert spec is not None
+    return spec
+
+
+def build_out_of_tree(script: Any, fullname: str, outdir: Path, sanitize: bool) -> Path:
+    """Compile an extension into ``outdir`` as ``<leaf><suffix>``, where ``OMBURO_FFI_DIR``
+    finds it (:func:`out_of_tree_spec`).
+
+    Parameters
+    ----------
+    script : module
+        Its build script (``make_builder(module_name, absolute=True, sanitize=...)``).
+    fullname : str
+        The extension's module name, e.g. ``"omburo.sim_hw._plant"``.
+    outdir : Path
+        The folder; the compiler's work stays in a hidden folder of it, one per flavour. A
+        second build of unchanged sources with the same flags is skipped.
+    sanitize : bool
+        Compile and link with :data:`SANITIZE`.
+
+    Returns
+    -------
+    Path
+        The extension's file.
+    """
+    leaf = fullname.rsplit(".", 1)[-1]
+    outdir = outdir.resolve()
+    work = outdir / f".{leaf.lstrip('_')}-{'asan' if sanitize else 'plain'}"
+    # cffi always compiles again: skip that when the build there is of these sources (its
+    # stamp) with these flags (written beside the compiler's work)
+    flags = " ".join(SANITIZE) if sanitize else "-"
+    have = out_of_tree_file(outdir, leaf)
+    made = work / "flags"
+    if (
+        have is not None
+        and stamp_of_file(have) == script.source_stamp()
+        and made.is_file()
+        and made.read_text() == flags
+    ):
+        return have
+    work.mkdir(parents=True, exist_ok=True)
+    made.unlink(missing_ok=True)
+    with warnings.catch_warnings():  # setuptools' notes while cffi compiles
+        warnings.simplefilter("ignore")
+        builder = script.make_builder(fullname, absolute=True, sanitize=sanitize)
+        built = Path(builder.compile(tmpdir=str(work), verbose=False))
+    suffix = built.name[len(leaf) :]
+    for old in importlib.machinery.EXTENSION_SUFFIXES:  # one build of leaf in outdir
+        if old != suffix:
+            (outdir / f"{leaf}{old}").unlink(missing_ok=True)
+    final = outdir / built.name
+    tmp = outdir / f".{built.name}.tmp"
+    shutil.copy2(built, tmp)
+    os.replace(tmp, final)  # a reader sees the old build or the new one, never half of one
+    made.write_text(flags)
+    return final
+
+
+def out_of_tree_main(script: Any, fullname: str, argv: Sequence[str] | None = None) -> int:
+    """``python BUILD_SCRIPT --outdir DIR [--sanitize]``: :func:`build_out_of_tree`."""
+    import argparse
+
+    parser = argparse.ArgumentParser(
+        description=f"build {fullname} out of tree (loaded with {OUT_OF_TREE_ENV}=DIR)"
+    )
+    parser.add_argument("--outdir", required=True, type=Path, help="where the module goes")
+    parser.add_argument("--sanitize", action="store_true", help="ASan + UBSan")
+    args = parser.parse_args(argv)
+    print(build_out_of_tree(script, fullname, args.outdir, args.sanitize))
+    return 0
 
 
 class _CheckedFinder(importlib.abc.MetaPathFinder):
@@ -234,6 +366,9 @@ class _CheckedFinder(importlib.abc.MetaPathFinder):
         builder = self.builders.get(fullname)
         if builder is None:
             return None
+        outdir = os.environ.get(OUT_OF_TREE_ENV)
+        if outdir:
+            return out_of_tree_spec(fullname, builder, Path(outdir))
         return checked_spec(fullname, builder, path)
 
 

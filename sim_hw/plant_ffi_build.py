@@ -6,11 +6,15 @@ plant_generated.c (written by codegen.py from the symbolic derivation), drivetra
 errors), omniwheel.c (the discrete rollers) and dxl_bus.c (the MX-64 bus: framing,
 instructions, control table, statuses; sim_hw/devices/mx64.py is its reference).
 Declarations: plant.h and dxl_bus.h between the cffi markers.
+Out of tree: ``python sim_hw/plant_ffi_build.py --outdir DIR [--sanitize]`` builds the same
+sources (with ``--sanitize``: ASan and UBSan, extensions.SANITIZE) into ``DIR/_plant*.so``,
+which the import uses when ``OMBURO_FFI_DIR=DIR`` (``make test-sanitized``).
 """
 
 from __future__ import annotations
 
 import importlib.util
+import sys
 from pathlib import Path
 from types import ModuleType
 
@@ -57,8 +61,11 @@ SOURCES = (
 )
 
 
-def make_builder(module_name: str = "omburo.sim_hw._plant", absolute: bool = False) -> cffi.FFI:
-    """The builder; ``absolute`` paths for builds outside the checkout's root."""
+def make_builder(
+    module_name: str = "omburo.sim_hw._plant", absolute: bool = False, sanitize: bool = False
+) -> cffi.FFI:
+    """The builder; ``absolute`` paths for builds outside the checkout's root, ``sanitize``
+    for ASan and UBSan (extensions.SANITIZE)."""
 
     def path(p: Path) -> str:
         return str(p if absolute else p.relative_to(ROOT))
@@ -73,10 +80,15 @@ def make_builder(module_name: str = "omburo.sim_hw._plant", absolute: bool = Fal
         '#include "plant.h"\n#include "dxl_bus.h"' + ext.stamp_source(source_stamp()),
         sources=[path(CSRC / n) for n in SOURCES],
         include_dirs=[path(CSRC)],
-        extra_compile_args=["-std=c99", "-O2", "-Wall", "-Wextra", "-Werror", "-ffp-contract=off"],
+        extra_compile_args=["-std=c99", "-O2", "-Wall", "-Wextra", "-Werror", "-ffp-contract=off"]
+        + (list(ext.SANITIZE) if sanitize else []),
+        extra_link_args=list(ext.SANITIZE) if sanitize else [],
         libraries=["m"],
     )
     return ffi
 
 
 ffibuilder = make_builder()
+
+if __name__ == "__main__":
+    raise SystemExit(_extensions().out_of_tree_main(sys.modules[__name__], "omburo.sim_hw._plant"))

@@ -3,12 +3,16 @@
 Sources: sim_hw/simavr/harness.c on Debian's libsimavr (libsimavr-dev 1.6: headers in
 /usr/include/simavr) and libelf. Declarations: harness.h between the cffi markers.
 Out of tree: ``ffibuilder.compile(tmpdir=...)`` (sim_hw/avr.py does this when the module
-is not installed).
+is not installed); ``python sim_hw/simavr_ffi_build.py --outdir DIR [--sanitize]`` builds
+``DIR/_simavr*.so`` (``--sanitize``: harness.c with ASan and UBSan, extensions.SANITIZE;
+libsimavr itself stays as Debian built it), which the import uses when
+``OMBURO_FFI_DIR=DIR`` (``make test-sanitized``).
 """
 
 from __future__ import annotations
 
 import importlib.util
+import sys
 from pathlib import Path
 from types import ModuleType
 
@@ -45,8 +49,11 @@ def source_stamp() -> str:
     return _extensions().source_stamp(files, ROOT)
 
 
-def make_builder(module_name: str = "omburo.sim_hw._simavr", absolute: bool = False) -> cffi.FFI:
-    """The builder; ``absolute`` paths for builds outside the checkout's root."""
+def make_builder(
+    module_name: str = "omburo.sim_hw._simavr", absolute: bool = False, sanitize: bool = False
+) -> cffi.FFI:
+    """The builder; ``absolute`` paths for builds outside the checkout's root, ``sanitize``
+    for ASan and UBSan (extensions.SANITIZE)."""
 
     def path(p: Path) -> str:
         return str(p if absolute else p.relative_to(ROOT))
@@ -60,7 +67,9 @@ def make_builder(module_name: str = "omburo.sim_hw._simavr", absolute: bool = Fa
         '#include "harness.h"' + ext.stamp_source(source_stamp()),
         sources=[path(CSRC / "harness.c")],
         include_dirs=[path(CSRC), SIMAVR_INCLUDE],
-        extra_compile_args=["-std=c99", "-O2", "-Wall", "-Wextra", "-Werror"],
+        extra_compile_args=["-std=c99", "-O2", "-Wall", "-Wextra", "-Werror"]
+        + (list(ext.SANITIZE) if sanitize else []),
+        extra_link_args=list(ext.SANITIZE) if sanitize else [],
         libraries=["simavr", "elf"],
     )
     return ffi
@@ -69,9 +78,4 @@ def make_builder(module_name: str = "omburo.sim_hw._simavr", absolute: bool = Fa
 ffibuilder = make_builder()
 
 if __name__ == "__main__":
-    import argparse
-
-    parser = argparse.ArgumentParser(description=__doc__)
-    parser.add_argument("--outdir", type=Path, required=True)
-    args = parser.parse_args()
-    make_builder(absolute=True).compile(tmpdir=str(args.outdir))
+    raise SystemExit(_extensions().out_of_tree_main(sys.modules[__name__], "omburo.sim_hw._simavr"))

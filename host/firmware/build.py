@@ -36,7 +36,6 @@ SOURCE_DIRS = ["core", "protocol", "board", "board/host", "app"]
 # the firmware build's warnings (mk/firmware.mk: -Wall -Wextra -Werror and STRICT_CFLAGS)
 WARNINGS = ["-std=c99", "-Wall", "-Wextra", "-Werror", "-Wconversion", "-Wcast-qual", "-Wundef",
             "-Wshadow", "-pedantic"]  # fmt: skip
-SANITIZE = ["-fsanitize=address,undefined", "-fno-sanitize-recover=all", "-fno-omit-frame-pointer"]
 
 
 def firmware_sources(dirs: list[str] = SOURCE_DIRS) -> list[Path]:
@@ -55,6 +54,10 @@ def _extensions() -> ModuleType:
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     return module
+
+
+# ASan and UBSan: the one definition of the flags, shared with the simulator's extensions
+SANITIZE = list(_extensions().SANITIZE)
 
 
 def sources_present() -> bool:
