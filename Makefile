@@ -53,14 +53,24 @@ test: setup lint
 	$(MAKE) --no-print-directory test-sanitized
 	$(MAKE) --no-print-directory fuzz-short
 
-# The firmware's C again, built with ASan and UBSan and loaded into the tests that use it.
+# The C again, built with ASan and UBSan (sim_hw/extensions.py SANITIZE: the first report
+# ends the run) into $(ASAN_DIR), from the same source lists as the package build: the
+# firmware's (host/firmware/build.py), the simulator's _plant (plant, drive train, IMU errors,
+# omniwheel and slip, the MX-64 bus; sim_hw/plant_ffi_build.py) and the simavr harness
+# (sim_hw/simavr_ffi_build.py; Debian's libsimavr itself is not instrumented). With
+# OMBURO_FFI_DIR naming that folder every import of those extensions takes these builds or
+# fails, and the tests marked ffi (the firmware's C) or sim_c (the simulator's C, by file in
+# tests/conftest.py) run again on them, subprocesses included (tests/README.md).
 ASAN_DIR := build/asan
+SANITIZED_TESTS := ffi or sim_c
 test-sanitized: $(STAMP)
 	$(VPY) host/firmware/build.py --sanitize --outdir $(ASAN_DIR)
+	$(VPY) sim_hw/plant_ffi_build.py --sanitize --outdir $(ASAN_DIR) >/dev/null
+	$(VPY) sim_hw/simavr_ffi_build.py --sanitize --outdir $(ASAN_DIR) >/dev/null
 	OMBURO_FFI_DIR=$(CURDIR)/$(ASAN_DIR) \
 	LD_PRELOAD="$$(gcc -print-file-name=libasan.so) $$(gcc -print-file-name=libubsan.so)" \
 	ASAN_OPTIONS=detect_leaks=0:abort_on_error=1 UBSAN_OPTIONS=halt_on_error=1:print_stacktrace=1 \
-	$(VPY) -m pytest -n 2 -q -m ffi -p no:cacheprovider
+	$(VPY) -m pytest -n 2 -q -m "$(SANITIZED_TESTS)" -p no:cacheprovider
 
 # The demo reports the paper's criteria; one that does not hold is news (exit 1, said in its
 # output), not a failure of the demo: only an error (exit 2 and up) fails `make demo`.

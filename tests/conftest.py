@@ -3,10 +3,64 @@
 from __future__ import annotations
 
 import os
+from pathlib import Path
 
+import pytest
 from hypothesis import settings
 
 # CI machines are shared and noisy: no per-example deadline; a fixed number of examples.
 settings.register_profile("ci", deadline=None, max_examples=200, print_blob=True)
 settings.register_profile("dev", deadline=None, max_examples=50)
 settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "ci"))
+
+# The tests that exercise the simulator's own C (the _plant extension: plant, drive train,
+# IMU errors, omniwheel and slip, the MX-64 bus in C, the engine's grid step; the _simavr
+# harness) besides those marked ffi: marked sim_c here, by file, so that `make
+# test-sanitized` runs them again with those extensions built with ASan and UBSan
+# (tests/README.md). A file named here that is gone stops the run at its start, so that
+# coverage is not lost to a rename.
+SIM_C_TESTS = (
+    "sim_hw/test_plant.py",
+    "sim_hw/test_plant_slip.py",
+    "sim_hw/test_dxl_bus_c.py",  # the C bus against the Python one (hypothesis)
+    "sim_hw/test_sim_hw_batch.py",
+    "sim_hw/test_imperfections_imu_wheel.py",
+    "sim_hw/test_imperfections_servo.py",
+    "sim_hw/test_sim_hw_lockstep.py",
+    "sim_hw/test_sim_hw_dynamixel.py",  # the engine and its C bus over ptys
+    "sim_hw/test_sim_hw_faults.py",  # corrupted bytes into the C bus
+    "sim_hw/test_sim_hw_mx64_modes.py",
+    "sim_hw/test_sim_hw_mip.py",
+    "sim_hw/test_gx4_poll.py",
+    "sim_hw/test_avr_idle.py",  # a short simavr run through the harness
+    "test_sanitized.py",
+)
+
+# Left out of those files: the C they call is what the others call too, and their time is
+# elsewhere (sympy's derivation, which libasan's malloc makes 3x slower; process starts).
+SIM_C_LEFT_OUT = (
+    "sim_hw/test_plant.py::test_c_plant_matches_the_symbolic_derivation",
+    "sim_hw/test_plant_slip.py::test_c_slip_terms_and_a_sliding_step_match_the_python_reference",
+    "sim_hw/test_sim_hw_faults.py::test_command_line_refuses_bad_options",
+    "test_sanitized.py::test_an_out_of_tree_build_is_skipped_when_unchanged",  # a gcc run
+)
+
+HERE = Path(__file__).resolve().parent
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    named = {*SIM_C_TESTS, *(n.split("::")[0] for n in SIM_C_LEFT_OUT)}
+    missing = sorted(rel for rel in named if not (HERE / rel).is_file())
+    if missing:
+        raise pytest.UsageError(f"tests/conftest.py: SIM_C_TESTS names files not there: {missing}")
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    for item in items:
+        path = item.path.resolve()
+        if not path.is_relative_to(HERE):
+            continue
+        rel = path.relative_to(HERE).as_posix()
+        name = f"{rel}::{item.name.split('[')[0]}"
+        if rel in SIM_C_TESTS and name not in SIM_C_LEFT_OUT:
+            item.add_marker(pytest.mark.sim_c)
