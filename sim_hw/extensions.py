@@ -52,9 +52,17 @@ STAMP_DIGITS = 16
 OUT_OF_TREE_ENV = "OMBURO_FFI_DIR"
 """The variable naming the folder of out-of-tree builds (the sanitized ones)."""
 
-SANITIZE = ("-fsanitize=address,undefined", "-fno-sanitize-recover=all", "-fno-omit-frame-pointer")
+SANITIZE = (
+    "-fsanitize=address,undefined,float-cast-overflow",
+    "-fno-sanitize-recover=all",
+    "-fno-omit-frame-pointer",
+)
 """Compile and link flags of the sanitized builds of every extension: ASan and UBSan, and the
-first report ends the process (``-fno-sanitize-recover=all``: UBSan does not go on)."""
+first report ends the process (``-fno-sanitize-recover=all``: UBSan does not go on). A
+double converted to an integer type that cannot hold it is undefined (C99 6.3.1.4) but not
+in gcc's ``undefined`` group: ``float-cast-overflow`` adds it (the plant and the devices
+convert positions and currents to register counts). Division by zero in floating point is
+left out: IEEE 754 defines it (C99 Annex F), and gcc's manual leaves it out for that reason."""
 
 
 class StaleExtensionError(ImportError):
