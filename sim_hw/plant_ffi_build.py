@@ -8,11 +8,15 @@ instructions, control table, statuses; sim_hw/devices/mx64.py is its reference),
 serial link's queues, sim_hw/devices/wire.py) and engine.c (the engine's advance loop and
 the GX4's streamed packets, sim_hw/devices/engine.py and gx4.py).
 Declarations: plant.h, dxl_bus.h, link.h and engine.h between the cffi markers.
+Out of tree: ``python sim_hw/plant_ffi_build.py --outdir DIR [--sanitize]`` builds the same
+sources (with ``--sanitize``: ASan and UBSan, extensions.SANITIZE) into ``DIR/_plant*.so``,
+which the import uses when ``OMBURO_FFI_DIR=DIR`` (``make test-sanitized``).
 """
 
 from __future__ import annotations
 
 import importlib.util
+import sys
 from pathlib import Path
 from types import ModuleType
 
@@ -64,8 +68,11 @@ SOURCES = (
 )
 
 
-def make_builder(module_name: str = "omburo.sim_hw._plant", absolute: bool = False) -> cffi.FFI:
-    """The builder; ``absolute`` paths for builds outside the checkout's root."""
+def make_builder(
+    module_name: str = "omburo.sim_hw._plant", absolute: bool = False, sanitize: bool = False
+) -> cffi.FFI:
+    """The builder; ``absolute`` paths for builds outside the checkout's root, ``sanitize``
+    for ASan and UBSan (extensions.SANITIZE)."""
 
     def path(p: Path) -> str:
         return str(p if absolute else p.relative_to(ROOT))
@@ -82,10 +89,15 @@ def make_builder(module_name: str = "omburo.sim_hw._plant", absolute: bool = Fal
         HEADERS + ext.stamp_source(source_stamp()),
         sources=[path(CSRC / n) for n in SOURCES],
         include_dirs=[path(CSRC)],
-        extra_compile_args=["-std=c99", "-O2", "-Wall", "-Wextra", "-Werror", "-ffp-contract=off"],
+        extra_compile_args=["-std=c99", "-O2", "-Wall", "-Wextra", "-Werror", "-ffp-contract=off"]
+        + (list(ext.SANITIZE) if sanitize else []),
+        extra_link_args=list(ext.SANITIZE) if sanitize else [],
         libraries=["m"],
     )
     return ffi
 
 
 ffibuilder = make_builder()
+
+if __name__ == "__main__":
+    raise SystemExit(_extensions().out_of_tree_main(sys.modules[__name__], "omburo.sim_hw._plant"))

@@ -36,7 +36,6 @@ SOURCE_DIRS = ["core", "protocol", "board", "board/host", "app"]
 # the firmware build's warnings (mk/firmware.mk: -Wall -Wextra -Werror and STRICT_CFLAGS)
 WARNINGS = ["-std=c99", "-Wall", "-Wextra", "-Werror", "-Wconversion", "-Wcast-qual", "-Wundef",
             "-Wshadow", "-pedantic"]  # fmt: skip
-SANITIZE = ["-fsanitize=address,undefined", "-fno-sanitize-recover=all", "-fno-omit-frame-pointer"]
 # Host only, beside the firmware: the runner's instant in one call (csrc/runner.h), built
 # with the app (it drives app_poll and the host board as the runner's Python would).
 RUNNER_DIR = Path(__file__).resolve().parent / "csrc"
@@ -59,6 +58,10 @@ def _extensions() -> ModuleType:
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     return module
+
+
+# ASan and UBSan: the one definition of the flags, shared with the simulator's extensions
+SANITIZE = list(_extensions().SANITIZE)
 
 
 def sources_present() -> bool:
