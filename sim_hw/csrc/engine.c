@@ -65,9 +65,9 @@ double eng_next_output_start(const engine_t *e, double bus_packet_end) {
 
 /* Room for what an iteration may queue (the arrays are compacted first) */
 static int room(link_t *l, long need) {
-    if (l->out_cap - l->out_tail >= need) return 1;
-    link_compact_out(l, NULL, NULL, 0);
-    return l->out_cap - l->out_tail >= need;
+    if (l->tx.cap - l->tx.tail >= need) return 1;
+    link_compact(&l->tx, NULL, NULL, 0);
+    return l->tx.cap - l->tx.tail >= need;
 }
 
 static int iteration_start(engine_t *e) {
@@ -99,10 +99,10 @@ static int take(engine_t *e, double hard, double *bound, int check, int *result)
         c->out_n = 0;
         double next_out = py_min(link_next_output_time(l), link_next_output_time(e->imu_link));
         int taken = 0;
-        int rc = dxl_bus_take(e->tab, c, l->in_t + l->in_head, l->in_b + l->in_head,
-                              (int)(l->in_tail - l->in_head), hard, *bound, check, next_out,
+        int rc = dxl_bus_take(e->tab, c, l->rx.t + l->rx.head, l->rx.b + l->rx.head,
+                              (int)(l->rx.tail - l->rx.head), hard, *bound, check, next_out,
                               e->grid, e->laws, &taken);
-        l->in_head += taken;
+        l->rx.head += taken;
         if (c->out_n) link_append(l, c->out_t, c->out_b, c->out_n);
         l->tx_free = c->tx_free;
         if (taken) e->t = c->t;

@@ -9,8 +9,8 @@ void link_receive(link_t *l, const unsigned char *b, const double *gap, long n_i
     double bt = l->byte_time;
     double idle_end = start + (double)n_items * bt; /* start + n * bt */
     long waiting = 0; /* queued bytes due after idle_end: they wait for the line */
-    for (long i = l->in_tail - 1; i >= l->in_head; i--) {
-        if (l->in_t[i] <= idle_end || waiting >= l->rx_capacity) break;
+    for (long i = l->rx.tail - 1; i >= l->rx.head; i--) {
+        if (l->rx.t[i] <= idle_end || waiting >= l->rx_capacity) break;
         waiting++;
     }
     double t = l->in_end > start ? l->in_end : start; /* max(start, _in_end) */
@@ -22,9 +22,9 @@ void link_receive(link_t *l, const unsigned char *b, const double *gap, long n_i
             waiting++;
         }
         t = t_b;
-        l->in_t[l->in_tail] = t;
-        l->in_b[l->in_tail] = b[i];
-        l->in_tail++;
+        l->rx.t[l->rx.tail] = t;
+        l->rx.b[l->rx.tail] = b[i];
+        l->rx.tail++;
         kept++;
     }
     l->rx_overruns += n_items - kept;
@@ -39,9 +39,9 @@ double link_send(link_t *l, const unsigned char *b, const double *gap, long n_it
     double t = t0;
     for (long i = 0; i < n_items; i++) {
         t += (gap ? gap[i] : 0.0) + bt; /* t += gap + bt (0.0 + bt without faults) */
-        l->out_t[l->out_tail] = t;
-        l->out_b[l->out_tail] = b[i];
-        l->out_tail++;
+        l->tx.t[l->tx.tail] = t;
+        l->tx.b[l->tx.tail] = b[i];
+        l->tx.tail++;
     }
     double busy = t0 + (double)n_data * bt;
     l->tx_free = busy > t ? busy : t; /* max(t, t0 + len(data) * bt) */
@@ -50,74 +50,59 @@ double link_send(link_t *l, const unsigned char *b, const double *gap, long n_it
 }
 
 void link_append(link_t *l, const double *t, const unsigned char *b, long n) {
-    memcpy(l->out_t + l->out_tail, t, (size_t)n * sizeof *t);
-    memcpy(l->out_b + l->out_tail, b, (size_t)n);
-    l->out_tail += n;
+    memcpy(l->tx.t + l->tx.tail, t, (size_t)n * sizeof *t);
+    memcpy(l->tx.b + l->tx.tail, b, (size_t)n);
+    l->tx.tail += n;
     l->bytes_out += n;
 }
 
 double link_next_input_time(const link_t *l) {
-    return l->in_head < l->in_tail ? l->in_t[l->in_head] : INFINITY;
+    return l->rx.head < l->rx.tail ? l->rx.t[l->rx.head] : INFINITY;
 }
 
 double link_next_output_time(const link_t *l) {
-    return l->out_head < l->out_tail ? l->out_t[l->out_head] : INFINITY;
+    return l->tx.head < l->tx.tail ? l->tx.t[l->tx.head] : INFINITY;
 }
 
 double link_burst_end(const link_t *l) {
-    if (l->out_head >= l->out_tail) return INFINITY;
+    if (l->tx.head >= l->tx.tail) return INFINITY;
     double limit = 1.5 * l->byte_time;
-    double end = l->out_t[l->out_head];
-    for (long i = l->out_head; i < l->out_tail; i++) {
-        if (l->out_t[i] - end > limit) break;
-        end = l->out_t[i];
+    double end = l->tx.t[l->tx.head];
+    for (long i = l->tx.head; i < l->tx.tail; i++) {
+        if (l->tx.t[i] - end > limit) break;
+        end = l->tx.t[i];
     }
     return end;
 }
 
 long link_arrived(const link_t *l, double until) {
-    long lo = l->out_head, hi = l->out_tail; /* bisect.bisect_right(times, until, h) */
+    long lo = l->tx.head, hi = l->tx.tail; /* bisect.bisect_right(times, until, h) */
     while (lo < hi) {
         long mid = lo + (hi - lo) / 2;
-        if (until < l->out_t[mid])
+        if (until < l->tx.t[mid])
             hi = mid;
         else
             lo = mid + 1;
     }
-    return lo - l->out_head;
+    return lo - l->tx.head;
 }
 
 void link_consume(link_t *l, long n) {
-    l->out_head += n;
-    if (l->out_head == l->out_tail) l->out_head = l->out_tail = 0;
+    l->tx.head += n;
+    if (l->tx.head == l->tx.tail) l->tx.head = l->tx.tail = 0;
 }
 
-void link_compact_in(link_t *l, double *t, unsigned char *b, long cap) {
-    long n = l->in_tail - l->in_head;
-    double *to_t = t ? t : l->in_t;
-    unsigned char *to_b = b ? b : l->in_b;
-    memmove(to_t, l->in_t + l->in_head, (size_t)n * sizeof *to_t);
-    memmove(to_b, l->in_b + l->in_head, (size_t)n);
+void link_compact(link_queue_t *q, double *t, unsigned char *b, long cap) {
+    long n = q->tail - q->head;
+    double *to_t = t ? t : q->t;
+    unsigned char *to_b = b ? b : q->b;
+    memmove(to_t, q->t + q->head, (size_t)n * sizeof *to_t);
+    memmove(to_b, q->b + q->head, (size_t)n);
     if (t) {
-        l->in_t = t;
-        l->in_b = b;
-        l->in_cap = cap;
+        q->t = t;
+        q->b = b;
+        q->cap = cap;
     }
-    l->in_head = 0;
-    l->in_tail = n;
-}
-
-void link_compact_out(link_t *l, double *t, unsigned char *b, long cap) {
-    long n = l->out_tail - l->out_head;
-    double *to_t = t ? t : l->out_t;
-    unsigned char *to_b = b ? b : l->out_b;
-    memmove(to_t, l->out_t + l->out_head, (size_t)n * sizeof *to_t);
-    memmove(to_b, l->out_b + l->out_head, (size_t)n);
-    if (t) {
-        l->out_t = t;
-        l->out_b = b;
-        l->out_cap = cap;
-    }
-    l->out_head = 0;
-    l->out_tail = n;
+    q->head = 0;
+    q->tail = n;
 }

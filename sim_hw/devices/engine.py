@@ -1215,13 +1215,13 @@ class _CBus:
         while True:
             c.tx_free, c.link_baud, c.byte_time = lc.tx_free, lc.baud, lc.byte_time
             c.out_n = 0
-            h = lc.in_head
-            rc = lib.dxl_bus_take(self.tab, c, lc.in_t + h, lc.in_b + h, lc.in_tail - h,
+            h = lc.rx.head
+            rc = lib.dxl_bus_take(self.tab, c, lc.rx.t + h, lc.rx.b + h, lc.rx.tail - h,
                                   hard, bound, int(check),
                                   min(link.next_output_time(), eng.imu_link.next_output_time()),
                                   eng._grid, eng._laws, self._taken)  # fmt: skip
             taken = self._taken[0]
-            lc.in_head = h + taken
+            lc.rx.head = h + taken
             n = c.out_n
             if n:
                 link.make_out_room(n)

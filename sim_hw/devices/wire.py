@@ -20,6 +20,7 @@ from __future__ import annotations
 import functools
 import math
 from dataclasses import dataclass, fields
+from typing import Any
 
 import numpy as np
 
@@ -120,6 +121,22 @@ class FaultInjector:
         return out
 
 
+def _room(q: Any, n: int) -> tuple[Any, Any] | None:
+    """Room for n more entries behind a C queue's (link_queue_t) tail: its live entries moved
+    to the start, or to arrays twice as large; the new arrays (kept alive by the caller),
+    or None if the old ones still serve."""
+    if q.tail + n <= q.cap:
+        return None
+    live = q.tail - q.head
+    if live + n <= q.cap:
+        lib.link_compact(ffi.addressof(q), ffi.NULL, ffi.NULL, 0)
+        return None
+    cap = max(2 * q.cap, 2 * (live + n))
+    arrays = (ffi.new("double[]", cap), ffi.new("unsigned char[]", cap))
+    lib.link_compact(ffi.addressof(q), arrays[0], arrays[1], cap)
+    return arrays
+
+
 class Link:
     """One serial link between a host and a device, in simulated time (seconds).
 
@@ -154,13 +171,13 @@ class Link:
         c.rx_capacity = rx_capacity
         c.in_end = -math.inf
         self._in_arrays = (ffi.new("double[]", _IN_START), ffi.new("unsigned char[]", _IN_START))
-        c.in_t, c.in_b = self._in_arrays
-        c.in_cap = _IN_START
+        c.rx.t, c.rx.b = self._in_arrays
+        c.rx.cap = _IN_START
         self._out_arrays = (
             ffi.new("double[]", OUT_START), ffi.new("unsigned char[]", OUT_START)
         )  # fmt: skip
-        c.out_t, c.out_b = self._out_arrays
-        c.out_cap = OUT_START
+        c.tx.t, c.tx.b = self._out_arrays
+        c.tx.cap = OUT_START
         self.baud = float(baud)
 
     # the link's figures, held in the C struct
@@ -201,30 +218,14 @@ class Link:
 
     # -- room in the C arrays (grown here: the C never allocates)
     def make_in_room(self, n: int) -> None:
-        c = self.c
-        if c.in_tail + n <= c.in_cap:
-            return
-        live = c.in_tail - c.in_head
-        if live + n <= c.in_cap:
-            lib.link_compact_in(c, ffi.NULL, ffi.NULL, 0)
-            return
-        cap = max(2 * c.in_cap, 2 * (live + n))
-        arrays = (ffi.new("double[]", cap), ffi.new("unsigned char[]", cap))
-        lib.link_compact_in(c, arrays[0], arrays[1], cap)
-        self._in_arrays = arrays
+        """Room for n more host bytes behind the input queue's tail."""
+        if (arrays := _room(self.c.rx, n)) is not None:
+            self._in_arrays = arrays
 
     def make_out_room(self, n: int) -> None:
-        c = self.c
-        if c.out_tail + n <= c.out_cap:
-            return
-        live = c.out_tail - c.out_head
-        if live + n <= c.out_cap:
-            lib.link_compact_out(c, ffi.NULL, ffi.NULL, 0)
-            return
-        cap = max(2 * c.out_cap, 2 * (live + n))
-        arrays = (ffi.new("double[]", cap), ffi.new("unsigned char[]", cap))
-        lib.link_compact_out(c, arrays[0], arrays[1], cap)
-        self._out_arrays = arrays
+        """Room for n more output bytes behind the output queue's tail."""
+        if (arrays := _room(self.c.tx, n)) is not None:
+            self._out_arrays = arrays
 
     # -- host -> device
     def receive(self, data: bytes, start: float | None = None, end: float | None = None) -> None:
@@ -263,26 +264,26 @@ class Link:
 
     def pop_input(self, until: float) -> tuple[float, int] | None:
         c = self.c
-        h = c.in_head
-        if h < c.in_tail and c.in_t[h] <= until:
-            c.in_head = h + 1
-            return c.in_t[h], c.in_b[h]
+        h = c.rx.head
+        if h < c.rx.tail and c.rx.t[h] <= until:
+            c.rx.head = h + 1
+            return c.rx.t[h], c.rx.b[h]
         return None
 
     def peek_input(self, n: int) -> list[tuple[float, int]]:
         """The next n (or fewer) received bytes, (arrival time, byte), left in place."""
         c = self.c
-        h = c.in_head
-        m = min(n, c.in_tail - h)
+        h = c.rx.head
+        m = min(n, c.rx.tail - h)
         if m <= 0:
             return []
-        return list(zip(ffi.unpack(c.in_t + h, m), ffi.unpack(c.in_b + h, m), strict=True))
+        return list(zip(ffi.unpack(c.rx.t + h, m), ffi.unpack(c.rx.b + h, m), strict=True))
 
     def drop_input(self, n: int) -> None:
         c = self.c
-        if n > c.in_tail - c.in_head:
+        if n > c.rx.tail - c.rx.head:
             raise IndexError("drop_input: fewer bytes queued")
-        c.in_head += n
+        c.rx.head += n
 
     # -- device -> host
     def send(self, data: bytes, earliest: float) -> float:
@@ -316,7 +317,7 @@ class Link:
         n = lib.link_arrived(c, until)
         if not n:
             return b"", []
-        h = c.out_head
-        data, arrived = bytes(ffi.buffer(c.out_b + h, n)), ffi.unpack(c.out_t + h, n)
+        h = c.tx.head
+        data, arrived = bytes(ffi.buffer(c.tx.b + h, n)), ffi.unpack(c.tx.t + h, n)
         lib.link_consume(c, n)
         return data, arrived
