@@ -30,34 +30,29 @@ def test_trace_unchanged_on_host_and_avr() -> None:
     assert avr == host
 
 
+def _long_trace(name: str, *flags: str) -> list[str]:
+    """The 300,000-step trace built on the host with ``flags``: its output lines."""
+    if shutil.which("gcc") is None:
+        pytest.skip("needs gcc")
+    BUILD.mkdir(parents=True, exist_ok=True)
+    exe = BUILD / name
+    subprocess.run(
+        ["gcc", *FLAGS, *flags, "-DTRACE_STEPS=300000L", f"-I{FIRMWARE}", f"-I{C_DIR}",
+         str(C_DIR / "core_trace.c"), str(C_DIR / "vec_print.c"), *map(str, CORE_SOURCES),
+         "-o", str(exe)],
+        check=True,
+    )  # fmt: skip
+    out = subprocess.run([str(exe)], capture_output=True, text=True, check=True, timeout=120)
+    return [line.strip() for line in out.stdout.splitlines() if line.strip()]
+
+
 def test_trace_unchanged_with_the_defaults_read_at_run_time() -> None:
     """The step with the compiled-in configuration as constants (the firmware's) and the
     step that reads its configuration give the same digest: the defaults' blocks of the
     trace run the second way with -DTRACE_RUNTIME_CONFIG."""
-    if shutil.which("gcc") is None:
-        pytest.skip("needs gcc")
-    BUILD.mkdir(parents=True, exist_ok=True)
-    exe = BUILD / "core_trace_runtime"
-    subprocess.run(
-        ["gcc", *FLAGS, "-O2", "-DTRACE_STEPS=300000L", "-DTRACE_RUNTIME_CONFIG",
-         f"-I{FIRMWARE}", f"-I{C_DIR}", str(C_DIR / "core_trace.c"),
-         str(C_DIR / "vec_print.c"), *map(str, CORE_SOURCES), "-o", str(exe)],
-        check=True,
-    )  # fmt: skip
-    out = subprocess.run([str(exe)], capture_output=True, text=True, check=True, timeout=120)
-    assert [line.strip() for line in out.stdout.splitlines() if line.strip()] == [RECORDED_LONG]
+    assert _long_trace("core_trace_runtime", "-O2", "-DTRACE_RUNTIME_CONFIG") == [RECORDED_LONG]
 
 
 def test_long_trace_unchanged_under_sanitizers() -> None:
-    if shutil.which("gcc") is None:
-        pytest.skip("needs gcc")
-    BUILD.mkdir(parents=True, exist_ok=True)
-    exe = BUILD / "core_trace_long"
-    subprocess.run(
-        ["gcc", *FLAGS, "-O1", "-fsanitize=address,undefined", "-fno-sanitize-recover=all",
-         "-DTRACE_STEPS=300000L", f"-I{FIRMWARE}", f"-I{C_DIR}", str(C_DIR / "core_trace.c"),
-         str(C_DIR / "vec_print.c"), *map(str, CORE_SOURCES), "-o", str(exe)],
-        check=True,
-    )  # fmt: skip
-    out = subprocess.run([str(exe)], capture_output=True, text=True, check=True, timeout=120)
-    assert [line.strip() for line in out.stdout.splitlines() if line.strip()] == [RECORDED_LONG]
+    flags = ("-O1", "-fsanitize=address,undefined", "-fno-sanitize-recover=all")
+    assert _long_trace("core_trace_long", *flags) == [RECORDED_LONG]
