@@ -425,15 +425,20 @@ def paper_comparison(name: str, r: dict[str, Any]) -> list[tuple[str, str, str]]
         rows.append(
             (
                 "path RMS error (triangle, circle)",
-                ", ".join(f"{x['path_rms_error_m'] * 100:.1f} cm" for x in r["runs"]),
+                ", ".join(
+                    f"{x['path_rms_error_m'] * 100:.1f} cm" + (" (fell)" if x.get("fell") else "")
+                    for x in r["runs"]
+                ),
                 "- (Fig. 8: follows)",
             )
         )
     elif name == "incline":
         held = [s["gamma_deg"] for s in r["slopes"] if s["held"]]
-        worst = max(abs(s["lean_deg"] - s["lean_eq13_deg"]) for s in r["slopes"])
+        # the lean of eq. (13) is a standing robot's: a slope it fell on has none to compare
+        standing = [abs(s["lean_deg"] - s["lean_eq13_deg"]) for s in r["slopes"] if not s["fell"]]
         rows.append(("largest slope held", f"{max(held) if held else 0:g} deg", "about 30 deg"))
-        rows.append(("lean vs eq. (13), worst", f"{worst:.2f} deg", "- (Fig. 9d: agrees)"))
+        worst = f"{max(standing):.2f} deg" if standing else "fell on every slope"
+        rows.append(("lean vs eq. (13), worst where it stood", worst, "- (Fig. 9d: agrees)"))
     if "fell" in r:
         rows.append(("fell", "yes" if r["fell"] else "no", "no"))
     return rows

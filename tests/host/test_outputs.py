@@ -257,3 +257,24 @@ def test_a_failed_criterion_reads_as_a_person_would_write_it() -> None:
     assert criterion_text({"name": "fell", "value": True, "limit": False}) == (
         "fell: True (limit False)"
     )
+
+
+def test_the_report_says_which_path_fell_and_compares_the_lean_where_the_robot_stood() -> None:
+    """A path run that fell shows its RMS error marked as such, not as if it had followed
+    the path; eq. (13)'s lean is a standing robot's, so a slope the robot fell on (its lean
+    is then whatever the fall left) is not counted in the worst difference."""
+    from omburo.host.experiments.runner import paper_comparison
+
+    path = {"runs": [{"path_rms_error_m": 0.031, "fell": True},
+                     {"path_rms_error_m": 0.021, "fell": False}]}  # fmt: skip
+    assert paper_comparison("path-following", path)[0][1] == "3.1 cm (fell), 2.1 cm"
+    slopes = [
+        {"gamma_deg": 20.0, "held": True, "fell": False, "lean_deg": 13.3, "lean_eq13_deg": 13.0},
+        {"gamma_deg": 30.0, "held": False, "fell": True, "lean_deg": 13.7, "lean_eq13_deg": 19.2},
+    ]
+    rows = dict((m, v) for m, v, _ in paper_comparison("incline", {"slopes": slopes}))
+    assert rows["largest slope held"] == "20 deg"
+    assert rows["lean vs eq. (13), worst where it stood"] == "0.30 deg"
+    slopes[0]["fell"] = True
+    rows = dict((m, v) for m, v, _ in paper_comparison("incline", {"slopes": slopes}))
+    assert rows["lean vs eq. (13), worst where it stood"] == "fell on every slope"
