@@ -38,7 +38,7 @@ def _cmd_demo(args: argparse.Namespace) -> int:
 
     def text(r: dict[str, Any]) -> str:
         lines = [
-            "OmBURo demo: the firmware balancing the simulated robot over pseudo-terminals",
+            "OmBURo demo: the firmware balancing the simulated robot, in lockstep",
             "",
             f"{'experiment':18s} {'metric':34s} {'this run':22s} paper (Section V)",
         ]
@@ -76,7 +76,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", type=output_dir, default="out", help="folder for plots and logs")
     p.add_argument("--seed", type=seed, default=0)
     p.add_argument("--target", choices=("host", "sil"), default="host",
-                   help="host: the firmware over ptys (default); sil: the core alone")  # fmt: skip
+                   help="host: the whole firmware (default); sil: the core alone")  # fmt: skip
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--profile", help=PROFILE_HELP)
     p.set_defaults(func=_cmd_demo)

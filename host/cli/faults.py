@@ -109,7 +109,7 @@ def _campaign(args: argparse.Namespace, journal: Journal | None) -> int:
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("faults", help="fault campaign: kind x rate, firmware over ptys")
+    p = sub.add_parser("faults", help="fault campaign: kind x rate, the firmware against faults")
     # the fault comes at 2 s (host/campaigns/faults.py FAULT_AT) and needs time to act
     p.add_argument("--duration", type=number(FAULT_AT + 1.0, DURATION_MAX_S, low_open=True),
                    default=10.0,
@@ -117,7 +117,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--seed", type=seed, default=0)
     p.add_argument("--only", nargs="+", choices=("byte_error", "dropout", "servo_error"))
     p.add_argument("--target", choices=("sil", *FAULT_TARGETS), default="host",
-                   help="where the firmware runs: host (the host build over ptys) or simavr "
+                   help="where the firmware runs: host (the host build) or simavr "
                         "(the AVR ELF); sil has no devices to fault")  # fmt: skip
     p.add_argument("--executor", choices=EXECUTORS, default="process")
     p.add_argument("--workers", type=count, help="local workers (default: CPU count)")

@@ -1,7 +1,8 @@
 """``omburo run <experiment>``: the paper's experiments (Section V) with metrics and figures.
 
 Targets: ``sil`` (the C core against the plant in lockstep, fastest), ``host`` (the whole
-firmware, host build, against the simulated devices over pseudo-terminals: the main job),
+firmware, host build, against the simulated devices: the main job; in lockstep in one
+process, or over pseudo-terminals with ``--link pty``),
 ``simavr`` (the AVR binary in simavr; see docs/avr.md).
 
 Exit status: 0 when every criterion of the run held, 1 when one did not (the JSON's

@@ -143,7 +143,8 @@ class SilTarget(Target):
 
 
 class HostTarget(Target):
-    """The host build of the firmware over ptys against sim-hw (host/targets/fil.py)."""
+    """The host build of the firmware against sim-hw's devices, in one process or over ptys
+    (host/targets/fil.py)."""
 
     name = "host"
     clocks = ("lockstep", "realtime")
