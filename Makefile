@@ -48,8 +48,12 @@ lint: $(STAMP)
 	$(VENV)/bin/ruff check host protocol sim_hw tests
 	$(VENV)/bin/ruff format --check host protocol sim_hw tests
 
+# Tests paced to the wall clock and judged by it (marker realtime: the virtual board, a real-time
+# run) run alone after the others: beside a second pytest worker on a 2-core machine the
+# board's simulation fell behind the clock and the servos timed out.
 test: setup lint
-	$(VPY) -m pytest -n 2 -q
+	$(VPY) -m pytest -n 2 -q -m "not realtime"
+	$(VPY) -m pytest -q -m realtime -p no:cacheprovider
 	$(MAKE) --no-print-directory test-sanitized
 	$(MAKE) --no-print-directory fuzz-short
 
@@ -60,9 +64,10 @@ test: setup lint
 # (sim_hw/simavr_ffi_build.py; Debian's libsimavr itself is not instrumented). With
 # OMBURO_FFI_DIR naming that folder every import of those extensions takes these builds or
 # fails, and the tests marked ffi (the firmware's C) or sim_c (the simulator's C, by file in
-# tests/conftest.py) run again on them, subprocesses included (tests/README.md).
+# tests/conftest.py) run again on them, subprocesses included (tests/README.md), except those
+# judged by the wall clock, which the sanitizers' slowdown would fail.
 ASAN_DIR := build/asan
-SANITIZED_TESTS := ffi or sim_c
+SANITIZED_TESTS := (ffi or sim_c) and not realtime
 test-sanitized: $(STAMP)
 	$(VPY) host/firmware/build.py --sanitize --outdir $(ASAN_DIR)
 	$(VPY) sim_hw/plant_ffi_build.py --sanitize --outdir $(ASAN_DIR) >/dev/null

@@ -8,6 +8,7 @@ import csv
 import json
 import os
 import pty
+import select
 import shutil
 import signal
 import subprocess
@@ -178,6 +179,21 @@ def virtual_board(elf: Path) -> Iterator[tuple[subprocess.Popen[str], dict[str, 
                 vb.wait()
 
 
+def _wait_for(fd: int, text: str, timeout: float) -> bool:
+    """Whether ``text`` appears in what ``fd`` gives within ``timeout`` seconds."""
+    seen = b""
+    deadline = time.monotonic() + timeout
+    while (left := deadline - time.monotonic()) > 0:
+        ready, _, _ = select.select([fd], [], [], left)
+        chunk = os.read(fd, 4096) if ready else b""
+        if ready and not chunk:
+            return False  # the writer has gone
+        seen += chunk
+        if text.encode() in seen:
+            return True
+    return False
+
+
 def _gone(pid: int) -> bool:
     try:
         os.kill(pid, 0)
@@ -188,6 +204,7 @@ def _gone(pid: int) -> bool:
 
 @needs_avr
 @pytest.mark.slow
+@pytest.mark.realtime
 def test_station_keeping_on_the_virtual_board_in_real_time(bench_elf: Path, tmp_path) -> None:
     """The done-when of issue 15: the project's ELF in the virtual board, sim-hw on its bus
     and IMU ptys (started by the run), the run on its telemetry pty for 20 s of wall clock:
@@ -221,6 +238,7 @@ def test_station_keeping_on_the_virtual_board_in_real_time(bench_elf: Path, tmp_
 
 @needs_avr
 @pytest.mark.slow
+@pytest.mark.realtime
 def test_sigint_ends_the_run_and_its_sim_hw(bench_elf: Path) -> None:
     """Ctrl-C during a board run: one line, exit 130, sim-hw gone, the board disarmed."""
     with virtual_board(bench_elf) as (vb, ports):
@@ -231,9 +249,8 @@ def test_sigint_ends_the_run_and_its_sim_hw(bench_elf: Path) -> None:
             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
         )  # fmt: skip
         assert vb.stderr is not None
-        for line in vb.stderr:  # the run has started sim-hw and reset the board
-            if "reset (DTR dropped" in line:
-                break
+        # the run has started sim-hw and reset the board (a run that died first: no hang)
+        assert _wait_for(vb.stderr.fileno(), "reset (DTR dropped", 30.0), run.poll()
         children = subprocess.run(["pgrep", "-P", str(run.pid)], capture_output=True,
                                   text=True).stdout.split()  # fmt: skip
         time.sleep(1.0)  # the boot, a moment of the run
@@ -252,6 +269,7 @@ def test_sigint_ends_the_run_and_its_sim_hw(bench_elf: Path) -> None:
 
 @needs_avr
 @pytest.mark.slow
+@pytest.mark.realtime
 def test_monitor_sends_commands_and_prints_json_lines(bench_elf: Path) -> None:
     """``omburo monitor --json --reset --velocity``: one JSON line per frame and per command
     and the summary last; the reset restarts the board (frame numbers start again) and the

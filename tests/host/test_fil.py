@@ -133,6 +133,7 @@ def test_realtime_scheduling_is_best_effort_and_put_back() -> None:
         child.wait()
 
 
+@pytest.mark.realtime
 def test_a_real_time_run_reports_the_wheel_position_of_every_tick() -> None:
     """The wall-clock path keeps a position per tick as the lockstep one does (the encoders',
     eq. 2, having no plant snapshot): a 2 s real-time run's metrics are computed, with one xy
