@@ -146,22 +146,32 @@ def _look(eng: Engine) -> tuple:
     )  # fmt: skip
 
 
+def _apply(eng: Engine, op: tuple) -> float | None:
+    """One step of a session: host bytes, an advance (the time advance_until_output
+    reached), or a fault."""
+    match op:
+        case ("dxl", data, gap):
+            eng.feed_dxl(data, start=eng.t + gap)
+        case ("imu", data, gap):
+            eng.feed_imu(data, start=eng.t + gap)
+        case ("until", dt):
+            return eng.advance_until_output(eng.t + dt)
+        case ("adv", dt):
+            eng.advance_to(eng.t + dt)
+        case ("fault", kind, dt, sid):
+            eng.inject(DeviceFault(eng.t + dt, kind, sid))
+        case _:
+            raise ValueError(f"unknown session step {op!r}")
+    return None
+
+
 def _run(cfg: EngineConfig, loop: str, ops: list[tuple]) -> list:
     eng = Engine(cfg, loop=loop)
     assert (eng._c_loop) == (loop == "c"), "the C loop applies to these configurations"
     got: list = []
     for op in ops:
-        match op:
-            case ("dxl", data, gap):
-                eng.feed_dxl(data, start=eng.t + gap)
-            case ("imu", data, gap):
-                eng.feed_imu(data, start=eng.t + gap)
-            case ("until", dt):
-                got.append(eng.advance_until_output(eng.t + dt))
-            case ("adv", dt):
-                eng.advance_to(eng.t + dt)
-            case ("fault", kind, dt, sid):
-                eng.inject(DeviceFault(eng.t + dt, kind, sid))
+        if (reached := _apply(eng, op)) is not None:
+            got.append(reached)
         got.append(_look(eng))
     got.append({
         "images": [bytes(s.image) for s in eng.servos],
@@ -258,13 +268,8 @@ def test_output_nobody_takes_grows_the_links_the_same(
         eng = Engine(CONFIGS["ideal"], loop=loop)
         got = []
         for op in ops:
-            match op:
-                case ("dxl", data, gap):
-                    eng.feed_dxl(data, start=eng.t + gap)
-                case ("until", dt):
-                    got.append(eng.advance_until_output(eng.t + dt))
-                case ("adv", dt):
-                    eng.advance_to(eng.t + dt)
+            if (reached := _apply(eng, op)) is not None:
+                got.append(reached)
             got.append((eng.t, eng.quiet_until(), eng.next_release_time()))
         got.append(eng.dxl_link.take_output(math.inf))
         got.append(eng.imu_link.take_output(math.inf))
