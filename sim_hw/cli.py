@@ -500,7 +500,9 @@ def config_from_args(args: argparse.Namespace) -> EngineConfig:
 
 def serve(config: EngineConfig, lockstep: bool = False, control: str | None = None,
           out: TextIO | None = None, trace: bool = False, dxl_port: str | None = None,
-          imu_port: str | None = None, state_log: str | None = None) -> int:  # fmt: skip
+          imu_port: str | None = None, state_log: str | None = None,
+          watch: Callable[[float, list[float], tuple[float, float]], None] | None = None,
+          ) -> int:  # fmt: skip
     """Open the ptys, print the JSON line (in real time once both devices answer), run
     until SIGINT/SIGTERM (or "stop").
 
@@ -520,6 +522,9 @@ def serve(config: EngineConfig, lockstep: bool = False, control: str | None = No
         Existing serial devices for the bus and the IMU (real time only; None: a pty).
     state_log : str or None
         A file for the engine's true state (real time only; ``STATE_LOG_FIELDS``).
+    watch : callable or None
+        Handed (engine time s, state, wheel (x, y) m) every ``process.WATCH_S`` in real
+        time (the live view of ``omburo sim-hw --foxglove``); it must not block.
 
     Returns
     -------
@@ -533,6 +538,7 @@ def serve(config: EngineConfig, lockstep: bool = False, control: str | None = No
     except OSError as exc:
         print(f"sim-hw: {exc.strerror or exc}", file=sys.stderr, flush=True)
         return 1
+    proc.watch = watch
     if not lockstep:
         for e in (proc.dxl, proc.imu):
             if isinstance(e, TtyEnd):

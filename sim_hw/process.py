@@ -24,6 +24,7 @@ import math
 import os
 import signal
 import sys
+from collections.abc import Callable
 from typing import Any, TextIO
 
 from .devices.engine import Engine, EngineConfig
@@ -34,6 +35,9 @@ from .transport import PtyEnd, TtyEnd
 # [time.monotonic(), engine time, 8 state values, fallen, wheel x, wheel y], little-endian;
 # the wheel's position is Plant.wheel_xy's (the rolling constraint plus the slid distance).
 STATE_LOG_S = 0.002
+# How often the real-time loop hands the true state to a watcher (the live view): the
+# firmware's control period, 8 ms (125 Hz), so a live plot has a point per control step.
+WATCH_S = 0.008
 STATE_LOG_FIELDS = 13
 
 # The signal that stands the robot up again (docs/sim-hw.md); the control socket's
@@ -126,6 +130,9 @@ class DeviceProcess(Devices):
             raise
         self._state_log = None if state_log is None else open(state_log, "wb")
         self._next_state_log = 0.0
+        # called with (engine time s, state, wheel (x, y) m) every WATCH_S in real time
+        self.watch: Callable[[float, list[float], tuple[float, float]], None] | None = None
+        self._next_watch = 0.0
         self.control_path: str | None = None  # set by a lockstep server
         self.mode = "realtime"
         self._stop_r, self._stop_w = os.pipe()
@@ -156,7 +163,14 @@ class DeviceProcess(Devices):
         return out
 
     def log_state(self, t_monotonic: float) -> None:
-        """Append the engine's true state to ``--state-log``, once every STATE_LOG_S."""
+        """Append the engine's true state to ``--state-log``, once every STATE_LOG_S, and
+        hand it to ``watch`` once every WATCH_S."""
+        if self.watch is not None and t_monotonic >= self._next_watch:
+            self._next_watch = t_monotonic + WATCH_S
+            eng = self.engine
+            state = [float(v) for v in eng.state]
+            x, y = eng.plant.wheel_xy(state)
+            self.watch(eng.t, state, (float(x), float(y)))
         if self._state_log is None or t_monotonic < self._next_state_log:
             return
         import struct

@@ -127,8 +127,11 @@ class VirtualBoard:
         duration_s: float | None = None,
         stop: Callable[[], bool] | None = None,
         log: Callable[[str], None] | None = None,
+        tap: Callable[[str, bytes], None] | None = None,
     ) -> None:
-        """Run paced to the wall clock until ``duration_s`` or ``stop()`` says so."""
+        """Run paced to the wall clock until ``duration_s`` or ``stop()`` says so; ``tap``
+        is handed (role, bytes) of what the chip sent on each role's USART, as it goes to
+        the pty (the live view watches the telemetry port so; it must not block)."""
         say = log or (lambda msg: print(msg, file=sys.stderr, flush=True))
         t = self.target
         f = t.frequency
@@ -182,6 +185,8 @@ class VirtualBoard:
                 if out:
                     self._sent[role] += len(out)
                     data = bytes(b for _, b in out)
+                    if tap is not None:
+                        tap(role, data)
                     try:
                         n = os.write(p.master, data)
                     except BlockingIOError:  # nobody reads: a serial line loses it too

@@ -23,10 +23,12 @@ import math
 import select
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 from omburo.host.cli import UsageError, baud, emit, number, output_file
+from omburo.host.cli.chip_tools import add_foxglove_argument, open_live_view
 from omburo.host.experiments.logs import FRAME_COLUMNS, CsvLog, frame_row
 from omburo.host.firmware.telemetry import (
     TELEMETRY_BAUD,
@@ -99,6 +101,7 @@ def monitor(
     commands: list[Command] | None = None,
     stdin: Any = None,
     json_lines: Any = None,
+    watch: Callable[[TelemetryFrame], None] | None = None,
 ) -> dict[str, Any]:
     """Read (and command) the board on ``port`` until ``duration`` or Ctrl-C.
 
@@ -118,6 +121,8 @@ def monitor(
         More command lines, read while it runs.
     json_lines : text stream or None
         Where a JSON line per frame and per command goes.
+    watch : callable or None
+        Handed each frame as it is decoded (the live view); it must not block.
 
     Returns
     -------
@@ -177,6 +182,8 @@ def monitor(
                     lost += (f.seq - last.seq - 1) % 65536  # a gap in the sequence
                 last = f
                 frames += 1
+                if watch is not None:
+                    watch(f)
                 if writer is not None:
                     writer.write(frame_row(f))
                 if json_lines is not None:
@@ -218,10 +225,16 @@ def _cmd_monitor(args: argparse.Namespace) -> int:
         commands.append(("velocity", args.velocity))
     if args.disarm:
         commands.append(("disarm", ()))
-    result = monitor(args.port, args.baud, args.duration, args.log,
-                     out=None if args.json else sys.stderr, commands=commands,
-                     stdin=sys.stdin if args.stdin else None,
-                     json_lines=sys.stdout if args.json else None)  # fmt: skip
+    view = open_live_view(args.foxglove, "monitor")
+    try:
+        result = monitor(args.port, args.baud, args.duration, args.log,
+                         out=None if args.json else sys.stderr, commands=commands,
+                         stdin=sys.stdin if args.stdin else None,
+                         json_lines=sys.stdout if args.json else None,
+                         watch=None if view is None else view.offer_frame)  # fmt: skip
+    finally:
+        if view is not None:
+            view.close()
 
     def text(r: dict[str, Any]) -> str:
         return f"{r['frames']} frames, {r['lost']} lost, bad frames {r['bad_frames'] or 'none'}" + (
@@ -260,4 +273,5 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--stdin", action="store_true",
                    help="read commands from stdin while running: 'velocity VX VY', "
                    "'disarm', 'reset'")  # fmt: skip
+    add_foxglove_argument(p)
     p.set_defaults(func=_cmd_monitor)

@@ -17,7 +17,11 @@ from pathlib import Path
 from typing import Any
 
 from omburo.host.cli import UsageError, emit, output_dir, output_file, seconds, seed
-from omburo.host.cli.chip_tools import add_chip_tool_arguments
+from omburo.host.cli.chip_tools import (
+    add_chip_tool_arguments,
+    add_foxglove_argument,
+    open_live_view,
+)
 from omburo.host.experiments.runner import (
     SCENARIO_OPTIONS,
     ExperimentProgress,
@@ -235,6 +239,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
         dxl_port=args.dxl_port, imu_port=args.imu_port, link=args.link, gdb=args.gdb,
         vcd=args.vcd, vcd_pin=tuple(args.vcd_pin) if args.vcd_pin else None,
     )  # fmt: skip
+    if args.foxglove is not None and target.clock != "realtime":
+        raise UsageError("--foxglove: real time only (--clock realtime, or --target board)")
     options = _scenario_options(args)
     if args.experiment == "all" and options:
         raise UsageError("scenario options: for one experiment or `custom`, not `all`")
@@ -247,6 +253,16 @@ def _cmd_run(args: argparse.Namespace) -> int:
     out_dir = Path(args.out)
     if args.experiment == "all" and args.plot is not None and _is_figure_file(args.plot):
         raise UsageError("--plot: a folder for `all` (one figure per experiment)")
+    view = target.watch = open_live_view(args.foxglove, "run")
+    try:
+        return _run_all(args, names, target, scenarios, out_dir)
+    finally:
+        if view is not None:
+            view.close()
+
+
+def _run_all(args: argparse.Namespace, names: list[str], target: Target,
+             scenarios: list[Scenario] | None, out_dir: Path) -> int:  # fmt: skip
     results = []
     use_bar = not args.json and sys.stderr.isatty()
     bar = None
@@ -437,6 +453,7 @@ def add_run_arguments(p: argparse.ArgumentParser) -> None:
         help="--target simavr or board: the robot file (default robots/omburo.toml)",
     )
     add_chip_tool_arguments(p, "--target simavr: ")
+    add_foxglove_argument(p, "--clock realtime or --target board: ")
     for opt, what in (
         ("--board-port", "the board's command port (its USB serial)"),
         ("--dxl-port", "the serial device wired to the board's servo USART"),

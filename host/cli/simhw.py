@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 
 from omburo.host.cli import UsageError
+from omburo.host.cli.chip_tools import add_foxglove_argument, open_live_view
 from omburo.sim_hw import cli
 
 
@@ -13,9 +14,17 @@ def _run(args: argparse.Namespace) -> int:
         config = cli.config_from_args(args)
     except ValueError as exc:
         raise UsageError(str(exc)) from None
-    return cli.serve(config, args.lockstep, args.control, trace=args.trace,
-                     dxl_port=args.dxl_port, imu_port=args.imu_port,
-                     state_log=args.state_log)  # fmt: skip
+    if args.foxglove is not None and args.lockstep:
+        raise UsageError("--foxglove: real time only (lockstep time is its client's)")
+    view = open_live_view(args.foxglove, "sim-hw")
+    try:
+        return cli.serve(config, args.lockstep, args.control, trace=args.trace,
+                         dxl_port=args.dxl_port, imu_port=args.imu_port,
+                         state_log=args.state_log,
+                         watch=None if view is None else view.offer_state)  # fmt: skip
+    finally:
+        if view is not None:
+            view.close()
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -27,4 +36,5 @@ def register(sub: argparse._SubParsersAction) -> None:
         "SIGTERM. Real time unless --lockstep (docs/sim-hw.md).",
     )
     cli.add_arguments(p)
+    add_foxglove_argument(p)
     p.set_defaults(func=_run)

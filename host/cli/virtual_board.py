@@ -20,7 +20,11 @@ from pathlib import Path
 from typing import Any
 
 from omburo.host.cli import UsageError
-from omburo.host.cli.chip_tools import add_chip_tool_arguments
+from omburo.host.cli.chip_tools import (
+    add_chip_tool_arguments,
+    add_foxglove_argument,
+    open_live_view,
+)
 from omburo.sim_hw.virtual_board import PTY_DXL_TIMEOUT_US
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -94,9 +98,17 @@ def run(args: argparse.Namespace) -> int:
     stopping = []
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stopping.append(True))
+    view = open_live_view(args.foxglove, "virtual-board")
+    tap = None
+    if view is not None:  # the firmware's telemetry, as it leaves the chip
+
+        def tap(role: str, data: bytes) -> None:
+            if role == "telemetry":
+                view.offer_telemetry(data)
+
     print(json.dumps(board.ports()), flush=True)
     try:
-        board.run(args.duration, stop=lambda: bool(stopping))
+        board.run(args.duration, stop=lambda: bool(stopping), tap=tap)
     except AvrError as exc:
         print(f"omburo virtual-board: {exc}", file=sys.stderr)
         return 1
@@ -104,6 +116,8 @@ def run(args: argparse.Namespace) -> int:
         if args.vcd is not None:  # the chip since its last reset
             write_vcd(args.vcd, board.target, traced, {u: r for r, u in robot.roles().items()})
         board.close()
+        if view is not None:
+            view.close()
     if board.behind_s > 0:
         print(
             f"omburo virtual-board: fell up to {board.behind_s * 1e3:.0f} ms behind the wall clock",
@@ -137,4 +151,5 @@ def register(subparsers: Any) -> None:
         "machine does not leave simavr behind the wall clock (default 0: normal)",
     )
     add_chip_tool_arguments(p)
+    add_foxglove_argument(p)
     p.set_defaults(func=run)

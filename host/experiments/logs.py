@@ -9,8 +9,9 @@ frame's, ``FRAME_COLUMNS``). A cell is empty where a row does not know its value
 ends in its unit (``_s``, ``_rad``, ``_rad_s``, ``_m``, ``_m_s``, ``_Nm``) or says it is a raw
 register word or a count (``_word``, ``_count``, ``_name``).
 
-``write_mcap`` writes the same run as an MCAP file (JSON-schema channels ``/state``,
-``/imu``, ``/commands``, ``/faults``) that Foxglove and PlotJuggler open.
+``write_mcap`` writes the same run as an MCAP file (JSON-schema channels ``MCAP_CHANNELS``:
+``/state``, ``/imu``, ``/commands``, ``/telemetry``, ``/faults``) that Foxglove and
+PlotJuggler open; the live view (host/live.py) serves the same channels.
 """
 
 from __future__ import annotations
@@ -203,17 +204,15 @@ def write_csv(path: Path, rows: Iterable[dict[str, Any]]) -> Path:
     return path
 
 
-def _schema(title: str, props: dict[str, str]) -> bytes:
-    return json.dumps(
-        {
-            "title": title,
-            "type": "object",
-            "properties": {k: {"type": t} for k, t in props.items()},
-        }
-    ).encode()
+def _json_type(column: str) -> str:
+    """A log column's JSON type by its name's ending (the units rule above)."""
+    if column.endswith("_name"):
+        return "string"
+    return "integer" if column.endswith(("_word", "_count")) else "number"
 
 
-# MCAP channels: topic -> (schema name, {field: JSON type}), fields named as LOG_COLUMNS.
+# Channels of the MCAP log and of the live view (host/live.py), one definition: topic ->
+# (schema name, {field: JSON type}), fields named as LOG_COLUMNS.
 MCAP_CHANNELS: dict[str, tuple[str, dict[str, str]]] = {
     "/state": (
         "omburo.State",
@@ -237,8 +236,29 @@ MCAP_CHANNELS: dict[str, tuple[str, dict[str, str]]] = {
             "v_cmd_y_m_s": "number",
         },
     ),
+    # the firmware's telemetry frame as it sent it (docs/telemetry.md), where the run has it
+    "/telemetry": ("omburo.Telemetry", {c: _json_type(c) for c in FRAME_COLUMNS}),
     "/faults": ("omburo.Faults", {"t_s": "number", "faults": "array", "fell": "boolean"}),
 }
+ROW_TOPICS = tuple(t for t in MCAP_CHANNELS if t != "/faults")
+"""The channels a ``LOG_FIELDS`` row fills (``/faults`` is a run's, once at its end)."""
+
+
+def channel_schema(topic: str) -> tuple[str, bytes]:
+    """The schema name and JSON schema (bytes) of one of ``MCAP_CHANNELS``."""
+    name, props = MCAP_CHANNELS[topic]
+    schema = {"title": name, "type": "object",
+              "properties": {k: {"type": t} for k, t in props.items()}}  # fmt: skip
+    return name, json.dumps(schema).encode()
+
+
+def row_messages(row: dict[str, Any]) -> Iterator[tuple[str, dict[str, Any]]]:
+    """The messages of one ``LOG_FIELDS`` row: (topic, fields) for each of ``ROW_TOPICS``
+    the row fills beyond its time (a sil run has no telemetry frame: no ``/telemetry``)."""
+    for topic in ROW_TOPICS:
+        msg = {k: row[k] for k in MCAP_CHANNELS[topic][1] if k in row}
+        if len(msg) > ("t_s" in msg):
+            yield topic, msg
 
 
 def write_mcap(path: Path, run: Run) -> Path:
@@ -257,16 +277,14 @@ def write_mcap(path: Path, run: Run) -> Path:
         w = Writer(fh)
         w.start(profile="", library="omburo")
         ids = {}
-        for topic, (name, props) in MCAP_CHANNELS.items():
-            sid = w.register_schema(name=name, encoding="jsonschema", data=_schema(name, props))
+        for topic in MCAP_CHANNELS:
+            name, data = channel_schema(topic)
+            sid = w.register_schema(name=name, encoding="jsonschema", data=data)
             ids[topic] = w.register_channel(topic=topic, message_encoding="json", schema_id=sid)
         rows = list(run_rows(run))
         for seq, row in enumerate(rows):
             t_ns = round(row["t_s"] * 1e9)
-            for topic, (_, props) in MCAP_CHANNELS.items():
-                if topic == "/faults":
-                    continue
-                msg = {k: row[k] for k in props if k in row}
+            for topic, msg in row_messages(row):
                 w.add_message(
                     ids[topic],
                     log_time=t_ns,

@@ -25,7 +25,7 @@ import dataclasses
 from pathlib import Path
 from typing import Any, ClassVar
 
-from omburo.host.targets.result import Progress, Run
+from omburo.host.targets.result import Progress, Run, Watch
 from omburo.host.targets.robot import UnsupportedScenarioError
 from omburo.host.targets.scenario import Scenario
 from omburo.sim_hw.params import PAPER, PlantParams
@@ -74,6 +74,7 @@ class Target:
                 f"--target {self.name} runs on {' or '.join(self.clocks)}, not {clock!r}"
             )
         self.clock = clock
+        self.watch: Watch | None = None  # a real-time run's watcher (the live view)
 
     def check(self, sc: Scenario, params: PlantParams = PAPER) -> None:
         """Refuse a scenario that asks for what this target cannot do.
@@ -169,7 +170,7 @@ class HostTarget(Target):
     def _run(self, sc: Scenario, seed: int, params: PlantParams, progress: Progress | None) -> Run:
         from omburo.host.targets.fil import run_fil
 
-        return run_fil(sc, seed, self.clock, params, progress, self.link)
+        return run_fil(sc, seed, self.clock, params, progress, self.link, self.watch)
 
 
 class SimavrTarget(Target):
@@ -266,7 +267,8 @@ class BoardTarget(Target):
         from omburo.host.targets.board import run_board
 
         board, dxl, imu = self.ports
-        return run_board(sc, seed, board, dxl, imu, self.robot, params, progress)
+        return run_board(sc, seed, board, dxl, imu, self.robot, params, progress,
+                         watch=self.watch)  # fmt: skip
 
 
 TARGETS: dict[str, type[Target]] = {

@@ -51,7 +51,7 @@ from omburo.host.firmware.telemetry import (
     disarm_command,
     velocity_command,
 )
-from omburo.host.targets.result import FirmwareRecord, Progress, Run
+from omburo.host.targets.result import FirmwareRecord, Progress, Run, Watch
 from omburo.host.targets.robot import robot_for, sim_hw_args
 from omburo.host.targets.scenario import Scenario
 from omburo.sim_hw.client import SimHwProcess
@@ -205,6 +205,7 @@ def run_board(
     params: PlantParams = PAPER,
     progress: Progress | None = None,
     answer_timeout_s: float = ANSWER_TIMEOUT_S,
+    watch: Watch | None = None,
 ) -> Run:
     """Run one scenario on a board against sim-hw on its bus and IMU ports (real time).
 
@@ -224,6 +225,8 @@ def run_board(
         Called with the run's time (s) about once a second.
     answer_timeout_s : float
         How long the board has, after its reset, to send a telemetry frame.
+    watch : Watch or None
+        Handed each frame the board sends, as it arrives (the live view).
 
     Returns
     -------
@@ -285,7 +288,11 @@ def run_board(
                         chunk = link.read(link.in_waiting or 1)
                         if chunk:
                             t = time.monotonic()
-                            frames += [(t, f) for f in stream.feed(chunk)]
+                            got = stream.feed(chunk)
+                            frames += [(t, f) for f in got]
+                            if watch is not None:
+                                for f in got:
+                                    watch.offer_frame(f)
                         if progress is not None and now >= next_progress:
                             progress(now - start)
                             next_progress += 1.0

@@ -56,7 +56,7 @@ from omburo.host.firmware.telemetry import (
     last_frame,
     velocity_command,
 )
-from omburo.host.targets.result import TARGET_COLUMNS, FirmwareRecord, Progress, Run
+from omburo.host.targets.result import TARGET_COLUMNS, FirmwareRecord, Progress, Run, Watch
 from omburo.host.targets.robot import (
     SimulatedRobot,
     engine_config,
@@ -199,6 +199,7 @@ def run_fil(
     params: PlantParams = PAPER,
     progress: Progress | None = None,
     link: str | None = None,
+    watch: Watch | None = None,
 ) -> Run:
     """Run one scenario with the whole firmware; deterministic for a seed in lockstep.
 
@@ -219,6 +220,9 @@ def run_fil(
     link : {"inproc", "pty"} or None
         How the firmware's bytes reach the devices (``LINKS``; None: ``inproc`` in
         lockstep, ``pty`` in real time, its only link).
+    watch : Watch or None
+        Real time: handed each tick's state (as the firmware measured it) and the
+        firmware's telemetry bytes (the live view); ignored in lockstep.
 
     Returns
     -------
@@ -246,7 +250,7 @@ def run_fil(
         imu = _open_port(proc.info["imu"])
         try:
             with realtime_scheduling(proc.proc.pid, RT_PRIORITY) as notes:
-                run = _realtime(sc, dxl, imu, robot, progress)
+                run = _realtime(sc, dxl, imu, robot, progress, watch)
             run.extra["realtime_tuning"] = "; ".join(notes)
             return run
         finally:
@@ -513,6 +517,7 @@ def _realtime(
     imu: serial.Serial,
     robot: SimulatedRobot,
     progress: Progress | None,
+    watch: Watch | None = None,
 ) -> Run:
     """Wall-clock 125 Hz. The plant's state is not visible from here (as on a bench): the
     log holds what the firmware saw (IMU angles, bias removed as the scenario states it;
@@ -526,6 +531,7 @@ def _realtime(
     offsets = robot.imu_angle_offset_rad
     params = robot.params
     last_tick = None
+    watched = 0  # telemetry bytes handed to the watcher
     while True:
         now = time.monotonic() - start
         if now >= end:
@@ -555,6 +561,10 @@ def _realtime(
             log.v_cmd.append(board.v_cmd)
             log.attitude.append(tilt)
             log.cmd.append(board.commands((math.nan, math.nan)))
+            if watch is not None:  # appends to the watcher's queue, nothing more
+                watch.offer_state(now, log.state[-1], log.xy[-1])
+                watch.offer_telemetry(bytes(board.telemetry[watched:]))
+                watched = len(board.telemetry)
             if progress is not None and len(log.t) % TICKS_PER_S == 0:
                 progress(now)
         # wait for bytes from either device or for the next tick, whichever is first: a

@@ -11,9 +11,9 @@ from __future__ import annotations
 
 import itertools
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
-from typing import Any
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 
@@ -43,6 +43,25 @@ TARGET_COLUMNS = (
 )
 
 Progress = Callable[[float], None]
+
+if TYPE_CHECKING:
+    from omburo.host.firmware.telemetry import TelemetryFrame
+
+
+class Watch(Protocol):
+    """What a real-time run hands a watcher as it goes (host/live.py's ``LiveView``, the
+    ``--foxglove`` view): each call must return at once, whatever the watcher does."""
+
+    def offer_state(self, t_s: float, state: Sequence[float], xy: Sequence[float]) -> None:
+        """The robot's state (q and its rates, docs/model.md) and contact point (m)."""
+
+    def offer_telemetry(self, data: bytes) -> None:
+        """Bytes the firmware sent on its telemetry port."""
+
+    def offer_frame(self, frame: TelemetryFrame) -> None:
+        """A telemetry frame a board sent, decoded."""
+
+
 """Called with a run's simulated time (s), about once a simulated second (``Target.run``)."""
 
 TILT_FELL_DEG = 45.0  # beyond this the robot is on the ground, whatever the firmware does

@@ -188,7 +188,7 @@ def test_mcap_reads_back_with_its_channels(short_run, tmp_path: Path) -> None:
         summary = reader.get_summary()
         assert summary is not None
         topics = {c.topic: c for c in summary.channels.values()}
-        assert set(topics) == {"/state", "/imu", "/commands", "/faults"}
+        assert set(topics) == {"/state", "/imu", "/commands", "/telemetry", "/faults"}
         for c in topics.values():
             assert c.message_encoding == "json"
             assert summary.schemas[c.schema_id].encoding == "jsonschema"
@@ -203,6 +203,8 @@ def test_mcap_reads_back_with_its_channels(short_run, tmp_path: Path) -> None:
     assert counts[topics["/commands"].id] == n and counts[topics["/faults"].id] == 1
     assert first["/imu"]["imu_pitch_rad"] == pytest.approx(short_run.imu_pitch_roll[0, 0])
     assert "goal_torque_1_word" in first["/commands"]
+    # sil has no frame: its /telemetry holds what the core decided (docs/logs.md)
+    assert "seq_count" not in first["/telemetry"] and "u1_Nm" in first["/telemetry"]
     assert first["/faults"]["fell"] is False
 
 
