@@ -13,11 +13,15 @@ otherwise, serving
   firmware's telemetry is known, from the angles it measured and its encoders), so that
   Foxglove's 3D panel shows the robot moving.
 
-The loop it watches only appends to a bounded queue (``offer_*``: O(1), nothing formatted,
-the oldest entry dropped when full); a daemon thread drains it ``PUBLISH_HZ`` times a second,
-publishing every row on the data channels and the newest pose on ``/tf``. The SDK's server
-keeps a bounded backlog per client and drops a slow client's oldest messages: nothing the
-loop does waits for a client.
+It must not slow the loop it watches, which shares the interpreter (and its lock) with it:
+the loop only stores what it has in a slot (``offer_*``: an assignment, nothing formatted,
+the previous value replaced), and a daemon thread publishes the newest of each slot
+``PUBLISH_HZ`` times a second, so its work is bounded whatever the loop's rate (about a
+millisecond a drain, measured in docs/live-view.md), and none at all while no client is
+subscribed. A live plot thus has ``PUBLISH_HZ`` points a second, the 3D view as many poses;
+every period is in the run's own log (``--log``, the MCAP file has the same channels). The
+SDK's server keeps a bounded backlog per client and drops a slow client's oldest messages:
+nothing waits for a client.
 """
 
 from __future__ import annotations
@@ -25,7 +29,6 @@ from __future__ import annotations
 import math
 import threading
 import time
-from collections import deque
 from collections.abc import Sequence
 from typing import Any
 
@@ -36,15 +39,14 @@ from omburo.host.experiments.logs import (
     frame_row,
     row_messages,
 )
-from omburo.host.firmware.telemetry import TelemetryFrame, TelemetryStream
+from omburo.host.firmware.telemetry import FRAME_SIZE, TelemetryFrame, last_frame
 from omburo.sim_hw import kinematics
 from omburo.sim_hw.devices.motor import COUNTS_PER_REV
 from omburo.sim_hw.params import PAPER, PlantParams
 
 DEFAULT_PORT = 8765  # the Foxglove app's default for "Foxglove WebSocket" connections
 DEFAULT_HOST = "127.0.0.1"  # loopback only: nothing on the network sees the run
-PUBLISH_HZ = 30.0  # drains per second: the 3D view's pose rate; every row is still sent
-QUEUE_ROWS = 1024  # ~8 s of 125 Hz rows a stalled publisher may fall behind (then dropped)
+PUBLISH_HZ = 30.0  # publications per second: a display's rate, a quarter of the 125 Hz loop
 SCENE_EVERY_S = 1.0  # the scene's entities again, for a client that subscribed later
 
 # Drawing sizes (m) of the 3D view: an assumption for the picture only, never physics. The
@@ -149,8 +151,12 @@ class LiveView:
             )
         self._tf = FrameTransformsChannel("/tf", context=self._ctx)
         self._scene = SceneUpdateChannel("/scene", context=self._ctx)
-        self._queue: deque[tuple[str, int, Any]] = deque(maxlen=QUEUE_ROWS)
-        self._stream = TelemetryStream()
+        # the newest of each kind the loop offered, (kind, wall ns, payload); None: taken
+        self._slots: dict[str, tuple[str, int, Any] | None] = dict.fromkeys(
+            ("row", "frame", "bytes", "state")
+        )
+        self._tail = b""  # the telemetry port's last bytes (a frame may span two offers)
+        self._last_seq: int | None = None  # the last frame published from the bytes
         self._encoders = _Encoders(params)
         self._stop = threading.Event()
         self._next_scene = 0.0
@@ -167,46 +173,68 @@ class LiveView:
     def url(self) -> str:
         return f"ws://{self.host}:{self.port}"
 
-    # -- what the watched loop calls: an append each, nothing else ------------------------
+    # -- what the watched loop calls: one assignment each, nothing else -----------------
     def offer_row(self, row: dict[str, Any]) -> None:
         """A ``LOG_FIELDS`` row (names and units of docs/logs.md)."""
-        self._queue.append(("row", time.time_ns(), row))
+        self._slots["row"] = ("row", time.time_ns(), row)
 
     def offer_frame(self, frame: TelemetryFrame) -> None:
         """A telemetry frame the firmware sent."""
-        self._queue.append(("frame", time.time_ns(), frame))
+        self._slots["frame"] = ("frame", time.time_ns(), frame)
 
     def offer_telemetry(self, data: bytes) -> None:
-        """Bytes of the firmware's telemetry port (decoded on the publisher's thread)."""
-        self._queue.append(("bytes", time.time_ns(), data))
+        """Bytes of the firmware's telemetry port: the newest frame in them is decoded on
+        the publisher's thread (bytes that hold no frame's end are kept with the next)."""
+        if data:
+            old = self._slots["bytes"]
+            # the bytes not yet taken, cut to two frames: the newest frame is in them
+            kept = data if old is None else (old[2] + data)[-2 * FRAME_SIZE :]
+            self._slots["bytes"] = ("bytes", time.time_ns(), kept)
 
     def offer_state(self, t_s: float, state: Sequence[float], xy: Sequence[float]) -> None:
         """The plant's state (q and its rates, docs/model.md) and the contact point (m)."""
-        self._queue.append(("state", time.time_ns(), (t_s, tuple(state), tuple(xy))))
+        self._slots["state"] = ("state", time.time_ns(), (t_s, state, xy))
 
     # -- the publisher's thread -----------------------------------------------------------
-    def _rows(self, kind: str, payload: Any) -> list[dict[str, Any]]:
+    def _row(self, kind: str, payload: Any) -> dict[str, Any] | None:
         if kind == "row":
-            return [payload]
+            return payload
         if kind == "frame":
-            return [frame_row(payload)]
+            return frame_row(payload)
         if kind == "bytes":
-            return [frame_row(f) for f in self._stream.feed(payload)]
+            data = self._tail + payload
+            f = last_frame(data)
+            self._tail = data[-FRAME_SIZE:]  # a frame cut at the end is whole next time
+            if f is None or f.seq == self._last_seq:  # none, or the one already sent
+                return None
+            self._last_seq = f.seq
+            return frame_row(f)
         t_s, state, xy = payload
-        row = {"t_s": t_s, "x_m": xy[0], "y_m": xy[1]}
-        row.update(zip(STATE_COLUMNS, state, strict=True))
-        return [row]
+        row = {"t_s": t_s, "x_m": float(xy[0]), "y_m": float(xy[1])}
+        row.update(zip(STATE_COLUMNS, (float(v) for v in state), strict=True))
+        return row
+
+    def _subscribed(self) -> bool:
+        return self._tf.has_sinks() or any(c.has_sinks() for c in self._channels.values())
 
     def _drain(self) -> None:
+        taken = []
+        for kind in self._slots:
+            entry, self._slots[kind] = self._slots[kind], None
+            if entry is not None:
+                taken.append(entry)
+        if not self._subscribed():
+            self._next_scene = 0.0  # the scene at once for the next client
+            return
         newest: tuple[int, dict[str, float]] | None = None
-        while self._queue:
-            kind, t_ns, payload = self._queue.popleft()
-            for row in self._rows(kind, payload):
-                for topic, msg in row_messages(row):
-                    self._channels[topic].log(msg, log_time=t_ns)
-                self.published += 1
-                newest = (t_ns, pose_of(row, self._encoders.xy(row)))
-            time.sleep(0)  # the GIL to the watched loop between entries: it waits <~0.1 ms
+        for kind, t_ns, payload in sorted(taken, key=lambda e: e[1]):
+            row = self._row(kind, payload)
+            if row is None:
+                continue
+            for topic, msg in row_messages(row):
+                self._channels[topic].log(msg, log_time=t_ns)
+            self.published += 1
+            newest = (t_ns, pose_of(row, self._encoders.xy(row)))
         if newest is not None:
             self._publish_pose(*newest)
         now = time.monotonic()

@@ -181,13 +181,13 @@ def test_sim_hw_serves_the_falling_robot_live() -> None:
         proc.terminate()
         proc.wait(timeout=20)
     states = got["messages"]["/state"]
-    # 125 Hz for ~2 s once subscribed; half of it on a loaded 2-core machine
-    assert len(states) > 100
+    # PUBLISH_HZ (30) for ~2 s once subscribed; half of it on a loaded 2-core machine
+    assert len(states) > 30
     pitch = [s["theta1_rad"] for s in states]
     assert pitch[-1] > pitch[0] > math.radians(2.9)  # it falls towards +X
     assert all(b >= a for a, b in itertools.pairwise(pitch))
     body = [_angle_about({t["childFrameId"]: t for t in m["transforms"]}["body"]["rotation"],
                          "y") for m in got["messages"]["/tf"]]  # fmt: skip
-    assert len(body) > 10  # ~30 Hz
+    assert len(body) > 10  # a pose per publication
     assert min(pitch) - 1e-9 <= min(body) and max(body) <= max(pitch) + 1e-9
     assert got["messages"]["/scene"]
