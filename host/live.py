@@ -13,21 +13,28 @@ otherwise, serving
   firmware's telemetry is known, from the angles it measured and its encoders), so that
   Foxglove's 3D panel shows the robot moving.
 
-It must not slow the loop it watches, which shares the interpreter (and its lock) with it:
-the loop only stores what it has in a slot (``offer_*``: an assignment, nothing formatted,
-the previous value replaced), and a daemon thread publishes the newest of each slot
-``PUBLISH_HZ`` times a second, so its work is bounded whatever the loop's rate (about a
-millisecond a drain, measured in docs/live-view.md), and none at all while no client is
-subscribed. A live plot thus has ``PUBLISH_HZ`` points a second, the 3D view as many poses;
-every period is in the run's own log (``--log``, the MCAP file has the same channels). The
-SDK's server keeps a bounded backlog per client and drops a slow client's oldest messages:
-nothing waits for a client.
+It must not slow the loop it watches. The server and everything it formats run in a
+process of their own (forked by ``LiveView``, at normal scheduling), so they never hold
+the watched process's interpreter lock; the loop's part is one non-blocking
+write of a few bytes to a pipe per offer (``offer_*``), atomic (a record is at most
+``PIPE_BUF`` bytes) and dropped, counted, when the pipe is full. The publisher keeps the
+newest record of each kind and sends it ``PUBLISH_HZ`` times a second, none while no client
+is subscribed: a live plot has ``PUBLISH_HZ`` points a second and the 3D view as many poses
+(every period is in the run's own log, ``--log``; the MCAP file has the same channels).
+The SDK's server keeps a bounded backlog per client and drops a slow client's oldest
+messages: nothing waits for a client. docs/live-view.md has what it costs, measured.
 """
 
 from __future__ import annotations
 
+import contextlib
+import itertools
+import json
 import math
-import threading
+import os
+import signal
+import struct
+import sys
 import time
 from collections.abc import Sequence
 from typing import Any
@@ -39,13 +46,19 @@ from omburo.host.experiments.logs import (
     frame_row,
     row_messages,
 )
-from omburo.host.firmware.telemetry import FRAME_SIZE, TelemetryFrame, last_frame
+from omburo.host.firmware.telemetry import FRAME_SIZE, last_frame
 from omburo.sim_hw import kinematics
 from omburo.sim_hw.devices.motor import COUNTS_PER_REV
 from omburo.sim_hw.params import PAPER, PlantParams
 
 DEFAULT_PORT = 8765  # the Foxglove app's default for "Foxglove WebSocket" connections
 DEFAULT_HOST = "127.0.0.1"  # loopback only: nothing on the network sees the run
+# A record on the pipe: kind, wall time (ns) of the offer, payload length; then the payload.
+HEADER = struct.Struct("<BqH")
+KIND_STATE, KIND_BYTES = 1, 2
+KINDS = (KIND_STATE, KIND_BYTES)
+STATE_RECORD = struct.Struct("<11d")  # t_s, the 8 state values, x, y
+MAX_BYTES = 512  # telemetry bytes a record carries (the newest: several frames)
 PUBLISH_HZ = 30.0  # publications per second: a display's rate, a quarter of the 125 Hz loop
 SCENE_EVERY_S = 1.0  # the scene's entities again, for a client that subscribed later
 
@@ -110,27 +123,11 @@ class _Encoders:
         return float(x), float(y)
 
 
-class LiveView:
-    """A Foxglove WebSocket server publishing a real-time run (module docstring).
+class _Publisher:
+    """The Foxglove server and its channels, in the publisher process: ``_read`` stores the
+    records from the pipe (the newest of each kind), ``run`` publishes them."""
 
-    Parameters
-    ----------
-    port : int
-        TCP port (0: any free one; ``port`` says which).
-    host : str
-        Address to bind; loopback by default.
-    params : PlantParams
-        The robot drawn (its R and l) and the one eq. (2) maps encoders with.
-
-    Raises
-    ------
-    OSError
-        The port cannot be bound (one line naming it).
-    """
-
-    def __init__(
-        self, port: int = DEFAULT_PORT, host: str = DEFAULT_HOST, params: PlantParams = PAPER
-    ) -> None:
+    def __init__(self, port: int, host: str, params: PlantParams = PAPER) -> None:
         import foxglove
         from foxglove.channels import FrameTransformsChannel, SceneUpdateChannel
 
@@ -141,7 +138,6 @@ class LiveView:
                                                  context=self._ctx)  # fmt: skip
         except Exception as exc:  # the SDK's own error type for a bind failure
             raise OSError(f"--foxglove {port}: cannot serve on {host}:{port} ({exc})") from None
-        self.host = host
         self._channels = {}
         for topic in MCAP_CHANNELS:
             name, data = channel_schema(topic)
@@ -151,57 +147,41 @@ class LiveView:
             )
         self._tf = FrameTransformsChannel("/tf", context=self._ctx)
         self._scene = SceneUpdateChannel("/scene", context=self._ctx)
-        # the newest of each kind the loop offered, (kind, wall ns, payload); None: taken
-        self._slots: dict[str, tuple[str, int, Any] | None] = dict.fromkeys(
-            ("row", "frame", "bytes", "state")
-        )
-        self._tail = b""  # the telemetry port's last bytes (a frame may span two offers)
-        self._last_seq: int | None = None  # the last frame published from the bytes
+        # the newest record of each kind, (kind, wall ns, payload); None: published
+        self._slots: dict[int, tuple[int, int, bytes] | None] = dict.fromkeys(KINDS)
+        self._tail = b""  # the telemetry port's last bytes (a frame may span two records)
+        self._last_seq: int | None = None  # the last frame published
         self._encoders = _Encoders(params)
-        self._stop = threading.Event()
         self._next_scene = 0.0
-        self.published = 0  # rows sent on the data channels
-        self._thread = threading.Thread(target=self._run, name="foxglove", daemon=True)
-        self._thread.start()
+        self.port = int(self._server.port)
+        self._buf = b""  # a record cut by the end of a read
 
-    @property
-    def port(self) -> int:
-        """The TCP port the server listens on."""
-        return int(self._server.port)
+    def read(self, fd: int) -> bool:
+        """Store the records waiting in the pipe ``fd`` (non-blocking; the newest of each
+        kind kept); False once the pipe ended (the watched process closed it or ended).
+        Read between publications, not as they come: a writer never wakes a reader."""
+        while True:
+            try:
+                chunk = os.read(fd, 65536)
+            except BlockingIOError:
+                return True
+            if not chunk:
+                return False
+            self._buf += chunk
+            buf = self._buf
+            while len(buf) >= HEADER.size:
+                kind, t_ns, n = HEADER.unpack_from(buf)
+                if len(buf) < HEADER.size + n:
+                    break
+                payload, buf = buf[HEADER.size : HEADER.size + n], buf[HEADER.size + n :]
+                if kind == KIND_BYTES:  # all of them count: a frame may span records
+                    old = self._slots[KIND_BYTES]
+                    payload = payload if old is None else (old[2] + payload)[-2 * FRAME_SIZE :]
+                self._slots[kind] = (kind, t_ns, payload)
+            self._buf = buf
 
-    @property
-    def url(self) -> str:
-        return f"ws://{self.host}:{self.port}"
-
-    # -- what the watched loop calls: one assignment each, nothing else -----------------
-    def offer_row(self, row: dict[str, Any]) -> None:
-        """A ``LOG_FIELDS`` row (names and units of docs/logs.md)."""
-        self._slots["row"] = ("row", time.time_ns(), row)
-
-    def offer_frame(self, frame: TelemetryFrame) -> None:
-        """A telemetry frame the firmware sent."""
-        self._slots["frame"] = ("frame", time.time_ns(), frame)
-
-    def offer_telemetry(self, data: bytes) -> None:
-        """Bytes of the firmware's telemetry port: the newest frame in them is decoded on
-        the publisher's thread (bytes that hold no frame's end are kept with the next)."""
-        if data:
-            old = self._slots["bytes"]
-            # the bytes not yet taken, cut to two frames: the newest frame is in them
-            kept = data if old is None else (old[2] + data)[-2 * FRAME_SIZE :]
-            self._slots["bytes"] = ("bytes", time.time_ns(), kept)
-
-    def offer_state(self, t_s: float, state: Sequence[float], xy: Sequence[float]) -> None:
-        """The plant's state (q and its rates, docs/model.md) and the contact point (m)."""
-        self._slots["state"] = ("state", time.time_ns(), (t_s, state, xy))
-
-    # -- the publisher's thread -----------------------------------------------------------
-    def _row(self, kind: str, payload: Any) -> dict[str, Any] | None:
-        if kind == "row":
-            return payload
-        if kind == "frame":
-            return frame_row(payload)
-        if kind == "bytes":
+    def _row(self, kind: int, payload: bytes) -> dict[str, Any] | None:
+        if kind == KIND_BYTES:
             data = self._tail + payload
             f = last_frame(data)
             self._tail = data[-FRAME_SIZE:]  # a frame cut at the end is whole next time
@@ -209,9 +189,9 @@ class LiveView:
                 return None
             self._last_seq = f.seq
             return frame_row(f)
-        t_s, state, xy = payload
-        row = {"t_s": t_s, "x_m": float(xy[0]), "y_m": float(xy[1])}
-        row.update(zip(STATE_COLUMNS, (float(v) for v in state), strict=True))
+        t_s, *state, x, y = STATE_RECORD.unpack(payload)
+        row = {"t_s": t_s, "x_m": x, "y_m": y}
+        row.update(zip(STATE_COLUMNS, state, strict=True))
         return row
 
     def _subscribed(self) -> bool:
@@ -233,7 +213,6 @@ class LiveView:
                 continue
             for topic, msg in row_messages(row):
                 self._channels[topic].log(msg, log_time=t_ns)
-            self.published += 1
             newest = (t_ns, pose_of(row, self._encoders.xy(row)))
         if newest is not None:
             self._publish_pose(*newest)
@@ -242,11 +221,15 @@ class LiveView:
             self._next_scene = now + SCENE_EVERY_S
             self._publish_scene()
 
-    def _run(self) -> None:
+    def run(self, fd: int) -> None:
+        """Read the pipe ``fd`` and publish, ``PUBLISH_HZ`` times a second, until it ends."""
+        os.set_blocking(fd, False)
         period = 1.0 / PUBLISH_HZ
-        while not self._stop.wait(period):
+        while self.read(fd):
             self._drain()
-        self._drain()  # what came before close
+            time.sleep(period)
+        self._drain()  # what came before the end
+        self._server.stop()
 
     def _publish_pose(self, t_ns: int, pose: dict[str, float]) -> None:
         """Frames world -> wheel (the contact point, rolled; roll leans towards +Y: about
@@ -317,9 +300,116 @@ class LiveView:
         )  # fmt: skip
         self._scene.log(SceneUpdate(entities=[wheel, body]))
 
+
+class LiveView:
+    """A Foxglove WebSocket server publishing a real-time run, in a process of its own
+    (module docstring); this is the watched process's end.
+
+    Parameters
+    ----------
+    port : int
+        TCP port (0: any free one; ``port`` says which).
+    host : str
+        Address to bind; loopback by default.
+
+    Raises
+    ------
+    OSError
+        The port cannot be bound, or the publisher did not start (one line naming why).
+    """
+
+    def __init__(self, port: int = DEFAULT_PORT, host: str = DEFAULT_HOST) -> None:
+        r, w = os.pipe()  # the records
+        answer_r, answer_w = os.pipe()  # the publisher's first word: its port, or why not
+        sys.stdout.flush()
+        sys.stderr.flush()
+        # forked, not started afresh: the modules it needs are loaded here already (a new
+        # interpreter took 1.5 s to import them on an idle machine, 20 s at a load of 13)
+        pid = os.fork()
+        if pid == 0:  # the publisher; it never returns
+            status = 1
+            try:
+                os.close(w)
+                os.close(answer_r)
+                status = _publisher_process(r, answer_w, host, port)
+            finally:
+                os._exit(status)
+        os.close(r)
+        os.close(answer_w)
+        self.pid = pid
+        # normal scheduling there, whatever this process runs under (SCHED_FIFO: the
+        # publisher would otherwise compete with the loop it watches at the loop's priority)
+        with contextlib.suppress(OSError):
+            os.sched_setscheduler(pid, os.SCHED_OTHER, os.sched_param(0))
+        with os.fdopen(answer_r) as fh:
+            line = fh.readline()
+        try:
+            said = json.loads(line)
+        except ValueError:
+            said = {"error": f"--foxglove {port}: the live view did not start"}
+        self._w = w
+        if "port" not in said:
+            self.close()
+            raise OSError(said["error"])
+        os.set_blocking(w, False)
+        self.host = host
+        self.port: int = said["port"]
+        self.dropped = 0  # records the full pipe (a stalled publisher) did not take
+
+    @property
+    def url(self) -> str:
+        """The address a client connects to (``ws://HOST:PORT``)."""
+        return f"ws://{self.host}:{self.port}"
+
+    # -- what the watched loop calls: one non-blocking write each -------------------------
+    def _send(self, kind: int, payload: bytes) -> None:
+        try:
+            os.write(self._w, HEADER.pack(kind, time.time_ns(), len(payload)) + payload)
+        except (BlockingIOError, BrokenPipeError, OSError):
+            self.dropped += 1
+
+    def offer_state(self, t_s: float, state: Sequence[float], xy: Sequence[float]) -> None:
+        """The plant's state (q and its rates, docs/model.md) and the contact point (m)."""
+        self._send(KIND_STATE, STATE_RECORD.pack(t_s, *state, *xy))
+
+    def offer_telemetry(self, data: bytes) -> None:
+        """Bytes of the firmware's telemetry port (its newest frame is published; a frame
+        may span offers). More than a record holds: its last bytes, the newest frames."""
+        if data:
+            self._send(KIND_BYTES, data[-MAX_BYTES:])
+
     def close(self) -> None:
-        """Publish what is queued, then stop the server (idempotent)."""
-        if not self._stop.is_set():
-            self._stop.set()
-            self._thread.join(timeout=2.0)
-            self._server.stop()
+        """End the pipe: the publisher sends what it has and stops (idempotent)."""
+        if self._w >= 0:
+            os.close(self._w)
+            self._w = -1
+            deadline = time.monotonic() + 5.0
+            while os.waitpid(self.pid, os.WNOHANG) == (0, 0):
+                if time.monotonic() > deadline:  # stuck: it has nothing to lose
+                    os.kill(self.pid, signal.SIGKILL)
+                    os.waitpid(self.pid, 0)
+                    break
+                time.sleep(0.01)
+
+
+def _publisher_process(records: int, answer: int, host: str, port: int) -> int:
+    """The forked publisher: its own process group and signals (Ctrl-C and the watched
+    process's handlers are not its own: it ends when the pipe ends), no other descriptor
+    of its parent's (a pty held open here would outlive the watched process); says
+    ``{"port": N}`` or ``{"error": "..."}`` on ``answer``, then serves until the pipe ends."""
+    os.setpgid(0, 0)
+    for sig in (signal.SIGTERM, signal.SIGHUP, signal.SIGUSR1, signal.SIGUSR2):
+        signal.signal(sig, signal.SIG_DFL)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    keep = sorted({0, 1, 2, records, answer})
+    for lo, hi in itertools.pairwise([*keep, os.sysconf("SC_OPEN_MAX")]):
+        os.closerange(lo + 1, hi)
+    try:
+        pub = _Publisher(port, host)
+    except OSError as exc:
+        os.write(answer, (json.dumps({"error": str(exc)}) + "\n").encode())
+        return 1
+    os.write(answer, (json.dumps({"port": pub.port}) + "\n").encode())
+    os.close(answer)
+    pub.run(records)
+    return 0

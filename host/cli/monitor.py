@@ -101,7 +101,7 @@ def monitor(
     commands: list[Command] | None = None,
     stdin: Any = None,
     json_lines: Any = None,
-    watch: Callable[[TelemetryFrame], None] | None = None,
+    watch: Callable[[bytes], None] | None = None,
 ) -> dict[str, Any]:
     """Read (and command) the board on ``port`` until ``duration`` or Ctrl-C.
 
@@ -122,7 +122,7 @@ def monitor(
     json_lines : text stream or None
         Where a JSON line per frame and per command goes.
     watch : callable or None
-        Handed each frame as it is decoded (the live view); it must not block.
+        Handed the port's bytes as they are read (the live view); it must not block.
 
     Returns
     -------
@@ -170,6 +170,8 @@ def monitor(
                     except ValueError as exc:
                         print(f"omburo monitor: stdin: {exc}", file=sys.stderr, flush=True)
             chunk = link.read(4096)
+            if watch is not None and chunk:
+                watch(chunk)
             decoded = stream.feed(chunk)
             if stream.other_schema is not None and not warned:
                 # once: every frame of the board is refused, and the dashboard stays empty
@@ -182,8 +184,6 @@ def monitor(
                     lost += (f.seq - last.seq - 1) % 65536  # a gap in the sequence
                 last = f
                 frames += 1
-                if watch is not None:
-                    watch(f)
                 if writer is not None:
                     writer.write(frame_row(f))
                 if json_lines is not None:
@@ -231,7 +231,7 @@ def _cmd_monitor(args: argparse.Namespace) -> int:
                          out=None if args.json else sys.stderr, commands=commands,
                          stdin=sys.stdin if args.stdin else None,
                          json_lines=sys.stdout if args.json else None,
-                         watch=None if view is None else view.offer_frame)  # fmt: skip
+                         watch=None if view is None else view.offer_telemetry)  # fmt: skip
     finally:
         if view is not None:
             view.close()

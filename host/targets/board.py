@@ -226,7 +226,7 @@ def run_board(
     answer_timeout_s : float
         How long the board has, after its reset, to send a telemetry frame.
     watch : Watch or None
-        Handed each frame the board sends, as it arrives (the live view).
+        Handed the board's telemetry bytes as they arrive (the live view).
 
     Returns
     -------
@@ -288,11 +288,9 @@ def run_board(
                         chunk = link.read(link.in_waiting or 1)
                         if chunk:
                             t = time.monotonic()
-                            got = stream.feed(chunk)
-                            frames += [(t, f) for f in got]
+                            frames += [(t, f) for f in stream.feed(chunk)]
                             if watch is not None:
-                                for f in got:
-                                    watch.offer_frame(f)
+                                watch.offer_telemetry(chunk)
                         if progress is not None and now >= next_progress:
                             progress(now - start)
                             next_progress += 1.0

@@ -13,7 +13,7 @@ import itertools
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
-from typing import TYPE_CHECKING, Any, Protocol
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -44,9 +44,6 @@ TARGET_COLUMNS = (
 
 Progress = Callable[[float], None]
 
-if TYPE_CHECKING:
-    from omburo.host.firmware.telemetry import TelemetryFrame
-
 
 class Watch(Protocol):
     """What a real-time run hands a watcher as it goes (host/live.py's ``LiveView``, the
@@ -57,9 +54,6 @@ class Watch(Protocol):
 
     def offer_telemetry(self, data: bytes) -> None:
         """Bytes the firmware sent on its telemetry port."""
-
-    def offer_frame(self, frame: TelemetryFrame) -> None:
-        """A telemetry frame a board sent, decoded."""
 
 
 """Called with a run's simulated time (s), about once a simulated second (``Target.run``)."""
