@@ -18,9 +18,8 @@ if TYPE_CHECKING:
     from omburo.host.live import LiveView
 
 
-def add_chip_tool_arguments(p: argparse.ArgumentParser, only: str = "") -> None:
-    """Add ``--gdb``, ``--vcd`` and ``--vcd-pin`` to ``p``; ``only`` prefixes their help
-    (e.g. "--target simavr: ")."""
+def add_gdb_argument(p: argparse.ArgumentParser, only: str = "") -> None:
+    """Add ``--gdb PORT`` to ``p`` (``omburo compare`` has it alone)."""
     p.add_argument(
         "--gdb",
         type=_integer(1, 65535),
@@ -29,6 +28,12 @@ def add_chip_tool_arguments(p: argparse.ArgumentParser, only: str = "") -> None:
         "avr-gdb connects (target remote :PORT) and continues; simulated time stops while "
         "the debugger holds the chip (docs/debugging.md)",
     )
+
+
+def add_chip_tool_arguments(p: argparse.ArgumentParser, only: str = "") -> None:
+    """Add ``--gdb``, ``--vcd`` and ``--vcd-pin`` to ``p``; ``only`` prefixes their help
+    (e.g. "--target simavr: ")."""
+    add_gdb_argument(p, only)
     p.add_argument(
         "--vcd",
         type=Path,

@@ -5,7 +5,8 @@ own ``--robot`` file, paired in order; this project's firmware first unless
 ``--without-ours``), with the same imperfection profile, seed and scenarios (each held
 upright until its own ``--hold-s``, as each is held until it has booted), and prints one
 table: a row per metric, a column per firmware, the paper's figure beside. ``--out``
-writes one figure per experiment. An image without a command port cannot take a velocity
+writes one figure per experiment. ``--gdb PORT`` holds each run's chip for avr-gdb
+(docs/debugging.md). An image without a command port cannot take a velocity
 reference: its cells say so (docs/foreign-firmware.md).
 """
 
@@ -16,6 +17,7 @@ import sys
 from typing import Any
 
 from omburo.host.cli import UsageError, emit, existing_path, output_dir, seconds, seed
+from omburo.host.cli.chip_tools import add_gdb_argument
 from omburo.sim_hw.cli import HOLD_HELP, hold_seconds
 
 
@@ -33,8 +35,13 @@ def run(args: argparse.Namespace) -> int:
         def say(name: str, label: str) -> None:
             if not args.json:
                 print(f"running {name} on {label} ...", file=sys.stderr, flush=True)
+            if args.gdb is not None:  # each run waits for its own session
+                print(f"omburo compare: {name} on {label} held at reset; avr-gdb IMAGE -ex "
+                      f"'target remote :{args.gdb}' (docs/debugging.md)", file=sys.stderr,
+                      flush=True)  # fmt: skip
 
-        r = compare.compare(fws, exps, args.seed, args.profile, args.duration, args.out, say)
+        r = compare.compare(fws, exps, args.seed, args.profile, args.duration, args.out, say,
+                            args.gdb)  # fmt: skip
     except ValueError as exc:  # UnsupportedScenarioError is caught per cell inside
         raise UsageError(str(exc)) from None
     r["table"] = compare.table(r)
@@ -70,4 +77,5 @@ def register(sub: Any) -> None:
                    "project's first), as each is held until it has booted")  # fmt: skip
     p.add_argument("--out", type=output_dir, help="folder for one figure per experiment")
     p.add_argument("--json", action="store_true", help="one JSON object on stdout")
+    add_gdb_argument(p, "each run in turn: ")
     p.set_defaults(func=run)

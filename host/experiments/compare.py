@@ -84,6 +84,7 @@ def compare(
     duration: float | None = None,
     out: Path | None = None,
     progress: Callable[[str, str], None] | None = None,
+    gdb: int | None = None,
 ) -> dict[str, Any]:
     """Each experiment on each firmware, in simavr.
 
@@ -99,6 +100,9 @@ def compare(
         A folder for one figure per experiment (``compare-NAME.png``).
     progress : callable, optional
         Called with (experiment, firmware label) before each.
+    gdb : int, optional
+        simavr's gdb stub on this TCP port: each run's chip is held at reset until avr-gdb
+        attaches and continues (docs/debugging.md), one session a run, in this order.
 
     Returns
     -------
@@ -124,7 +128,7 @@ def compare(
         for f in fws:
             if progress is not None:
                 progress(name, f.label)
-            target = SimavrTarget(elf=f.elf, robot=f.robot)
+            target = SimavrTarget(elf=f.elf, robot=f.robot, gdb=gdb)
             recorded: list[Run] = []
             try:
                 r = run_experiment(name, target, seed, duration, profile=profile,

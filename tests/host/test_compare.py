@@ -77,3 +77,45 @@ def test_a_robot_file_count_that_does_not_pair_is_one_line(tmp_path: Path) -> No
         capture_output=True, text=True, timeout=60,
     )  # fmt: skip
     assert out.returncode == 2 and "--robot" in out.stderr and "Traceback" not in out.stderr
+
+
+@pytest.mark.skipif(
+    shutil.which("avr-gdb") is None or shutil.which("avr-gcc") is None,
+    reason="needs Debian's gdb-avr and gcc-avr",
+)
+def test_gdb_holds_the_run_until_avr_gdb_attaches_and_continues(tmp_path: Path) -> None:
+    """``compare --gdb PORT``: the run's chip waits at its reset vector for avr-gdb (batch
+    mode), which stops it at the control step and reads a variable by its ELF name; once
+    the debugger quits, the comparison finishes with the run's cell. Planted bug: the port
+    not handed to the target (the run does not wait: gdb finds no stub)."""
+    import socket
+    import threading
+
+    from omburo.host.targets.simavr import build_elf
+
+    elf = tmp_path / "fw.elf"  # a copy: another test's `make firmware` may relink the ELF
+    shutil.copyfile(build_elf(), elf)
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = int(s.getsockname()[1])
+    fws = compare.firmwares([elf], [], ours=False)
+    done: dict[str, object] = {}
+    thread = threading.Thread(
+        target=lambda: done.update(r=compare.compare(fws, ["station-keeping"], duration=0.3,
+                                                     gdb=port)),
+        daemon=True,
+    )  # fmt: skip
+    thread.start()
+    gdb = subprocess.run(
+        ["avr-gdb", "-q", "-batch", "-nx", "-ex", "set tcp connect-timeout 120",
+         "-ex", f"target remote 127.0.0.1:{port}", "-ex", "break omb_core_step",
+         "-ex", "continue", "-ex", "print app.seq", str(elf)],
+        capture_output=True, text=True, timeout=180,
+    )  # fmt: skip
+    thread.join(timeout=120)  # gdb quit: the stub lets the chip run on, the run finishes
+    assert not thread.is_alive()
+    out = gdb.stdout
+    assert "0x00000000 in __vectors ()" in out, out + gdb.stderr  # held until attached
+    assert "Breakpoint 1, omb_core_step" in out, out + gdb.stderr
+    (sk,) = done["r"]["experiments"]  # type: ignore[index]
+    assert "refused" not in sk["results"]["fw"]
