@@ -191,3 +191,16 @@ def test_sim_hw_serves_the_falling_robot_live() -> None:
     assert len(body) > 10  # a pose per publication
     assert min(pitch) - 1e-9 <= min(body) and max(body) <= max(pitch) + 1e-9
     assert got["messages"]["/scene"]
+
+
+def test_a_port_in_use_is_one_line_naming_it() -> None:
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        s.listen()
+        port = s.getsockname()[1]
+        with pytest.raises(
+            OSError, match=rf"^--foxglove {port}: cannot serve on 127.0.0.1:{port} "
+        ):
+            LiveView(port)
