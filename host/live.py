@@ -2,8 +2,8 @@
 
 ``--foxglove [PORT]`` on ``omburo sim-hw``, ``run --clock realtime``, ``run --target board``,
 ``virtual-board`` and ``monitor`` starts a ``LiveView``: a Foxglove WebSocket server (the
-``foxglove-sdk`` package, protocol ``foxglove.websocket.v1``) bound to 127.0.0.1 unless told
-otherwise, serving
+``foxglove-sdk`` package, subprotocol ``foxglove.sdk.v1``, the successor of
+``foxglove.websocket.v1``) bound to 127.0.0.1 unless told otherwise, serving
 
 - the MCAP log's channels (``MCAP_CHANNELS`` of host/experiments/logs.py, the same JSON
   schemas): ``/state``, ``/imu``, ``/commands``, ``/telemetry``, each from what the path
@@ -99,7 +99,10 @@ def pose_of(row: dict[str, Any], encoder_xy: tuple[float, float] | None) -> dict
 
 class _Encoders:
     """The wheel's position from a board's raw encoder words (MX-64 Present Position,
-    0..4095, wrapping): unwrapped by the shortest step, then eq. (2) (sim_hw/kinematics.py)."""
+    0..4095, wrapping): unwrapped by the shortest step, then eq. (2) (sim_hw/kinematics.py).
+    Sampled at ``PUBLISH_HZ``, the shortest step is the true one below half a turn in
+    1/30 s, 15 rev/s: the MX-64 turns at most about 1.3 rev/s (78 rpm no-load at 14.8 V,
+    docs/reference/dynamixel-mx64.md)."""
 
     def __init__(self, params: PlantParams) -> None:
         self.params = params
@@ -124,7 +127,7 @@ class _Encoders:
 
 
 class _Publisher:
-    """The Foxglove server and its channels, in the publisher process: ``_read`` stores the
+    """The Foxglove server and its channels, in the publisher process: ``read`` stores the
     records from the pipe (the newest of each kind), ``run`` publishes them."""
 
     def __init__(self, port: int, host: str, params: PlantParams = PAPER) -> None:
@@ -151,6 +154,7 @@ class _Publisher:
         self._slots: dict[int, tuple[int, int, bytes] | None] = dict.fromkeys(KINDS)
         self._tail = b""  # the telemetry port's last bytes (a frame may span two records)
         self._last_seq: int | None = None  # the last frame published
+        self._has_state = False  # a state record came: the pose is the state's from then on
         self._encoders = _Encoders(params)
         self._next_scene = 0.0
         self.port = int(self._server.port)
@@ -206,16 +210,20 @@ class _Publisher:
         if not self._subscribed():
             self._next_scene = 0.0  # the scene at once for the next client
             return
-        newest: tuple[int, dict[str, float]] | None = None
+        poses: dict[int, tuple[int, dict[str, float]]] = {}
         for kind, t_ns, payload in sorted(taken, key=lambda e: e[1]):
             row = self._row(kind, payload)
             if row is None:
                 continue
             for topic, msg in row_messages(row):
                 self._channels[topic].log(msg, log_time=t_ns)
-            newest = (t_ns, pose_of(row, self._encoders.xy(row)))
-        if newest is not None:
-            self._publish_pose(*newest)
+            poses[kind] = (t_ns, pose_of(row, self._encoders.xy(row)))
+        # the state's pose on a path that has one (the truth, or the runner's estimate:
+        # never a jump to the frames' encoder count), else the telemetry's
+        self._has_state = self._has_state or KIND_STATE in poses
+        pose = poses.get(KIND_STATE if self._has_state else KIND_BYTES)
+        if pose is not None:
+            self._publish_pose(*pose)
         now = time.monotonic()
         if now >= self._next_scene:
             self._next_scene = now + SCENE_EVERY_S
