@@ -207,7 +207,12 @@ def _check_hex(data: bytes) -> None:
 class AvrTarget:
     """One simulated ATmega2560 running one firmware image."""
 
-    def __init__(self, elf_path: str | os.PathLike[str], frequency: int = F_CPU) -> None:
+    def __init__(
+        self, elf_path: str | os.PathLike[str], frequency: int = F_CPU, fast_forward: bool = True
+    ) -> None:
+        """``fast_forward``: jump over the passes of a busy-wait loop whose whole state comes
+        round again with nothing but the CPU acting, up to the next cycle timer (harness.c
+        says when); cycle-exact, the same bytes at the same cycles as without it."""
         self.image_kind = check_image(elf_path)  # before simavr's loader sees it
         mod = load_ffi()
         self._ffi: Any = mod.ffi
@@ -220,6 +225,7 @@ class AvrTarget:
         self.frequency = frequency
         self._pins: dict[tuple[str, int], int] = {}
         self._stopped = self._ffi.new("int *")
+        self._lib.omb_avr_fast_forward(self._h, int(fast_forward))
 
     def close(self) -> None:
         """Free the chip now (and its gdb stub's port) rather than when it is collected; the
@@ -236,6 +242,12 @@ class AvrTarget:
         """Cycles the CPU has spent asleep (SLEEP until an interrupt) since load: simavr
         jumps over them to its next timer or UART event, so they cost almost no wall time."""
         return int(self._lib.omb_avr_slept_cycles(self._h))
+
+    @property
+    def skipped_cycles(self) -> int:
+        """Cycles the fast-forward jumped over since load (busy-wait passes, not run one by
+        one: the same state and timing as if they had been)."""
+        return int(self._lib.omb_avr_skipped_cycles(self._h))
 
     @property
     def state(self) -> str:

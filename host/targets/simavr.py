@@ -153,6 +153,7 @@ def run_simavr(
     gdb_port: int | None = None,
     vcd: Path | None = None,
     vcd_pins: tuple[str, ...] = (),
+    fast_forward: bool = True,
 ) -> Run:
     """Run one scenario with the AVR ELF in simavr; deterministic for a seed.
 
@@ -178,6 +179,9 @@ def run_simavr(
     vcd : Path, optional
         Write a value-change dump of the chip's pins and USART bytes here at the end
         (sim_hw/vcd.py): the direction pin of the robot file and ``vcd_pins`` (e.g. "PH5").
+    fast_forward : bool
+        Jump over the passes of a busy-wait whose state repeats (``AvrTarget``): the same
+        run to the cycle, faster; off runs every instruction.
 
     Returns
     -------
@@ -207,7 +211,7 @@ def run_simavr(
         )
     robot = robot_for(sc, seed, params)
     elf = elf or build_elf()
-    target = AvrTarget(elf)
+    target = AvrTarget(elf, fast_forward=fast_forward)
     traced = watch_trace_pins(target, board, vcd_pins) if vcd is not None else {}
     if gdb_port is not None:
         try:
@@ -320,5 +324,7 @@ def run_simavr(
             "simulated_s_per_wall_s": (rows_t[-1] if rows_t else 0.0) / max(wall_s, 1e-9),
             # the share of the run the CPU slept (hal_idle), cycles simavr skipped at once
             "chip_asleep_fraction": target.slept_cycles / max(target.cycle, 1),
+            # the share of the cycles in busy-wait passes jumped over (AvrTarget fast_forward)
+            "chip_fast_forward_fraction": target.skipped_cycles / max(target.cycle, 1),
         },
     )

@@ -14,6 +14,7 @@
 #include <unistd.h>
 
 #include <avr_ioport.h>
+#include <avr_timer.h>
 #include <avr_uart.h>
 #include <sim_avr.h>
 #include <sim_cycle_timers.h>
@@ -71,6 +72,49 @@ typedef struct {
     uint32_t value;
 } symbol_t;
 
+/* An IO callback of simavr's, wrapped to count its calls (fast-forward, below). */
+typedef struct {
+    struct omb_avr *h;
+    avr_io_read_t read;
+    avr_io_write_t write;
+    void *param;
+} io_hook_t;
+
+typedef struct {
+    avr_cycle_count_t when;
+    avr_cycle_timer_t timer;
+    void *param;
+} timer_sig_t;
+
+/* Fast-forward over a loop whose state repeats (see ff_step). */
+enum { FF_IDLE, FF_ARMED };
+enum {
+    FF_MIN_WAIT = 16,     /* instructions before a first attempt after an event */
+    FF_MAX_WAIT = 4096,   /* the longest back-off after failed attempts */
+    FF_MAX_STEPS = 4096,  /* instructions an attempt watches for the state to repeat */
+    FF_MAX_PASS = 64,     /* a PC not seen again within this many is not in the loop */
+    FF_SIG_WORDS = OMB_AVR_UARTS * 8 + 3 /* the harness's own state (ff_harness_sig) */
+};
+
+typedef struct {
+    int on;
+    int phase;
+    uint32_t wait, backoff, steps, since; /* since: instructions since pc0 last came */
+    int matched;                /* 0: looking for a repeat; 1: one period seen, verifying */
+    avr_flashaddr_t pc0;
+    uint64_t mark, period;      /* cycle of the last match, the period found */
+    uint64_t io_calls;          /* h->io_calls at the snapshot */
+    avr_cycle_count_t first_when; /* the earliest cycle timer at the snapshot */
+    uint8_t *ram;               /* data[0 .. ramend] */
+    uint8_t sreg[8];
+    int8_t istate;
+    unsigned pend_r, pend_w, running;
+    size_t ntimers;
+    timer_sig_t timers[MAX_CYCLE_TIMERS];
+    uint64_t sig[FF_SIG_WORDS];
+    uint64_t skipped, skips;    /* cycles jumped over, and how many jumps */
+} ff_t;
+
 struct omb_avr {
     avr_t *avr;
     uart_t uart[OMB_AVR_UARTS];
@@ -85,6 +129,9 @@ struct omb_avr {
     uint64_t slept;                  /* cycles the CPU spent in SLEEP */
     int gdb;                         /* simavr's gdb stub is on (omb_avr_gdb_start) */
     int saved_stdout;                /* fd 1 while simavr's stub prints to fd 2, or -1 */
+    io_hook_t hooks_r[MAX_IOs], hooks_w[MAX_IOs]; /* simavr's IO callbacks, counted */
+    uint64_t io_calls;               /* calls of a counted IO callback so far */
+    ff_t ff;
 };
 
 static int log_push(log_t *l, uint64_t cycle, uint8_t value) {
@@ -263,6 +310,275 @@ int64_t omb_avr_symbol(omb_avr_t *h, const char *name) {
     return -1;
 }
 
+/* ---- the timers' phase-correct modes ----------------------------------------------
+ * libsimavr 1.6's ATmega2560 (cores/sim_mega2560.c) leaves the phase-correct PWM modes out
+ * of its timers' mode tables (its "TODO: 1 PWM phase correct 8bit"); a timer set to one gets
+ * a zeroed entry, TOP 0, and overflows on every prescaled tick. The Arduino core's init() sets
+ * Timers 1 to 5 to mode 1 (wiring.c: WGMn0, "put timer 1 in 8-bit phase correct pwm mode"),
+ * so a sketch had five cycle timers firing every 64 cycles, a fifth of simavr's time and no
+ * stretch of the CPU alone longer than that. The ATmega2560 datasheet (Table 16-8 for Timers
+ * 0 and 2, Table 17-2 for 1, 3, 4, 5: Waveform Generation Mode Bit Description) gives these
+ * modes their TOP; the entries below are the ones simavr's later releases added (avr_timer.h
+ * WGM_OPS_16: 1-3 "FCPWM" 8, 9, 10 bits), in simavr's kinds. simavr counts them up only, so a
+ * phase-correct period is (TOP + 1) ticks, not the datasheet's 2 TOP: the TOVn and OCFnx flags
+ * come twice as often as on the chip (neither firmware here reads them; a note in docs/avr.md). */
+static void fill_timer_modes(avr_t *avr) {
+    for (avr_io_t *io = avr->io_port; io; io = io->next) {
+        if (!io->kind || strcmp(io->kind, "timer") != 0) continue;
+        avr_timer_t *t = (avr_timer_t *)io;
+        int sixteen = t->wgm[3].reg != 0; /* WGMn3: Timers 1, 3, 4, 5 */
+        const avr_timer_wgm_t pc8 = AVR_TIMER_WGM_FCPWM8(), pc9 = AVR_TIMER_WGM_FCPWM9(),
+                              pc10 = AVR_TIMER_WGM_FCPWM10(), pc_ocra = AVR_TIMER_WGM_OCPWM(),
+                              pc_icr = AVR_TIMER_WGM_ICPWM();
+        avr_timer_wgm_t want[16] = {{0}};
+        if (sixteen) {
+            want[1] = pc8;   /* PWM, phase correct, 8-bit: TOP 0x00FF */
+            want[2] = pc9;   /* 9-bit: 0x01FF */
+            want[3] = pc10;  /* 10-bit: 0x03FF */
+            want[8] = pc_icr; /* phase and frequency correct, TOP ICRn */
+            want[9] = pc_ocra; /* phase and frequency correct, TOP OCRnA */
+            want[10] = pc_icr; /* phase correct, TOP ICRn */
+            want[11] = pc_ocra; /* phase correct, TOP OCRnA */
+        } else {
+            want[1] = pc8;     /* PWM, phase correct: TOP 0xFF */
+            want[5] = pc_ocra; /* PWM, phase correct: TOP OCRA */
+        }
+        for (int m = 0; m < 16; ++m) {
+            if (t->wgm_op[m].kind == avr_timer_wgm_none && want[m].kind != avr_timer_wgm_none)
+                t->wgm_op[m] = want[m];
+        }
+    }
+}
+
+/* ---- fast-forward over a loop whose state repeats ----------------------------------
+ * A firmware that busy-waits (Arduino's Stream::timedRead polling millis() and its receive
+ * buffer, HardwareSerial::flush polling TXCn) runs the same few instructions thousands of
+ * times between two events, with the same registers and RAM each time round. When the
+ * machine's whole state at one PC (data space: registers, IO, RAM; SREG; the interrupt
+ * state; simavr's cycle timers; the harness's own UART queues and logs) is the same after a
+ * pass as before it, twice running, and nothing but the CPU acted meanwhile (no cycle timer
+ * fired, no IO callback ran except the UART status reads, which only read the UART's state),
+ * then every further pass that ends before the next cycle timer is that same pass again: the
+ * harness adds their cycles to the counter instead of running them. The CPU then meets the
+ * next timer at the cycle and in the state it would have: instructions, bytes and cycles are
+ * those of a run without it (omb_avr_fast_forward(h, 0); tests/sim_hw/test_avr_fast_forward.py
+ * compares the two). Not with the gdb stub on (a breakpoint inside the loop). A loop that
+ * reads a timer's count (micros() reads TCNT0) has no repeating state and runs as before. */
+
+static uint8_t counted_read(avr_t *avr, avr_io_addr_t addr, void *param) {
+    io_hook_t *k = param;
+    k->h->io_calls++;
+    return k->read(avr, addr, k->param);
+}
+
+static void counted_write(avr_t *avr, avr_io_addr_t addr, uint8_t v, void *param) {
+    io_hook_t *k = param;
+    k->h->io_calls++;
+    k->write(avr, addr, v, k->param);
+}
+
+/* UCSRnA: simavr's status read (avr_uart.c avr_uart_status_read in 1.6) returns the
+ * register with the frame-error bit of the FIFO's head and signals XON when the FIFO is
+ * empty: a function of the UART's state, which only timers and UDRn change. */
+static int uart_status_io(const omb_avr_t *h, int io) {
+    for (int i = 0; i < OMB_AVR_UARTS; ++i) {
+        avr_io_addr_t a = h->uart[i].uart->r_ucsra;
+        if (a && AVR_DATA_TO_IO(a) == io) return 1;
+    }
+    return 0;
+}
+
+/* Every IO callback registered so far (simavr's peripherals, the harness's GPIOR0), but the
+ * UART status reads, counts its calls in h->io_calls. */
+static void hook_io(omb_avr_t *h) {
+    avr_t *avr = h->avr;
+    for (int io = 0; io < MAX_IOs; ++io) {
+        if (avr->io[io].r.c && !uart_status_io(h, io)) {
+            io_hook_t *k = &h->hooks_r[io];
+            k->h = h;
+            k->read = avr->io[io].r.c;
+            k->param = avr->io[io].r.param;
+            avr->io[io].r.c = counted_read;
+            avr->io[io].r.param = k;
+        }
+        if (avr->io[io].w.c) {
+            io_hook_t *k = &h->hooks_w[io];
+            k->h = h;
+            k->write = avr->io[io].w.c;
+            k->param = avr->io[io].w.param;
+            avr->io[io].w.c = counted_write;
+            avr->io[io].w.param = k;
+        }
+    }
+}
+
+static size_t ff_timers(const avr_t *avr, timer_sig_t *out) {
+    size_t n = 0;
+    for (avr_cycle_timer_slot_p t = avr->cycle_timers.timer; t && n < MAX_CYCLE_TIMERS;
+         t = t->next) {
+        out[n].when = t->when;
+        out[n].timer = t->timer;
+        out[n].param = t->param;
+        n++;
+    }
+    return n;
+}
+
+static void ff_harness_sig(const omb_avr_t *h, uint64_t *sig) {
+    size_t k = 0;
+    for (int i = 0; i < OMB_AVR_UARTS; ++i) {
+        const uart_t *u = &h->uart[i];
+        sig[k++] = u->q_count;
+        sig[k++] = u->q_head;
+        sig[k++] = u->next_free;
+        sig[k++] = (uint64_t)u->xoff;
+        sig[k++] = (uint64_t)u->timer_armed;
+        sig[k++] = (uint64_t)u->frame_n;
+        sig[k++] = u->out.count;
+        sig[k++] = u->in.count;
+    }
+    uint64_t pins = 0;
+    for (int i = 0; i < h->npins; ++i) pins += h->pins[i].log.count;
+    sig[k++] = pins;
+    sig[k++] = h->markers.count;
+    sig[k++] = (uint64_t)(int64_t)h->stopped_uart;
+}
+
+/* The registers, SREG and the stack pointer: what a pass of a loop that is not the same
+ * pass again nearly always changes (a counter, a pointer), compared before the rest. */
+static int ff_same_registers(const omb_avr_t *h) {
+    const ff_t *f = &h->ff;
+    const avr_t *avr = h->avr;
+    return memcmp(avr->data, f->ram, 32) == 0 &&
+           memcmp(avr->sreg, f->sreg, sizeof f->sreg) == 0 &&
+           avr->data[R_SPL] == f->ram[R_SPL] && avr->data[R_SPH] == f->ram[R_SPH];
+}
+
+/* The registers to see come round at the watched PC, from now. */
+static void ff_watch_from_here(omb_avr_t *h) {
+    ff_t *f = &h->ff;
+    avr_t *avr = h->avr;
+    memcpy(f->ram, avr->data, 32);
+    f->ram[R_SPL] = avr->data[R_SPL];
+    f->ram[R_SPH] = avr->data[R_SPH];
+    memcpy(f->sreg, avr->sreg, sizeof f->sreg);
+    f->mark = avr->cycle;
+    f->matched = 0;
+}
+
+/* Start watching at this PC (the rest of the state once its registers come round). */
+static void ff_arm(omb_avr_t *h) {
+    ff_t *f = &h->ff;
+    avr_t *avr = h->avr;
+    avr_cycle_timer_slot_p first = avr->cycle_timers.timer;
+    f->first_when = first ? first->when : UINT64_MAX;
+    f->io_calls = h->io_calls;
+    f->pc0 = avr->pc;
+    f->steps = f->since = 0;
+    ff_watch_from_here(h);
+    f->phase = FF_ARMED;
+}
+
+/* The whole state, taken when the registers have come round once. */
+static void ff_snapshot(omb_avr_t *h) {
+    ff_t *f = &h->ff;
+    avr_t *avr = h->avr;
+    memcpy(f->ram, avr->data, (size_t)avr->ramend + 1);
+    memcpy(f->sreg, avr->sreg, sizeof f->sreg);
+    f->istate = avr->interrupt_state;
+    f->pend_r = avr->interrupts.pending.read;
+    f->pend_w = avr->interrupts.pending.write;
+    f->running = avr->interrupts.running_ptr;
+    f->ntimers = ff_timers(avr, f->timers);
+    ff_harness_sig(h, f->sig);
+}
+
+/* The machine's state is the snapshot's (the registers already are). */
+static int ff_same(const omb_avr_t *h) {
+    const ff_t *f = &h->ff;
+    const avr_t *avr = h->avr;
+    if (avr->interrupt_state != f->istate || avr->interrupts.pending.read != f->pend_r ||
+        avr->interrupts.pending.write != f->pend_w || avr->interrupts.running_ptr != f->running)
+        return 0;
+    if (memcmp(avr->data + 32, f->ram + 32, (size_t)avr->ramend + 1 - 32) != 0) return 0;
+    timer_sig_t now[MAX_CYCLE_TIMERS];
+    size_t n = ff_timers(avr, now);
+    if (n != f->ntimers) return 0;
+    for (size_t i = 0; i < n; ++i) {
+        if (now[i].when != f->timers[i].when || now[i].timer != f->timers[i].timer ||
+            now[i].param != f->timers[i].param)
+            return 0;
+    }
+    uint64_t sig[FF_SIG_WORDS];
+    ff_harness_sig(h, sig);
+    return memcmp(sig, f->sig, sizeof sig) == 0;
+}
+
+static void ff_fail(ff_t *f) {
+    f->backoff = f->backoff < FF_MAX_WAIT / 2 ? f->backoff * 2 : FF_MAX_WAIT;
+    f->wait = f->backoff;
+    f->phase = FF_IDLE;
+}
+
+/* After each instruction while fast-forward is on: wait, arm at the PC, see the registers
+ * come round there (one pass), take the whole state, see it all come round after a second
+ * pass of the same length, then jump over the passes that end before the next cycle timer. */
+static void ff_step(omb_avr_t *h) {
+    ff_t *f = &h->ff;
+    avr_t *avr = h->avr;
+    if (avr->state != cpu_Running) {
+        if (f->phase == FF_ARMED) ff_fail(f);
+        return;
+    }
+    if (f->phase == FF_IDLE) {
+        if (--f->wait == 0) ff_arm(h);
+        return;
+    }
+    if (++f->steps > FF_MAX_STEPS || h->io_calls != f->io_calls || avr->cycle >= f->first_when) {
+        ff_fail(f); /* not a loop of the CPU alone, or a timer fired */
+        return;
+    }
+    if (avr->pc != f->pc0) {
+        if (++f->since > FF_MAX_PASS) ff_arm(h); /* a PC off the loop (its way in): here */
+        return;
+    }
+    f->since = 0;
+    if (!ff_same_registers(h) || (f->matched && !ff_same(h))) {
+        /* not yet the same pass (the loop's entry, a byte just taken): watch from here */
+        ff_watch_from_here(h);
+        return;
+    }
+    uint64_t p = avr->cycle - f->mark;
+    if (!f->matched) { /* one pass: the whole state now, and a second pass to compare */
+        ff_snapshot(h);
+        f->period = p;
+        f->mark = avr->cycle;
+        f->matched = 1;
+        return;
+    }
+    if (p != f->period) {
+        ff_fail(f);
+        return;
+    }
+    /* passes that end before the next timer: cycle + n p < first_when */
+    uint64_t n = (f->first_when - 1 - avr->cycle) / p;
+    if (n > 0) {
+        avr->cycle += n * p;
+        f->skipped += n * p;
+        f->skips++;
+    }
+    f->backoff = f->wait = FF_MIN_WAIT;
+    f->phase = FF_IDLE;
+}
+
+void omb_avr_fast_forward(omb_avr_t *h, int on) {
+    h->ff.on = on != 0;
+    h->ff.phase = FF_IDLE;
+    h->ff.backoff = h->ff.wait = FF_MIN_WAIT;
+}
+
+uint64_t omb_avr_skipped_cycles(omb_avr_t *h) { return h->ff.skipped; }
+
 /* ---- life cycle --------------------------------------------------------------------- */
 
 static avr_uart_t *find_uart(avr_t *avr, char name) {
@@ -318,6 +634,7 @@ omb_avr_t *omb_avr_new(const char *elf_path, uint32_t frequency, char *err, size
         return NULL;
     }
     avr_init(h->avr);
+    fill_timer_modes(h->avr);
     h->avr->frequency = frequency;
     h->avr->sleep = never_sleep;
     h->avr->log = LOG_ERROR;
@@ -373,6 +690,14 @@ omb_avr_t *omb_avr_new(const char *elf_path, uint32_t frequency, char *err, size
         avr_irq_register_notify(u->irq_base + UART_IRQ_OUT_XOFF, on_xoff, u);
     }
     avr_register_io_write(h->avr, GPIOR0_DATA_ADDR, on_gpior0, h);
+    hook_io(h); /* after every registration: the fast-forward counts their calls */
+    h->ff.ram = malloc((size_t)h->avr->ramend + 1);
+    if (!h->ff.ram) {
+        snprintf(err, err_len, "out of memory");
+        omb_avr_free(h);
+        return NULL;
+    }
+    omb_avr_fast_forward(h, 1);
 
     if (h->heap_start > 0 && h->heap_start <= h->avr->ramend) {
         memset(h->avr->data + h->heap_start, OMB_AVR_STACK_PAINT,
@@ -390,6 +715,7 @@ void omb_avr_free(omb_avr_t *h) {
     }
     for (int i = 0; i < h->npins; ++i) log_free(&h->pins[i].log);
     log_free(&h->markers);
+    free(h->ff.ram);
     for (size_t i = 0; i < h->nsymbols; ++i) free(h->symbols[i].name);
     free(h->symbols);
     if (h->avr) {
@@ -482,6 +808,7 @@ int omb_avr_run_until(omb_avr_t *h, uint64_t cycle) {
     while (avr->cycle < cycle) {
         state = run_one(h);
         if (state == cpu_Done || state == cpu_Crashed || held(h)) break;
+        if (h->ff.on && !h->gdb) ff_step(h);
     }
     avr_cycle_timer_cancel(avr, stop_here, h);
     stub_output_end(h);
@@ -500,6 +827,7 @@ int omb_avr_run_until_event(omb_avr_t *h, uint64_t cycle, unsigned packet_mask,
     while (avr->cycle < cycle && h->stopped_uart < 0) {
         state = run_one(h);
         if (state == cpu_Done || state == cpu_Crashed || held(h)) break;
+        if (h->ff.on && !h->gdb) ff_step(h);
     }
     avr_cycle_timer_cancel(avr, stop_here, h);
     stub_output_end(h);

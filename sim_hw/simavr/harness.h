@@ -37,6 +37,12 @@ uint64_t omb_avr_cycle(omb_avr_t *h);
  * to its next timer or UART event instead of running them one by one. */
 uint64_t omb_avr_slept_cycles(omb_avr_t *h);
 int omb_avr_state(omb_avr_t *h);
+/* Fast-forward over a busy-wait (on from load): a loop whose whole state comes round again
+ * at one PC with nothing but the CPU acting is jumped over up to the next cycle timer,
+ * cycle-exact (harness.c says when). Off: every instruction is run. */
+void omb_avr_fast_forward(omb_avr_t *h, int on);
+/* Cycles the fast-forward has jumped over since load. */
+uint64_t omb_avr_skipped_cycles(omb_avr_t *h);
 /* Start simavr's gdb stub (avr_gdb_init) on TCP `port` (it listens on every interface) and
  * hold the CPU at its reset vector: runs advance no cycle while the debugger holds it (not
  * yet connected, at a breakpoint, between steps), so simulated time stops with it. When the
