@@ -21,6 +21,7 @@ with ``imu_data`` / ``filter_data``.
 from __future__ import annotations
 
 import enum
+import functools
 import struct
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass
@@ -471,7 +472,14 @@ def build_packet(descriptor_set: int, fields: Iterable[tuple[int, bytes] | MipFi
 
 def decode_packet(data: bytes) -> MipPacket:
     """Parse exactly one packet, check its checksum, framing and the known fields' sizes."""
-    data = bytes(data)
+    return _decode_packet(bytes(data))
+
+
+@functools.lru_cache(maxsize=256)
+def _decode_packet(data: bytes) -> MipPacket:
+    """decode_packet's work, remembered: a packet is immutable and its parse a function of
+    its bytes, and a polling host sends the same few (construct's parse was a quarter of a
+    simavr run of the paper's sketch, which polls the GX4-25 125 times a second)."""
     n = len(data)
     if data[:2] != SYNC[: min(n, 2)]:
         raise MipError("header", f"packet starts {data[:2].hex(' ')}, not 75 65")

@@ -271,20 +271,26 @@ class AvrTarget:
         return state
 
     def run_until_event(
-        self, cycles: int, packet_uarts: tuple[int, ...] = (), byte_uarts: tuple[int, ...] = ()
+        self,
+        cycles: int,
+        packet_uarts: tuple[int, ...] = (),
+        byte_uarts: tuple[int, ...] = (),
+        mip_uarts: tuple[int, ...] = (),
     ) -> int | None:
         """Run until the cycle counter reaches ``cycles``, or stop right after the firmware
         writes a byte that is an event: on a USART of ``packet_uarts`` the last byte of a
         Dynamixel 1.0 packet by its framing (FF FF ID LEN and LEN bytes), on one of
-        ``byte_uarts`` any byte. Returns the USART that stopped it, or None (the cycle
-        was reached). Raises if the firmware crashed. While gdb holds the CPU it waits
+        ``mip_uarts`` a byte that may end a MIP packet (length + 6 bytes from a 75 65), on
+        one of ``byte_uarts`` any byte. Returns the USART that stopped it, or None (the
+        cycle was reached). Raises if the firmware crashed. While gdb holds the CPU it waits
         for it, letting Python's signal handlers run every 10 ms."""
         packet = sum(1 << n for n in packet_uarts)
         every = sum(1 << n for n in byte_uarts)
-        stopped = self._stopped
-        code = int(self._lib.omb_avr_run_until_event(self._h, cycles, packet, every, stopped))
+        mip = sum(1 << n for n in mip_uarts)
+        stopped, lib, h = self._stopped, self._lib, self._h
+        code = int(lib.omb_avr_run_until_event(h, cycles, packet, every, mip, stopped))
         while CPU_STATES.get(code) == "stopped" and stopped[0] < 0 and self.cycle < cycles:
-            code = int(self._lib.omb_avr_run_until_event(self._h, cycles, packet, every, stopped))
+            code = int(lib.omb_avr_run_until_event(h, cycles, packet, every, mip, stopped))
         state = CPU_STATES.get(code, "unknown")
         if state in ("crashed", "done"):
             raise AvrError(f"firmware stopped ({state}) at cycle {self.cycle}")

@@ -11,11 +11,13 @@ Where the two meet (one round trip into Python each): the chip runs in C until t
 earliest moment the devices could act (``Engine.next_output_start``: the IMU's next
 packet, a fault, the arrival of a host byte that ends a bus packet), or until it writes
 such a byte itself, which the harness recognises by its framing alone
-(``AvrTarget.run_until_event``: the last byte of a Dynamixel 1.0 packet on the bus; any byte
-on the IMU's USART). Nothing the chip sends in between can make a device answer, so the
-devices' output is queued on the chip before its first byte starts. A control period is
-then about five meetings (the IMU packet, the torque write and the bulk read with their
-arrivals, the period's end) instead of the ~70 fixed slices of 50 us to 1 ms it took.
+(``AvrTarget.run_until_event``: the last byte of a Dynamixel 1.0 packet on the bus; on the
+IMU's USART a byte that may end a MIP packet, or any byte while the IMU holds a partial
+packet or its rate differs from the chip's). Nothing the chip sends in between can make a
+device answer, so the devices' output is queued on the chip before its first byte starts.
+A control period is then about five meetings (the IMU packet, the torque write and the bulk
+read with their arrivals, the period's end) instead of the ~70 fixed slices of 50 us to 1 ms
+it took.
 
 A USART the firmware set to another rate than its device's (a board at 115200, servos left
 at 57600) does not pass the bytes as sent: each direction goes through a receiver at the
@@ -33,6 +35,7 @@ import math
 
 from .avr import AvrTarget
 from .devices.engine import Engine
+from .devices.gx4 import packet_timeout_s
 from .devices.uart_bits import resample
 from .devices.wire import Link
 
@@ -110,8 +113,22 @@ class AvrDeviceBridge:
             ends = self._packet_ends
             horizon = eng.next_output_start(min(ends) if ends else math.inf)
             stop = min(t_end, eng.t + self.max_slice_s, max(horizon, eng.t))
+            # The IMU's bytes: only where a MIP packet may end (harness.c mip_may_end), when
+            # the device's parser starts the stretch with no partial packet and the stretch
+            # is shorter than its timeout (no stale start can be dropped inside it); every
+            # byte otherwise, or when the rates differ (it parses other bytes than sent).
+            imu_link = self._wires[1][1]
+            framed = not eng.imu.partial_packet and not mismatched(
+                chip_baud(target, self.imu_uart), imu_link.baud
+            )
+            if framed:
+                stop = min(stop, eng.t + 0.5 * packet_timeout_s(imu_link.baud))
             stop_cycle = min(end_cycle, max(round(stop * f), target.cycle + 1))
-            stopped = target.run_until_event(stop_cycle, (self.dxl_uart,), (self.imu_uart,))
+            imu = (self.imu_uart,)
+            if framed:
+                stopped = target.run_until_event(stop_cycle, (self.dxl_uart,), mip_uarts=imu)
+            else:
+                stopped = target.run_until_event(stop_cycle, (self.dxl_uart,), imu)
             # the devices go to where the chip is (or to the planned stop, which the chip
             # reached within an instruction): the chip's bytes first, then the clock
             now = stop if stopped is None and stop_cycle == round(stop * f) else self.t

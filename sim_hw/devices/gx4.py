@@ -193,6 +193,11 @@ class Gx4:
         self._turn = mounting_turn(self.config.mounting)  # None: the default mounting
 
     @property
+    def partial_packet(self) -> bool:
+        """Bytes of a packet not yet complete are held (a timeout may still drop them)."""
+        return bool(self.framer.buf)
+
+    @property
     def remounts(self) -> bool:
         """The IMU is mounted otherwise than the default: its readings are turned."""
         return self._turn is not None

@@ -25,6 +25,9 @@
 #include <sim_irq.h>
 
 enum { GPIOR0_DATA_ADDR = 0x3E, SRAM_OFFSET = 0x800000 };
+/* MIP: 75 65 | set | payload length | payload | CK1 CK2: a packet is length + 6 bytes. Open
+ * candidates a UART keeps; beyond, every byte is an event for the next MIP_MAX_PACKET. */
+enum { MIP_PENDING = 32, MIP_MAX_PACKET = 255 + 6 };
 /* Wall time one wait for the debugger's next packet may take while it holds the CPU: short
  * enough that a run returns promptly once the debugger continues (an assumption, 10 ms). */
 enum { GDB_POLL_US = 10000 };
@@ -58,6 +61,12 @@ typedef struct {
      * packet gathered so far (sim_hw/csrc/dxl_frame.h) */
     unsigned char frame[DXL_FRAME_MAX];
     int frame_n;
+    /* MIP candidates among the transmitted bytes (mip_may_end): the last three bytes, the
+     * index of the next one, the indices where a candidate packet would end */
+    uint8_t mip_last[3];
+    uint64_t mip_k, mip_bytewise_until;
+    uint64_t mip_ends[MIP_PENDING];
+    int mip_npend;
 } uart_t;
 
 typedef struct {
@@ -124,7 +133,7 @@ struct omb_avr {
     symbol_t *symbols;
     size_t nsymbols;
     int64_t heap_start;
-    unsigned packet_mask, byte_mask; /* the events of omb_avr_run_until_event */
+    unsigned packet_mask, byte_mask, mip_mask; /* the events of omb_avr_run_until_event */
     int stopped_uart;                /* the UART whose byte was one, or -1 */
     uint64_t slept;                  /* cycles the CPU spent in SLEEP */
     int gdb;                         /* simavr's gdb stub is on (omb_avr_gdb_start) */
@@ -180,6 +189,35 @@ static void never_sleep(avr_t *avr, avr_cycle_count_t how_long) {
 
 /* ---- UART bridging ------------------------------------------------------------------ */
 
+/* Whether a transmitted byte may complete a MIP packet for a device's parser: it is the last
+ * byte of a candidate that starts with 75 65 anywhere earlier (its length byte says where it
+ * ends). A parser that scans for the sync, rescans after a bad checksum or drops a stale
+ * start (sim_hw/devices/gx4.py, as mip_sdk) only ever emits a packet at such a byte, so
+ * stopping there and nowhere else inside a packet loses no moment a device could answer. */
+static int mip_may_end(uart_t *u, uint8_t b) {
+    uint64_t k = u->mip_k++;
+    int ends = k < u->mip_bytewise_until;
+    for (int i = 0; i < u->mip_npend;) {
+        if (u->mip_ends[i] == k) {
+            ends = 1;
+            u->mip_ends[i] = u->mip_ends[--u->mip_npend];
+        } else {
+            i++;
+        }
+    }
+    if (k >= 3 && u->mip_last[0] == 0x75 && u->mip_last[1] == 0x65) { /* b: a length */
+        if (u->mip_npend < MIP_PENDING) {
+            u->mip_ends[u->mip_npend++] = k + b + 2;
+        } else {
+            u->mip_bytewise_until = k + MIP_MAX_PACKET;
+        }
+    }
+    u->mip_last[0] = u->mip_last[1];
+    u->mip_last[1] = u->mip_last[2];
+    u->mip_last[2] = b;
+    return ends;
+}
+
 static void on_uart_output(avr_irq_t *irq, uint32_t value, void *param) {
     (void)irq;
     uart_t *u = param;
@@ -188,7 +226,9 @@ static void on_uart_output(avr_irq_t *irq, uint32_t value, void *param) {
     unsigned bit = 1u << u->index;
     /* framing kept whatever the masks: whether the byte ends a Dynamixel 1.0 packet */
     int ends = dxl_frame_byte(u->frame, &u->frame_n, (uint8_t)value) != 0;
-    if (h->stopped_uart < 0 && ((h->byte_mask & bit) || ((h->packet_mask & bit) && ends))) {
+    int mip_ends = mip_may_end(u, (uint8_t)value);
+    if (h->stopped_uart < 0 && ((h->byte_mask & bit) || ((h->packet_mask & bit) && ends) ||
+                                ((h->mip_mask & bit) && mip_ends))) {
         h->stopped_uart = u->index;
     }
 }
@@ -816,11 +856,12 @@ int omb_avr_run_until(omb_avr_t *h, uint64_t cycle) {
 }
 
 int omb_avr_run_until_event(omb_avr_t *h, uint64_t cycle, unsigned packet_mask,
-                            unsigned byte_mask, int *stopped_uart) {
+                            unsigned byte_mask, unsigned mip_mask, int *stopped_uart) {
     avr_t *avr = h->avr;
     int state = avr->state;
     h->packet_mask = packet_mask;
     h->byte_mask = byte_mask;
+    h->mip_mask = mip_mask;
     h->stopped_uart = -1;
     stub_output_begin(h);
     arm_stop(h, cycle);
@@ -832,7 +873,7 @@ int omb_avr_run_until_event(omb_avr_t *h, uint64_t cycle, unsigned packet_mask,
     avr_cycle_timer_cancel(avr, stop_here, h);
     stub_output_end(h);
     *stopped_uart = h->stopped_uart;
-    h->packet_mask = h->byte_mask = 0;
+    h->packet_mask = h->byte_mask = h->mip_mask = 0;
     h->stopped_uart = -1;
     return state;
 }

@@ -55,10 +55,12 @@ int omb_avr_gdb_start(omb_avr_t *h, int port);
  * firmware's UDRn write of a byte that is an event for the devices on the other end:
  * on a UART in `packet_mask` (bit n: USARTn) the last byte of a Dynamixel 1.0 packet by
  * its framing alone (FF FF ID LEN, then LEN bytes; no checksum check), on one in
- * `byte_mask` any byte. A co-simulation then meets the devices only where they can act.
+ * `mip_mask` a byte that may end a MIP packet (the last of length + 6 bytes from any 75 65
+ * before it: harness.c mip_may_end), on one in `byte_mask` any byte. A co-simulation then
+ * meets the devices only where they can act.
  * Returns simavr's CPU state; *stopped_uart is the UART that stopped it, or -1. */
 int omb_avr_run_until_event(omb_avr_t *h, uint64_t cycle, unsigned packet_mask,
-                            unsigned byte_mask, int *stopped_uart);
+                            unsigned byte_mask, unsigned mip_mask, int *stopped_uart);
 
 /* Queue bytes to receive on a UART, the first not before `at_cycle`. 0, or -1. */
 int omb_avr_uart_send(omb_avr_t *h, int uart, const uint8_t *data, size_t n, uint64_t at_cycle);

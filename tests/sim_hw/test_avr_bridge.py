@@ -18,6 +18,7 @@ from hypothesis_budget import examples
 
 from omburo.host.experiments.scenarios import station_keeping
 from omburo.protocol import dynamixel as dxl
+from omburo.protocol import mip
 from omburo.protocol.dynamixel import HEADER
 
 pytestmark = [pytest.mark.slow]
@@ -50,9 +51,10 @@ def echo_elf() -> Path:
     return BUILD / "selftest_echo.elf"
 
 
-def _stops_on_echo(elf: Path, data: bytes) -> list[int]:
+def _stops_on_echo(elf: Path, data: bytes, mip: bool = False) -> list[int]:
     """Feed ``data`` to USART1 of the echo selftest and run event to event: the indices of
-    the echoed bytes after which the harness stopped for a packet's end."""
+    the echoed bytes after which the harness stopped for a packet's end (Dynamixel, or
+    ``mip``: a byte that may end a MIP packet)."""
     from omburo.sim_hw.avr import AvrTarget
 
     chip = AvrTarget(elf)
@@ -61,7 +63,8 @@ def _stops_on_echo(elf: Path, data: bytes) -> list[int]:
     end = chip.cycle + 100 + (len(data) + 4) * 700 + 5000
     stops = []
     while chip.cycle < end:
-        if chip.run_until_event(end, packet_uarts=(1,)) == 1:
+        uarts = {"mip_uarts": (1,)} if mip else {"packet_uarts": (1,)}
+        if chip.run_until_event(end, **uarts) == 1:
             stops.append(chip.uart_count(1) - 1)
     assert chip.uart_bytes(1) == data
     return stops
@@ -94,6 +97,48 @@ def test_the_harness_stops_after_each_packet_the_protocol_builds(echo_elf: Path)
     data = b"".join(packets)
     ends = list(np.cumsum([len(p) for p in packets]) - 1)
     assert _stops_on_echo(echo_elf, data) == ends == reference_ends(data)
+
+
+def gx4_emits(data: bytes) -> list[int]:
+    """The indices of the bytes at which the simulated GX4-25's parser (sim_hw/devices/gx4.py,
+    mip_sdk's rules: sync scan, rescan after a bad checksum) hands over a packet."""
+    from omburo.sim_hw.devices.gx4 import _MipFramer
+
+    framer = _MipFramer()
+    return [i for i, b in enumerate(data) if framer.feed(b)]
+
+
+# MIP pieces: good packets, syncs and headers with no packet after them, any bytes
+MIP_POLL = bytes.fromhex("75650c03030305f4ed")  # the paper's sketch's filter poll
+MIP_CHUNKS = st.one_of(
+    st.binary(max_size=8),
+    st.sampled_from([MIP_POLL, mip.ping(), b"\x75\x65", b"\x75\x65\x01\x02", b"\x75"]),
+)
+
+
+@needs_avr
+@settings(max_examples=examples(40), deadline=None,
+          suppress_health_check=[HealthCheck.function_scoped_fixture])  # fmt: skip
+@given(st.lists(MIP_CHUNKS, max_size=6))
+def test_the_harness_stops_wherever_the_imu_could_answer(echo_elf: Path, parts) -> None:
+    # the IMU's USART is met only at bytes that may end a MIP packet: every byte at which
+    # the device's parser completes one must be among them (a missing one would queue its
+    # answer late); the stops themselves are the candidates' ends, no other bytes
+    data = b"".join(parts)
+    stops = _stops_on_echo(echo_elf, data, mip=True)
+    assert set(gx4_emits(data)) <= set(stops)
+    assert set(stops) <= {i for i in range(len(data)) if any(
+        data[j : j + 2] == b"\x75\x65" and j + data[j + 3] + 5 == i
+        for j in range(max(0, i - 260), i - 4))}  # fmt: skip
+
+
+@needs_avr
+def test_well_formed_mip_packets_stop_the_chip_once_each(echo_elf: Path) -> None:
+    # a polling host's traffic: one meeting per command, at its last byte (not nine)
+    packets = [MIP_POLL, mip.ping(), mip.poll_filter_data(), MIP_POLL]
+    data = b"".join(packets)
+    ends = list(np.cumsum([len(p) for p in packets]) - 1)
+    assert _stops_on_echo(echo_elf, data, mip=True) == ends == gx4_emits(data)
 
 
 @pytest.fixture(scope="module")
