@@ -20,6 +20,7 @@ with ``imu_data`` / ``filter_data``.
 
 from __future__ import annotations
 
+import copy
 import enum
 import functools
 import struct
@@ -382,6 +383,29 @@ def _exact(struct_: cs.Construct) -> cs.Construct:
 
 def decode_field_data(descriptor_set: int, descriptor: int, data: bytes) -> dict[str, Any]:
     """The ``values()`` entries of one field: {} for an unknown field; ``MipError``."""
+    values, error = _field_outcome(descriptor_set, descriptor, bytes(data))
+    if error is not None:
+        raise MipError(*error)
+    return copy.deepcopy(values)  # the remembered parse stays as it was, whatever the caller does
+
+
+def _remembered(work: Callable[..., Any]) -> Callable[..., tuple[Any, tuple[Any, str] | None]]:
+    """``work``'s outcome by its arguments (a parse is a function of its bytes alone, and a
+    polling host sends the same few again and again: construct's parse of the paper's
+    sketch's poll, 125 a second, was a quarter of its simavr run): (value, None) or (None,
+    the MipError's reason and detail), which the caller raises anew."""
+
+    @functools.lru_cache(maxsize=256)
+    def outcome(*args: Any) -> tuple[Any, tuple[Any, str] | None]:
+        try:
+            return work(*args), None
+        except MipError as exc:
+            return None, (exc.reason, exc.detail)
+
+    return outcome
+
+
+def _decode_field_data(descriptor_set: int, descriptor: int, data: bytes) -> dict[str, Any]:
     spec = field_spec(descriptor_set, descriptor)
     if spec is None:
         return {}
@@ -472,14 +496,13 @@ def build_packet(descriptor_set: int, fields: Iterable[tuple[int, bytes] | MipFi
 
 def decode_packet(data: bytes) -> MipPacket:
     """Parse exactly one packet, check its checksum, framing and the known fields' sizes."""
-    return _decode_packet(bytes(data))
+    packet, error = _packet_outcome(bytes(data))
+    if error is not None:
+        raise MipError(*error)
+    return packet  # immutable: shared between callers
 
 
-@functools.lru_cache(maxsize=256)
 def _decode_packet(data: bytes) -> MipPacket:
-    """decode_packet's work, remembered: a packet is immutable and its parse a function of
-    its bytes, and a polling host sends the same few (construct's parse was a quarter of a
-    simavr run of the paper's sketch, which polls the GX4-25 125 times a second)."""
     n = len(data)
     if data[:2] != SYNC[: min(n, 2)]:
         raise MipError("header", f"packet starts {data[:2].hex(' ')}, not 75 65")
@@ -514,6 +537,10 @@ def _decode_packet(data: bytes) -> MipPacket:
     )
     packet.values()  # a known field of the wrong size is a length error
     return packet
+
+
+_packet_outcome = _remembered(_decode_packet)
+_field_outcome = _remembered(_decode_field_data)
 
 
 # --- host side: commands
