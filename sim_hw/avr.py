@@ -366,12 +366,30 @@ class AvrTarget:
             raise AvrError(f"cannot watch pin P{port}{bit}")
         self._pins[(port.upper(), bit)] = idx
 
-    def pin_changes(self, port: str, bit: int) -> list[tuple[int, int]]:
-        """(cycle, level) for a watched pin: its level when the watch began, then changes."""
+    def pin_changes(self, port: str, bit: int, start: int = 0) -> list[tuple[int, int]]:
+        """(cycle, level) for a watched pin: its level when the watch began, then changes
+        (from entry ``start``)."""
         idx = self._pins[(port.upper(), bit)]
         count = int(self._lib.omb_avr_pin_count(self._h, idx))
         lib = self._lib
-        return self._copy(count, lambda c, v, m: lib.omb_avr_pin_copy(self._h, idx, 0, c, v, m))
+        return self._copy(count - start, lambda c, v, m: lib.omb_avr_pin_copy(
+            self._h, idx, start, c, v, m))  # fmt: skip
+
+    def uart_direction_pin(self, n: int, port: str, bit: int, transmit_level: int = 1) -> None:
+        """USART ``n`` is a half-duplex line behind a transceiver whose direction pin is
+        P<port><bit>: bytes sent to the chip reach its receiver only while the pin is not at
+        ``transmit_level`` (the receiver is off while the board drives the line). The pin is
+        watched from now; what the chip transmits is for the caller to gate by its changes
+        (:meth:`pin_changes`)."""
+        idx = int(self._lib.omb_avr_uart_direction_pin(
+            self._h, n, port.upper().encode(), bit, transmit_level))  # fmt: skip
+        if idx < 0:
+            raise AvrError(f"cannot gate USART{n} by pin P{port}{bit}")
+        self._pins[(port.upper(), bit)] = idx
+
+    def uart_gated_in(self, n: int) -> int:
+        """Bytes the direction pin of USART ``n`` kept from its receiver so far."""
+        return int(self._lib.omb_avr_uart_gated_in(self._h, n))
 
     def symbol(self, name: str) -> int:
         """Address of an ELF symbol (data space for RAM symbols, byte address for code)."""

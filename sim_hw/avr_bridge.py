@@ -74,6 +74,10 @@ class AvrDeviceBridge:
         The USARTs of the Dynamixel bus and of the IMU.
     max_slice_s : float
         The longest the chip runs without meeting the devices.
+    direction_pin : (port, bit), optional
+        The bus transceiver's direction pin (the robot file's ``servo_direction_pin``, high
+        = the board drives the line): the chip's bus bytes reach the servos only if it was
+        high at their UDRn write, the servos' bytes reach the chip only while it is low.
     """
 
     def __init__(
@@ -83,6 +87,7 @@ class AvrDeviceBridge:
         dxl_uart: int,
         imu_uart: int,
         max_slice_s: float = MAX_SLICE_S,
+        direction_pin: tuple[str, int] | None = None,
     ) -> None:
         if not (math.isfinite(max_slice_s) and max_slice_s > 0):
             raise ValueError(f"max_slice_s: > 0, got {max_slice_s}")
@@ -96,6 +101,18 @@ class AvrDeviceBridge:
         self.dxl_uart, self.imu_uart = dxl_uart, imu_uart
         self._sent = {dxl_uart: target.uart_count(dxl_uart), imu_uart: target.uart_count(imu_uart)}
         self._packet_ends: list[float] = []  # arrivals of bus bytes that end a packet
+        # Half-duplex: a MAX485-style transceiver with DE and /RE tied drives the line from DI
+        # only while DE is high and gives RO only while /RE is low (Maxim MAX481/MAX485
+        # datasheet, Function Tables; the 74LS241-style buffer of the Dynamixel's TTL
+        # circuit in ROBOTIS's e-Manual likewise): the receive side in the harness
+        # (omb_avr_uart_direction_pin), the transmit side here, by the pin's level at each
+        # byte's UDRn write. ASSUMPTION: a byte whose frame the pin cuts is lost whole.
+        self._dir = direction_pin
+        self._dir_level = 0  # its level as of the last change read
+        self._dir_changes: list[tuple[int, int]] = []  # changes not yet past
+        self._dir_read = 0
+        if direction_pin is not None:
+            target.uart_direction_pin(dxl_uart, *direction_pin, transmit_level=1)
         self.meetings = 0  # round trips between the chip and the devices
 
     @property
@@ -146,6 +163,8 @@ class AvrDeviceBridge:
                 continue
             out = target.uart_received(uart, self._sent[uart])
             self._sent[uart] = count
+            if uart == self.dxl_uart and self._dir is not None:
+                out = self._driven(out)
             tx = chip_baud(target, uart)
             if mismatched(tx, link.baud):  # what the device's receiver makes of the frames
                 ends, prev = [], -math.inf
@@ -158,6 +177,22 @@ class AvrDeviceBridge:
                 link.receive(bytes((b,)), start=max(cycle / f, eng.t))
             if stopped == uart == self.dxl_uart:  # its last byte ended a packet
                 self._packet_ends.append(link.last_input_time)
+
+    def _driven(self, out: list[tuple[int, int]]) -> list[tuple[int, int]]:
+        """The bytes of ``out`` (cycle, byte) written while the direction pin was high."""
+        target, (port, bit) = self.target, self._dir  # type: ignore[misc]
+        new = target.pin_changes(port, bit, self._dir_read)
+        self._dir_read += len(new)
+        changes = self._dir_changes + new
+        kept, i = [], 0
+        for cycle, b in out:
+            while i < len(changes) and changes[i][0] <= cycle:
+                self._dir_level = changes[i][1]
+                i += 1
+            if self._dir_level:
+                kept.append((cycle, b))
+        self._dir_changes = changes[i:]
+        return kept
 
     def _queue_device_output(self) -> None:
         """All the output the devices have queued goes onto the chip's USARTs now: once

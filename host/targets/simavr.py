@@ -230,7 +230,10 @@ def run_simavr(
     slip_periods = 0
     frames = []
     telemetry_bytes = bytearray()  # kept for the log (host/experiments/logs.py run_rows)
-    bridge = AvrDeviceBridge(target, eng, UART_DXL, UART_IMU)  # the chip meets the devices
+    pin = board.board.servo_direction_pin  # the bus transceiver's DE and /RE
+    bridge = AvrDeviceBridge(  # the chip meets the devices
+        target, eng, UART_DXL, UART_IMU, direction_pin=(pin.port, pin.bit)
+    )
     wall_start = time.perf_counter()
     t = 0.0
     while t < end:

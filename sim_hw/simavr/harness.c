@@ -67,6 +67,11 @@ typedef struct {
     uint64_t mip_k, mip_bytewise_until;
     uint64_t mip_ends[MIP_PENDING];
     int mip_npend;
+    /* the half-duplex transceiver's direction pin (omb_avr_uart_direction_pin): a watch
+     * index or -1, the level that selects transmit, bytes the receiver did not get */
+    int gate_watch, gate_tx_level;
+    uint64_t gated_in, gate_until; /* gate_until: the look again's cycle, or 0 */
+    uint64_t tx_burst, tx_last;    /* bytes written back to back, the last one's cycle */
 } uart_t;
 
 typedef struct {
@@ -102,7 +107,7 @@ enum {
     FF_MAX_WAIT = 4096,   /* the longest back-off after failed attempts */
     FF_MAX_STEPS = 4096,  /* instructions an attempt watches for the state to repeat */
     FF_MAX_PASS = 64,     /* a PC not seen again within this many is not in the loop */
-    FF_SIG_WORDS = OMB_AVR_UARTS * 8 + 3 /* the harness's own state (ff_harness_sig) */
+    FF_SIG_WORDS = OMB_AVR_UARTS * 9 + 3 /* the harness's own state (ff_harness_sig) */
 };
 
 typedef struct {
@@ -222,7 +227,11 @@ static void on_uart_output(avr_irq_t *irq, uint32_t value, void *param) {
     (void)irq;
     uart_t *u = param;
     omb_avr_t *h = u->h;
-    (void)log_push(&u->out, h->avr->cycle, (uint8_t)value);
+    uint64_t now = h->avr->cycle;
+    int back_to_back = u->out.count && now - u->tx_last <= 2 * u->uart->cycles_per_byte;
+    u->tx_burst = back_to_back ? u->tx_burst + 1 : 1;
+    u->tx_last = now;
+    (void)log_push(&u->out, now, (uint8_t)value);
     unsigned bit = 1u << u->index;
     /* framing kept whatever the masks: whether the byte ends a Dynamixel 1.0 packet */
     int ends = dxl_frame_byte(u->frame, &u->frame_n, (uint8_t)value) != 0;
@@ -241,6 +250,23 @@ static avr_cycle_count_t feed_uart(avr_t *avr, avr_cycle_count_t when, void *par
         uint64_t due = p->not_before > u->next_free ? p->not_before : u->next_free;
         if (due > avr->cycle) return due;
         uint8_t byte = p->byte;
+        if (u->gate_watch >= 0 && u->h->pins[u->gate_watch].level == u->gate_tx_level) {
+            /* the transceiver's receiver is off. But simavr's bytes are 11 bits and the
+             * devices' 10: a burst of n bytes ends on the chip (TXCn, where a firmware
+             * releases the line, as it must) n bits after it has ended at a servo, which may
+             * answer at once. Look again that much later, and one bit more, before the byte
+             * is lost: the model's own skew is forgiven, a line held longer is not. */
+            if (!u->gate_until)
+                u->gate_until = avr->cycle + (u->tx_burst + 1) * (u->uart->cycles_per_byte / 11);
+            if (avr->cycle < u->gate_until) return u->gate_until;
+            u->gate_until = 0;
+            u->q_head = (u->q_head + 1) % u->q_cap;
+            u->q_count--;
+            u->next_free = due + u->uart->cycles_per_byte;
+            u->gated_in++; /* it never arrives */
+            continue;
+        }
+        u->gate_until = 0;
         u->q_head = (u->q_head + 1) % u->q_cap;
         u->q_count--;
         u->next_free = due + u->uart->cycles_per_byte;
@@ -475,7 +501,8 @@ static void ff_harness_sig(const omb_avr_t *h, uint64_t *sig) {
         sig[k++] = (uint64_t)u->timer_armed;
         sig[k++] = (uint64_t)u->frame_n;
         sig[k++] = u->out.count;
-        sig[k++] = u->in.count;
+        sig[k++] = u->in.count + u->gated_in;
+        sig[k++] = u->gate_until;
     }
     uint64_t pins = 0;
     for (int i = 0; i < h->npins; ++i) pins += h->pins[i].log.count;
@@ -717,6 +744,7 @@ omb_avr_t *omb_avr_new(const char *elf_path, uint32_t frequency, char *err, size
             omb_avr_free(h);
             return NULL;
         }
+        u->gate_watch = -1;
         uint32_t flags = 0; /* no stdio echo, no usleep() while the firmware polls */
         avr_ioctl(h->avr, AVR_IOCTL_UART_SET_FLAGS('0' + i), &flags);
         u->q_cap = 1024;
@@ -922,6 +950,19 @@ int omb_avr_uart_send(omb_avr_t *h, int uart, const uint8_t *data, size_t n, uin
 int omb_avr_uart_send_each(omb_avr_t *h, int uart, const uint8_t *data,
                            const uint64_t *at_cycles, size_t n) {
     return queue_bytes(h, uart, data, n, at_cycles, 1);
+}
+
+int omb_avr_uart_direction_pin(omb_avr_t *h, int uart, char port, int bit, int transmit_level) {
+    if (uart < 0 || uart >= OMB_AVR_UARTS) return -1;
+    int watch = omb_avr_watch_pin(h, port, bit);
+    if (watch < 0) return -1;
+    h->uart[uart].gate_watch = watch;
+    h->uart[uart].gate_tx_level = transmit_level != 0;
+    return watch;
+}
+
+uint64_t omb_avr_uart_gated_in(omb_avr_t *h, int uart) {
+    return uart >= 0 && uart < OMB_AVR_UARTS ? h->uart[uart].gated_in : 0;
 }
 
 size_t omb_avr_uart_queued(omb_avr_t *h, int uart) {

@@ -69,6 +69,14 @@ int omb_avr_uart_send(omb_avr_t *h, int uart, const uint8_t *data, size_t n, uin
  * 0, or -1. */
 int omb_avr_uart_send_each(omb_avr_t *h, int uart, const uint8_t *data,
                            const uint64_t *at_cycles, size_t n);
+/* A half-duplex line's direction pin (port 'A'..'L', bit): bytes queued for `uart` reach its
+ * receiver only while the pin is not at `transmit_level` (the transceiver's receiver is off
+ * while it drives the line); the pin is watched from now (omb_avr_watch_pin). Returns the
+ * watch index, or -1. What the firmware transmits is gated by the caller (the pin's changes
+ * are in the watch's log). */
+int omb_avr_uart_direction_pin(omb_avr_t *h, int uart, char port, int bit, int transmit_level);
+/* Bytes the direction pin kept from the receiver so far. */
+uint64_t omb_avr_uart_gated_in(omb_avr_t *h, int uart);
 /* Bytes still queued for the firmware to receive. */
 size_t omb_avr_uart_queued(omb_avr_t *h, int uart);
 /* simavr's byte time of a UART in cycles (it counts 11 bits per 8N1 byte). */
