@@ -93,3 +93,49 @@ def test_it_goes_round_its_own_triangle(tmp_path: Path) -> None:
 # The legs' references in the ground frame (m/s): the sketch's vref1 drives axis 1 (the
 # wheel, theta1: rolling along ground X), vref2 axis 2 (the rollers, theta2: along Y)
 _LEG_XY = [np.array(v) for v in ((0.0, -0.05), (0.04, 0.025), (-0.04, 0.025))]
+
+
+def test_released_at_once_it_falls_as_an_unpowered_robot_until_its_first_command(
+    elf: Path,
+) -> None:
+    """Why the hold: released at t = 0, the sketch spends its boot (ten position reads and
+    ~220 ms of delay) writing no goal, so until its first Moving Speed write the robot falls
+    exactly as one whose servos get no bytes at all (the same plant from the same 3 degrees;
+    0.05 deg: the two runs differ only in the status replies' bus traffic, none of which moves
+    a motor). Measured: about 7.5 deg from the vertical by then, from 4.2 (docs/fil.md)."""
+    import math
+
+    from omburo.host.targets.robot import engine_config, robot_for
+    from omburo.protocol.dynamixel import Instruction
+    from omburo.sim_hw.avr import AvrTarget
+    from omburo.sim_hw.avr_bridge import AvrDeviceBridge
+    from omburo.sim_hw.devices.engine import Engine
+    from omburo.sim_hw.robot import load_robot, power_on
+    from omburo.sim_hw.sensors import true_euler
+
+    board = load_robot(ROBOT)
+    roles = board.roles()
+    sc = station_keeping().with_(profile="realistic", hold_s=0.0)
+    pin = board.board.servo_direction_pin
+
+    def engine() -> Engine:
+        return Engine(power_on(board, engine_config(robot_for(sc, 0))))
+
+    eng, chip = engine(), AvrTarget(elf)
+    bridge = AvrDeviceBridge(
+        chip, eng, roles["dynamixel"], roles["imu"], direction_pin=(pin.port, pin.bit)
+    )
+    bus = roles["dynamixel"]
+    while bytes([0xFE, 10, Instruction.SYNC_WRITE]) not in chip.uart_bytes(bus):
+        bridge.run_to(bridge.t + 0.002)
+        assert bridge.t < 1.0, "no goal written within 1 s"
+    unpowered = engine()
+    unpowered.advance_to(eng.t)
+
+    def tilt(e: Engine) -> float:
+        roll, pitch, _ = true_euler(e.state, sc.incline)
+        return math.degrees(math.hypot(roll, pitch))
+
+    assert 0.2 < eng.t < 0.35  # the boot
+    assert tilt(eng) == pytest.approx(tilt(unpowered), abs=0.05)
+    assert tilt(eng) > 6.0  # well past the 4.2 deg it was released at
