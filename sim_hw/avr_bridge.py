@@ -61,6 +61,40 @@ def mismatched(a: float, b: float) -> bool:
 MAX_SLICE_S = 8e-3
 
 
+class DirectionGate:
+    """A half-duplex line behind a transceiver with DE and /RE tied to one pin of the chip
+    (the robot file's ``servo_direction_pin``, high = the board drives the line): it drives
+    the line from DI only while DE is high and gives RO only while /RE is low (Maxim
+    MAX481/MAX485 datasheet, Function Tables; the 74LS241-style buffer of the Dynamixel TTL
+    circuit in ROBOTIS's e-Manual likewise). The receive side is the harness's
+    (``AvrTarget.uart_direction_pin``); the transmit side is :meth:`driven`, by the pin's
+    level at each byte's UDRn write. ASSUMPTION: a byte whose frame the pin cuts is lost whole.
+    """
+
+    def __init__(self, target: AvrTarget, uart: int, pin: tuple[str, int]) -> None:
+        self.target, self.pin = target, pin
+        target.uart_direction_pin(uart, *pin, transmit_level=1)
+        self._level = 0  # the pin's level as of the last change applied
+        self._changes: list[tuple[int, int]] = []  # read but not yet applied
+        self._read = 0
+
+    def driven(self, out: list[tuple[int, int]]) -> list[tuple[int, int]]:
+        """The bytes of ``out`` (cycle of the UDRn write, byte), in order and all written
+        since the last call, that were written while the pin was high."""
+        new = self.target.pin_changes(*self.pin, self._read)
+        self._read += len(new)
+        changes = self._changes + new
+        kept, i = [], 0
+        for cycle, b in out:
+            while i < len(changes) and changes[i][0] <= cycle:
+                self._level = changes[i][1]
+                i += 1
+            if self._level:
+                kept.append((cycle, b))
+        self._changes = changes[i:]
+        return kept
+
+
 class AvrDeviceBridge:
     """The chip's bus and IMU USARTs wired to an engine's links.
 
@@ -101,18 +135,9 @@ class AvrDeviceBridge:
         self.dxl_uart, self.imu_uart = dxl_uart, imu_uart
         self._sent = {dxl_uart: target.uart_count(dxl_uart), imu_uart: target.uart_count(imu_uart)}
         self._packet_ends: list[float] = []  # arrivals of bus bytes that end a packet
-        # Half-duplex: a MAX485-style transceiver with DE and /RE tied drives the line from DI
-        # only while DE is high and gives RO only while /RE is low (Maxim MAX481/MAX485
-        # datasheet, Function Tables; the 74LS241-style buffer of the Dynamixel's TTL
-        # circuit in ROBOTIS's e-Manual likewise): the receive side in the harness
-        # (omb_avr_uart_direction_pin), the transmit side here, by the pin's level at each
-        # byte's UDRn write. ASSUMPTION: a byte whose frame the pin cuts is lost whole.
-        self._dir = direction_pin
-        self._dir_level = 0  # its level as of the last change read
-        self._dir_changes: list[tuple[int, int]] = []  # changes not yet past
-        self._dir_read = 0
-        if direction_pin is not None:
-            target.uart_direction_pin(dxl_uart, *direction_pin, transmit_level=1)
+        self._gate = (
+            None if direction_pin is None else DirectionGate(target, dxl_uart, direction_pin)
+        )
         self.meetings = 0  # round trips between the chip and the devices
 
     @property
@@ -163,8 +188,8 @@ class AvrDeviceBridge:
                 continue
             out = target.uart_received(uart, self._sent[uart])
             self._sent[uart] = count
-            if uart == self.dxl_uart and self._dir is not None:
-                out = self._driven(out)
+            if uart == self.dxl_uart and self._gate is not None:
+                out = self._gate.driven(out)
             tx = chip_baud(target, uart)
             if mismatched(tx, link.baud):  # what the device's receiver makes of the frames
                 ends, prev = [], -math.inf
@@ -177,22 +202,6 @@ class AvrDeviceBridge:
                 link.receive(bytes((b,)), start=max(cycle / f, eng.t))
             if stopped == uart == self.dxl_uart:  # its last byte ended a packet
                 self._packet_ends.append(link.last_input_time)
-
-    def _driven(self, out: list[tuple[int, int]]) -> list[tuple[int, int]]:
-        """The bytes of ``out`` (cycle, byte) written while the direction pin was high."""
-        target, (port, bit) = self.target, self._dir  # type: ignore[misc]
-        new = target.pin_changes(port, bit, self._dir_read)
-        self._dir_read += len(new)
-        changes = self._dir_changes + new
-        kept, i = [], 0
-        for cycle, b in out:
-            while i < len(changes) and changes[i][0] <= cycle:
-                self._dir_level = changes[i][1]
-                i += 1
-            if self._dir_level:
-                kept.append((cycle, b))
-        self._dir_changes = changes[i:]
-        return kept
 
     def _queue_device_output(self) -> None:
         """All the output the devices have queued goes onto the chip's USARTs now: once

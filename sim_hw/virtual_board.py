@@ -36,6 +36,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 from .avr import AvrTarget
+from .avr_bridge import DirectionGate
 from .robot import Robot
 
 BEHIND_REPORT_S = 0.02  # more than this behind the wall clock is reported
@@ -82,11 +83,11 @@ class VirtualBoard:
     ):
         self.image = image
         self.prepare = prepare  # called on each fresh chip (the bench tools: gdb, traces)
+        self.robot = robot
+        self.usart = robot.roles()
         self.target = self._load()
         self.resets = 0  # B0 pulses seen on the telemetry pty
-        self.robot = robot
         self.slice_s = slice_s
-        self.usart = robot.roles()
         self._ptys = {role: _Pty() for role in self.usart}
         self._sent = {role: 0 for role in self.usart}
         self.behind_s = 0.0  # the largest lag seen
@@ -116,6 +117,9 @@ class VirtualBoard:
         target = AvrTarget(self.image)
         if self.prepare is not None:
             self.prepare(target)
+        # the bus's half-duplex line, gated by the transceiver's direction pin
+        pin = self.robot.board.servo_direction_pin
+        self._gate = DirectionGate(target, self.usart["dynamixel"], (pin.port, pin.bit))
         return target
 
     def ports(self) -> dict[str, str]:
@@ -181,6 +185,8 @@ class VirtualBoard:
                 out = t.uart_received(self.usart[role], self._sent[role])
                 if out:
                     self._sent[role] += len(out)
+                    if role == "dynamixel":
+                        out = self._gate.driven(out)
                     data = bytes(b for _, b in out)
                     try:
                         n = os.write(p.master, data)

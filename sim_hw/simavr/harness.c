@@ -70,8 +70,8 @@ typedef struct {
     /* the half-duplex transceiver's direction pin (omb_avr_uart_direction_pin): a watch
      * index or -1, the level that selects transmit, bytes the receiver did not get */
     int gate_watch, gate_tx_level;
-    uint64_t gated_in, gate_until; /* gate_until: the look again's cycle, or 0 */
-    uint64_t tx_burst, tx_last;    /* bytes written back to back, the last one's cycle */
+    uint64_t gated_in;
+    uint64_t tx_last; /* the cycle of the last UDRn write */
 } uart_t;
 
 typedef struct {
@@ -228,8 +228,6 @@ static void on_uart_output(avr_irq_t *irq, uint32_t value, void *param) {
     uart_t *u = param;
     omb_avr_t *h = u->h;
     uint64_t now = h->avr->cycle;
-    int back_to_back = u->out.count && now - u->tx_last <= 2 * u->uart->cycles_per_byte;
-    u->tx_burst = back_to_back ? u->tx_burst + 1 : 1;
     u->tx_last = now;
     (void)log_push(&u->out, now, (uint8_t)value);
     unsigned bit = 1u << u->index;
@@ -250,23 +248,19 @@ static avr_cycle_count_t feed_uart(avr_t *avr, avr_cycle_count_t when, void *par
         uint64_t due = p->not_before > u->next_free ? p->not_before : u->next_free;
         if (due > avr->cycle) return due;
         uint8_t byte = p->byte;
-        if (u->gate_watch >= 0 && u->h->pins[u->gate_watch].level == u->gate_tx_level) {
-            /* the transceiver's receiver is off. But simavr's bytes are 11 bits and the
-             * devices' 10: a burst of n bytes ends on the chip (TXCn, where a firmware
-             * releases the line, as it must) n bits after it has ended at a servo, which may
-             * answer at once. Look again that much later, and one bit more, before the byte
-             * is lost: the model's own skew is forgiven, a line held longer is not. */
-            if (!u->gate_until)
-                u->gate_until = avr->cycle + (u->tx_burst + 1) * (u->uart->cycles_per_byte / 11);
-            if (avr->cycle < u->gate_until) return u->gate_until;
-            u->gate_until = 0;
+        if (u->gate_watch >= 0 && u->h->pins[u->gate_watch].level == u->gate_tx_level &&
+            avr->cycle > u->tx_last + 2 * u->uart->cycles_per_byte + u->uart->cycles_per_byte / 11) {
+            /* the transceiver's receiver is off: the byte never arrives. Not while the chip's
+             * last byte may still be leaving (data register and shift register: two of
+             * simavr's byte times after its UDRn write, and a bit): simavr's 11-bit bytes end
+             * a burst on the chip (TXCn, where a firmware releases the line) later than at
+             * a servo, which may answer at once, and the firmware is given that time. */
             u->q_head = (u->q_head + 1) % u->q_cap;
             u->q_count--;
             u->next_free = due + u->uart->cycles_per_byte;
-            u->gated_in++; /* it never arrives */
+            u->gated_in++;
             continue;
         }
-        u->gate_until = 0;
         u->q_head = (u->q_head + 1) % u->q_cap;
         u->q_count--;
         u->next_free = due + u->uart->cycles_per_byte;
@@ -502,7 +496,7 @@ static void ff_harness_sig(const omb_avr_t *h, uint64_t *sig) {
         sig[k++] = (uint64_t)u->frame_n;
         sig[k++] = u->out.count;
         sig[k++] = u->in.count + u->gated_in;
-        sig[k++] = u->gate_until;
+        sig[k++] = u->tx_last;
     }
     uint64_t pins = 0;
     for (int i = 0; i < h->npins; ++i) pins += h->pins[i].log.count;

@@ -1,8 +1,10 @@
 """The servo bus's direction pin (the robot file's ``servo_direction_pin``, the transceiver's
 DE and /RE): in simavr the firmware's bytes reach the servos only while it drives the pin
 high, the servos' bytes reach the chip only while it is low (sim_hw/avr_bridge.py, the
-harness's omb_avr_uart_direction_pin). A sketch that forgets either edge gets no answer;
-the one that switches it, as the authors' firmware does, gets every one."""
+harness's omb_avr_uart_direction_pin). A sketch that forgets either edge gets no answer
+(never driving: the servos hear nothing; never releasing: no status arrives whole, only
+what starts while its last byte may still be leaving); the one that switches it, as the
+authors' firmware does, gets every one."""
 
 from __future__ import annotations
 
@@ -12,6 +14,7 @@ from pathlib import Path
 import pytest
 
 from omburo.host.experiments.scenarios import station_keeping
+from omburo.protocol import dynamixel as dxl
 
 pytestmark = [
     pytest.mark.slow,
@@ -26,7 +29,8 @@ DRIVE, RELEASE = "digitalWrite(DIR_PIN, HIGH);", "digitalWrite(DIR_PIN, LOW);"
 
 def _run(tmp: Path, forget: str | None) -> tuple[int, int, int]:
     """The sketch (without the line ``forget``) for 0.5 s against the servos: bytes it
-    wrote to the bus, bytes the servos received, bytes of theirs that reached the chip."""
+    wrote to the bus, bytes the servos received, whole status packets that reached the
+    chip."""
     from omburo.host.arduino.sketch import build_sketch
     from omburo.host.targets.robot import engine_config, robot_for
     from omburo.sim_hw.avr import AvrTarget
@@ -59,13 +63,15 @@ def _run(tmp: Path, forget: str | None) -> tuple[int, int, int]:
 
     link.receive = counted  # type: ignore[method-assign]
     AvrDeviceBridge(chip, eng, bus, roles["imu"], direction_pin=(pin.port, pin.bit)).run_to(0.5)
-    return chip.uart_count(bus), sum(received), len(chip.uart_delivered(bus))
+    framer = dxl.Framer()
+    statuses = sum(framer.feed(0.0, b) is not None for _, b in chip.uart_delivered(bus))
+    return chip.uart_count(bus), sum(received), statuses
 
 
 def test_the_sketch_that_switches_the_pin_gets_every_answer(tmp_path: Path) -> None:
     # the boot's ten position reads (8-byte statuses), then bulk reads (two 8-byte statuses)
     sent, heard, answers = _run(tmp_path, None)
-    assert sent > 100 and heard == sent and answers >= 10 * 8 + 8 * 16
+    assert sent > 100 and heard == sent and answers >= 10 + 2 * 8
 
 
 @pytest.mark.parametrize("forget", [DRIVE, RELEASE])

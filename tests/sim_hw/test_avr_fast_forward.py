@@ -31,7 +31,7 @@ def sketch(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return build_sketch(EXAMPLE, tmp_path_factory.mktemp("ff") / "build").elf
 
 
-def _cosim(elf: Path, fast_forward: bool, seconds: float) -> tuple[str, float]:
+def _cosim(elf: Path, fast_forward: bool, seconds: float, gate: bool = True) -> tuple[str, float]:
     """The sketch against the simulated robot for ``seconds``: a digest of every byte each
     way with its cycle, on all four USARTs, and of the plant's state every 8 ms; and the
     share of the cycles jumped over."""
@@ -46,7 +46,9 @@ def _cosim(elf: Path, fast_forward: bool, seconds: float) -> tuple[str, float]:
     sc = station_keeping().with_(duration_s=seconds, hold_s=0.3)
     eng = Engine(power_on(board, engine_config(robot_for(sc, 0))))
     chip = AvrTarget(elf, fast_forward=fast_forward)
-    bridge = AvrDeviceBridge(chip, eng, roles["dynamixel"], roles["imu"])
+    pin = board.board.servo_direction_pin
+    direction = (pin.port, pin.bit) if gate else None
+    bridge = AvrDeviceBridge(chip, eng, roles["dynamixel"], roles["imu"], direction_pin=direction)
     digest = hashlib.sha256()
     for k in range(1, round(seconds / 0.008) + 1):
         bridge.run_to(k * 0.008)
@@ -65,3 +67,9 @@ def test_the_sketch_runs_the_same_to_the_cycle_with_and_without_it(sketch: Path)
     off, none = _cosim(sketch, False, 1.5)
     assert on == off
     assert none == 0.0 and skipped > 0.3
+
+
+def test_the_direction_pin_changes_nothing_for_a_sketch_that_switches_it(sketch: Path) -> None:
+    # the bus gated by the sketch's DE and /RE (tests/sim_hw/test_avr_direction_pin.py) lets
+    # through every byte of a firmware that switches it as it must: the same run to the bit
+    assert _cosim(sketch, True, 1.0)[0] == _cosim(sketch, True, 1.0, gate=False)[0]
