@@ -207,7 +207,12 @@ def _check_hex(data: bytes) -> None:
 class AvrTarget:
     """One simulated ATmega2560 running one firmware image."""
 
-    def __init__(self, elf_path: str | os.PathLike[str], frequency: int = F_CPU) -> None:
+    def __init__(
+        self, elf_path: str | os.PathLike[str], frequency: int = F_CPU, fast_forward: bool = True
+    ) -> None:
+        """``fast_forward``: jump over the passes of a busy-wait loop whose whole state comes
+        round again with nothing but the CPU acting, up to the next cycle timer (harness.c
+        says when); cycle-exact, the same bytes at the same cycles as without it."""
         self.image_kind = check_image(elf_path)  # before simavr's loader sees it
         mod = load_ffi()
         self._ffi: Any = mod.ffi
@@ -220,6 +225,7 @@ class AvrTarget:
         self.frequency = frequency
         self._pins: dict[tuple[str, int], int] = {}
         self._stopped = self._ffi.new("int *")
+        self._lib.omb_avr_fast_forward(self._h, int(fast_forward))
 
     def close(self) -> None:
         """Free the chip now (and its gdb stub's port) rather than when it is collected; the
@@ -236,6 +242,12 @@ class AvrTarget:
         """Cycles the CPU has spent asleep (SLEEP until an interrupt) since load: simavr
         jumps over them to its next timer or UART event, so they cost almost no wall time."""
         return int(self._lib.omb_avr_slept_cycles(self._h))
+
+    @property
+    def skipped_cycles(self) -> int:
+        """Cycles the fast-forward jumped over since load (busy-wait passes, not run one by
+        one: the same state and timing as if they had been)."""
+        return int(self._lib.omb_avr_skipped_cycles(self._h))
 
     @property
     def state(self) -> str:
@@ -259,20 +271,26 @@ class AvrTarget:
         return state
 
     def run_until_event(
-        self, cycles: int, packet_uarts: tuple[int, ...] = (), byte_uarts: tuple[int, ...] = ()
+        self,
+        cycles: int,
+        packet_uarts: tuple[int, ...] = (),
+        byte_uarts: tuple[int, ...] = (),
+        mip_uarts: tuple[int, ...] = (),
     ) -> int | None:
         """Run until the cycle counter reaches ``cycles``, or stop right after the firmware
         writes a byte that is an event: on a USART of ``packet_uarts`` the last byte of a
         Dynamixel 1.0 packet by its framing (FF FF ID LEN and LEN bytes), on one of
-        ``byte_uarts`` any byte. Returns the USART that stopped it, or None (the cycle
-        was reached). Raises if the firmware crashed. While gdb holds the CPU it waits
+        ``mip_uarts`` a byte that may end a MIP packet (length + 6 bytes from a 75 65), on
+        one of ``byte_uarts`` any byte. Returns the USART that stopped it, or None (the
+        cycle was reached). Raises if the firmware crashed. While gdb holds the CPU it waits
         for it, letting Python's signal handlers run every 10 ms."""
         packet = sum(1 << n for n in packet_uarts)
         every = sum(1 << n for n in byte_uarts)
-        stopped = self._stopped
-        code = int(self._lib.omb_avr_run_until_event(self._h, cycles, packet, every, stopped))
+        mip = sum(1 << n for n in mip_uarts)
+        stopped, lib, h = self._stopped, self._lib, self._h
+        code = int(lib.omb_avr_run_until_event(h, cycles, packet, every, mip, stopped))
         while CPU_STATES.get(code) == "stopped" and stopped[0] < 0 and self.cycle < cycles:
-            code = int(self._lib.omb_avr_run_until_event(self._h, cycles, packet, every, stopped))
+            code = int(lib.omb_avr_run_until_event(h, cycles, packet, every, mip, stopped))
         state = CPU_STATES.get(code, "unknown")
         if state in ("crashed", "done"):
             raise AvrError(f"firmware stopped ({state}) at cycle {self.cycle}")
@@ -348,12 +366,30 @@ class AvrTarget:
             raise AvrError(f"cannot watch pin P{port}{bit}")
         self._pins[(port.upper(), bit)] = idx
 
-    def pin_changes(self, port: str, bit: int) -> list[tuple[int, int]]:
-        """(cycle, level) for a watched pin: its level when the watch began, then changes."""
+    def pin_changes(self, port: str, bit: int, start: int = 0) -> list[tuple[int, int]]:
+        """(cycle, level) for a watched pin: its level when the watch began, then changes
+        (from entry ``start``)."""
         idx = self._pins[(port.upper(), bit)]
         count = int(self._lib.omb_avr_pin_count(self._h, idx))
         lib = self._lib
-        return self._copy(count, lambda c, v, m: lib.omb_avr_pin_copy(self._h, idx, 0, c, v, m))
+        return self._copy(count - start, lambda c, v, m: lib.omb_avr_pin_copy(
+            self._h, idx, start, c, v, m))  # fmt: skip
+
+    def uart_direction_pin(self, n: int, port: str, bit: int, transmit_level: int = 1) -> None:
+        """USART ``n`` is a half-duplex line behind a transceiver whose direction pin is
+        P<port><bit>: bytes sent to the chip reach its receiver only while the pin is not at
+        ``transmit_level`` (the receiver is off while the board drives the line). The pin is
+        watched from now; what the chip transmits is for the caller to gate by its changes
+        (:meth:`pin_changes`)."""
+        idx = int(self._lib.omb_avr_uart_direction_pin(
+            self._h, n, port.upper().encode(), bit, transmit_level))  # fmt: skip
+        if idx < 0:
+            raise AvrError(f"cannot gate USART{n} by pin P{port}{bit}")
+        self._pins[(port.upper(), bit)] = idx
+
+    def uart_gated_in(self, n: int) -> int:
+        """Bytes the direction pin of USART ``n`` kept from its receiver so far."""
+        return int(self._lib.omb_avr_uart_gated_in(self._h, n))
 
     def symbol(self, name: str) -> int:
         """Address of an ELF symbol (data space for RAM symbols, byte address for code)."""

@@ -11,11 +11,13 @@ Where the two meet (one round trip into Python each): the chip runs in C until t
 earliest moment the devices could act (``Engine.next_output_start``: the IMU's next
 packet, a fault, the arrival of a host byte that ends a bus packet), or until it writes
 such a byte itself, which the harness recognises by its framing alone
-(``AvrTarget.run_until_event``: the last byte of a Dynamixel 1.0 packet on the bus; any byte
-on the IMU's USART). Nothing the chip sends in between can make a device answer, so the
-devices' output is queued on the chip before its first byte starts. A control period is
-then about five meetings (the IMU packet, the torque write and the bulk read with their
-arrivals, the period's end) instead of the ~70 fixed slices of 50 us to 1 ms it took.
+(``AvrTarget.run_until_event``: the last byte of a Dynamixel 1.0 packet on the bus; on the
+IMU's USART a byte that may end a MIP packet, or any byte while the IMU holds a partial
+packet or its rate differs from the chip's). Nothing the chip sends in between can make a
+device answer, so the devices' output is queued on the chip before its first byte starts.
+A control period is then about five meetings (the IMU packet, the torque write and the bulk
+read with their arrivals, the period's end) instead of the ~70 fixed slices of 50 us to 1 ms
+it took.
 
 A USART the firmware set to another rate than its device's (a board at 115200, servos left
 at 57600) does not pass the bytes as sent: each direction goes through a receiver at the
@@ -33,6 +35,7 @@ import math
 
 from .avr import AvrTarget
 from .devices.engine import Engine
+from .devices.gx4 import packet_timeout_s
 from .devices.uart_bits import resample
 from .devices.wire import Link
 
@@ -58,6 +61,40 @@ def mismatched(a: float, b: float) -> bool:
 MAX_SLICE_S = 8e-3
 
 
+class DirectionGate:
+    """A half-duplex line behind a transceiver with DE and /RE tied to one pin of the chip
+    (the robot file's ``servo_direction_pin``, high = the board drives the line): it drives
+    the line from DI only while DE is high and gives RO only while /RE is low (Maxim
+    MAX481/MAX485 datasheet, Function Tables; the 74LS241-style buffer of the Dynamixel TTL
+    circuit in ROBOTIS's e-Manual likewise). The receive side is the harness's
+    (``AvrTarget.uart_direction_pin``); the transmit side is :meth:`driven`, by the pin's
+    level at each byte's UDRn write. ASSUMPTION: a byte whose frame the pin cuts is lost whole.
+    """
+
+    def __init__(self, target: AvrTarget, uart: int, pin: tuple[str, int]) -> None:
+        self.target, self.pin = target, pin
+        target.uart_direction_pin(uart, *pin, transmit_level=1)
+        self._level = 0  # the pin's level as of the last change applied
+        self._changes: list[tuple[int, int]] = []  # read but not yet applied
+        self._read = 0
+
+    def driven(self, out: list[tuple[int, int]]) -> list[tuple[int, int]]:
+        """The bytes of ``out`` (cycle of the UDRn write, byte), in order and all written
+        since the last call, that were written while the pin was high."""
+        new = self.target.pin_changes(*self.pin, self._read)
+        self._read += len(new)
+        changes = self._changes + new
+        kept, i = [], 0
+        for cycle, b in out:
+            while i < len(changes) and changes[i][0] <= cycle:
+                self._level = changes[i][1]
+                i += 1
+            if self._level:
+                kept.append((cycle, b))
+        self._changes = changes[i:]
+        return kept
+
+
 class AvrDeviceBridge:
     """The chip's bus and IMU USARTs wired to an engine's links.
 
@@ -71,6 +108,10 @@ class AvrDeviceBridge:
         The USARTs of the Dynamixel bus and of the IMU.
     max_slice_s : float
         The longest the chip runs without meeting the devices.
+    direction_pin : (port, bit), optional
+        The bus transceiver's direction pin (the robot file's ``servo_direction_pin``, high
+        = the board drives the line): the chip's bus bytes reach the servos only if it was
+        high at their UDRn write, the servos' bytes reach the chip only while it is low.
     """
 
     def __init__(
@@ -80,6 +121,7 @@ class AvrDeviceBridge:
         dxl_uart: int,
         imu_uart: int,
         max_slice_s: float = MAX_SLICE_S,
+        direction_pin: tuple[str, int] | None = None,
     ) -> None:
         if not (math.isfinite(max_slice_s) and max_slice_s > 0):
             raise ValueError(f"max_slice_s: > 0, got {max_slice_s}")
@@ -93,6 +135,9 @@ class AvrDeviceBridge:
         self.dxl_uart, self.imu_uart = dxl_uart, imu_uart
         self._sent = {dxl_uart: target.uart_count(dxl_uart), imu_uart: target.uart_count(imu_uart)}
         self._packet_ends: list[float] = []  # arrivals of bus bytes that end a packet
+        self._gate = (
+            None if direction_pin is None else DirectionGate(target, dxl_uart, direction_pin)
+        )
         self.meetings = 0  # round trips between the chip and the devices
 
     @property
@@ -110,8 +155,22 @@ class AvrDeviceBridge:
             ends = self._packet_ends
             horizon = eng.next_output_start(min(ends) if ends else math.inf)
             stop = min(t_end, eng.t + self.max_slice_s, max(horizon, eng.t))
+            # The IMU's bytes: only where a MIP packet may end (harness.c mip_may_end), when
+            # the device's parser starts the stretch with no partial packet and the stretch
+            # is shorter than its timeout (no stale start can be dropped inside it); every
+            # byte otherwise, or when the rates differ (it parses other bytes than sent).
+            imu_link = self._wires[1][1]
+            framed = not eng.imu.partial_packet and not mismatched(
+                chip_baud(target, self.imu_uart), imu_link.baud
+            )
+            if framed:
+                stop = min(stop, eng.t + 0.5 * packet_timeout_s(imu_link.baud))
             stop_cycle = min(end_cycle, max(round(stop * f), target.cycle + 1))
-            stopped = target.run_until_event(stop_cycle, (self.dxl_uart,), (self.imu_uart,))
+            imu = (self.imu_uart,)
+            if framed:
+                stopped = target.run_until_event(stop_cycle, (self.dxl_uart,), mip_uarts=imu)
+            else:
+                stopped = target.run_until_event(stop_cycle, (self.dxl_uart,), imu)
             # the devices go to where the chip is (or to the planned stop, which the chip
             # reached within an instruction): the chip's bytes first, then the clock
             now = stop if stopped is None and stop_cycle == round(stop * f) else self.t
@@ -129,6 +188,8 @@ class AvrDeviceBridge:
                 continue
             out = target.uart_received(uart, self._sent[uart])
             self._sent[uart] = count
+            if uart == self.dxl_uart and self._gate is not None:
+                out = self._gate.driven(out)
             tx = chip_baud(target, uart)
             if mismatched(tx, link.baud):  # what the device's receiver makes of the frames
                 ends, prev = [], -math.inf

@@ -14,6 +14,7 @@
 #include <unistd.h>
 
 #include <avr_ioport.h>
+#include <avr_timer.h>
 #include <avr_uart.h>
 #include <sim_avr.h>
 #include <sim_cycle_timers.h>
@@ -24,6 +25,9 @@
 #include <sim_irq.h>
 
 enum { GPIOR0_DATA_ADDR = 0x3E, SRAM_OFFSET = 0x800000 };
+/* MIP: 75 65 | set | payload length | payload | CK1 CK2: a packet is length + 6 bytes. Open
+ * candidates a UART keeps; beyond, every byte is an event for the next MIP_MAX_PACKET. */
+enum { MIP_PENDING = 32, MIP_MAX_PACKET = 255 + 6 };
 /* Wall time one wait for the debugger's next packet may take while it holds the CPU: short
  * enough that a run returns promptly once the debugger continues (an assumption, 10 ms). */
 enum { GDB_POLL_US = 10000 };
@@ -57,6 +61,17 @@ typedef struct {
      * packet gathered so far (sim_hw/csrc/dxl_frame.h) */
     unsigned char frame[DXL_FRAME_MAX];
     int frame_n;
+    /* MIP candidates among the transmitted bytes (mip_may_end): the last three bytes, the
+     * index of the next one, the indices where a candidate packet would end */
+    uint8_t mip_last[3];
+    uint64_t mip_k, mip_bytewise_until;
+    uint64_t mip_ends[MIP_PENDING];
+    int mip_npend;
+    /* the half-duplex transceiver's direction pin (omb_avr_uart_direction_pin): a watch
+     * index or -1, the level that selects transmit, bytes the receiver did not get */
+    int gate_watch, gate_tx_level;
+    uint64_t gated_in;
+    uint64_t tx_last; /* the cycle of the last UDRn write */
 } uart_t;
 
 typedef struct {
@@ -71,6 +86,49 @@ typedef struct {
     uint32_t value;
 } symbol_t;
 
+/* An IO callback of simavr's, wrapped to count its calls (fast-forward, below). */
+typedef struct {
+    struct omb_avr *h;
+    avr_io_read_t read;
+    avr_io_write_t write;
+    void *param;
+} io_hook_t;
+
+typedef struct {
+    avr_cycle_count_t when;
+    avr_cycle_timer_t timer;
+    void *param;
+} timer_sig_t;
+
+/* Fast-forward over a loop whose state repeats (see ff_step). */
+enum { FF_IDLE, FF_ARMED };
+enum {
+    FF_MIN_WAIT = 16,     /* instructions before a first attempt after an event */
+    FF_MAX_WAIT = 4096,   /* the longest back-off after failed attempts */
+    FF_MAX_STEPS = 4096,  /* instructions an attempt watches for the state to repeat */
+    FF_MAX_PASS = 64,     /* a PC not seen again within this many is not in the loop */
+    FF_SIG_WORDS = OMB_AVR_UARTS * 9 + 3 /* the harness's own state (ff_harness_sig) */
+};
+
+typedef struct {
+    int on;
+    int phase;
+    uint32_t wait, backoff, steps, since; /* since: instructions since pc0 last came */
+    int matched;                /* 0: looking for a repeat; 1: one period seen, verifying */
+    avr_flashaddr_t pc0;
+    uint64_t mark, period;      /* cycle of the last match, the period found */
+    uint64_t io_calls;          /* h->io_calls at the snapshot */
+    avr_cycle_count_t first_when; /* the earliest cycle timer at the snapshot */
+    uint8_t *ram;               /* data[0 .. ramend] */
+    uint8_t sreg[8];
+    int8_t istate;
+    unsigned pend_r, pend_w, running;
+    size_t ntimers;
+    timer_sig_t timers[MAX_CYCLE_TIMERS];
+    uint64_t sig[FF_SIG_WORDS];
+    uint64_t skipped, skips;    /* cycles jumped over, and how many jumps */
+} ff_t;
+
 struct omb_avr {
     avr_t *avr;
     uart_t uart[OMB_AVR_UARTS];
@@ -80,11 +138,14 @@ struct omb_avr {
     symbol_t *symbols;
     size_t nsymbols;
     int64_t heap_start;
-    unsigned packet_mask, byte_mask; /* the events of omb_avr_run_until_event */
+    unsigned packet_mask, byte_mask, mip_mask; /* the events of omb_avr_run_until_event */
     int stopped_uart;                /* the UART whose byte was one, or -1 */
     uint64_t slept;                  /* cycles the CPU spent in SLEEP */
     int gdb;                         /* simavr's gdb stub is on (omb_avr_gdb_start) */
     int saved_stdout;                /* fd 1 while simavr's stub prints to fd 2, or -1 */
+    io_hook_t hooks_r[MAX_IOs], hooks_w[MAX_IOs]; /* simavr's IO callbacks, counted */
+    uint64_t io_calls;               /* calls of a counted IO callback so far */
+    ff_t ff;
 };
 
 static int log_push(log_t *l, uint64_t cycle, uint8_t value) {
@@ -133,15 +194,48 @@ static void never_sleep(avr_t *avr, avr_cycle_count_t how_long) {
 
 /* ---- UART bridging ------------------------------------------------------------------ */
 
+/* Whether a transmitted byte may complete a MIP packet for a device's parser: it is the last
+ * byte of a candidate that starts with 75 65 anywhere earlier (its length byte says where it
+ * ends). A parser that scans for the sync, rescans after a bad checksum or drops a stale
+ * start (sim_hw/devices/gx4.py, as mip_sdk) only ever emits a packet at such a byte, so
+ * stopping there and nowhere else inside a packet loses no moment a device could answer. */
+static int mip_may_end(uart_t *u, uint8_t b) {
+    uint64_t k = u->mip_k++;
+    int ends = k < u->mip_bytewise_until;
+    for (int i = 0; i < u->mip_npend;) {
+        if (u->mip_ends[i] == k) {
+            ends = 1;
+            u->mip_ends[i] = u->mip_ends[--u->mip_npend];
+        } else {
+            i++;
+        }
+    }
+    if (k >= 3 && u->mip_last[0] == 0x75 && u->mip_last[1] == 0x65) { /* b: a length */
+        if (u->mip_npend < MIP_PENDING) {
+            u->mip_ends[u->mip_npend++] = k + b + 2;
+        } else {
+            u->mip_bytewise_until = k + MIP_MAX_PACKET;
+        }
+    }
+    u->mip_last[0] = u->mip_last[1];
+    u->mip_last[1] = u->mip_last[2];
+    u->mip_last[2] = b;
+    return ends;
+}
+
 static void on_uart_output(avr_irq_t *irq, uint32_t value, void *param) {
     (void)irq;
     uart_t *u = param;
     omb_avr_t *h = u->h;
-    (void)log_push(&u->out, h->avr->cycle, (uint8_t)value);
+    uint64_t now = h->avr->cycle;
+    u->tx_last = now;
+    (void)log_push(&u->out, now, (uint8_t)value);
     unsigned bit = 1u << u->index;
     /* framing kept whatever the masks: whether the byte ends a Dynamixel 1.0 packet */
     int ends = dxl_frame_byte(u->frame, &u->frame_n, (uint8_t)value) != 0;
-    if (h->stopped_uart < 0 && ((h->byte_mask & bit) || ((h->packet_mask & bit) && ends))) {
+    int mip_ends = mip_may_end(u, (uint8_t)value);
+    if (h->stopped_uart < 0 && ((h->byte_mask & bit) || ((h->packet_mask & bit) && ends) ||
+                                ((h->mip_mask & bit) && mip_ends))) {
         h->stopped_uart = u->index;
     }
 }
@@ -154,6 +248,19 @@ static avr_cycle_count_t feed_uart(avr_t *avr, avr_cycle_count_t when, void *par
         uint64_t due = p->not_before > u->next_free ? p->not_before : u->next_free;
         if (due > avr->cycle) return due;
         uint8_t byte = p->byte;
+        if (u->gate_watch >= 0 && u->h->pins[u->gate_watch].level == u->gate_tx_level &&
+            avr->cycle > u->tx_last + 2 * u->uart->cycles_per_byte + u->uart->cycles_per_byte / 11) {
+            /* the transceiver's receiver is off: the byte never arrives. Not while the chip's
+             * last byte may still be leaving (data register and shift register: two of
+             * simavr's byte times after its UDRn write, and a bit): simavr's 11-bit bytes end
+             * a burst on the chip (TXCn, where a firmware releases the line) later than at
+             * a servo, which may answer at once, and the firmware is given that time. */
+            u->q_head = (u->q_head + 1) % u->q_cap;
+            u->q_count--;
+            u->next_free = due + u->uart->cycles_per_byte;
+            u->gated_in++;
+            continue;
+        }
         u->q_head = (u->q_head + 1) % u->q_cap;
         u->q_count--;
         u->next_free = due + u->uart->cycles_per_byte;
@@ -263,6 +370,276 @@ int64_t omb_avr_symbol(omb_avr_t *h, const char *name) {
     return -1;
 }
 
+/* ---- the timers' phase-correct modes ----------------------------------------------
+ * libsimavr 1.6's ATmega2560 (cores/sim_mega2560.c) leaves the phase-correct PWM modes out
+ * of its timers' mode tables (its "TODO: 1 PWM phase correct 8bit"); a timer set to one gets
+ * a zeroed entry, TOP 0, and overflows on every prescaled tick. The Arduino core's init() sets
+ * Timers 1 to 5 to mode 1 (wiring.c: WGMn0, "put timer 1 in 8-bit phase correct pwm mode"),
+ * so a sketch had five cycle timers firing every 64 cycles, a fifth of simavr's time and no
+ * stretch of the CPU alone longer than that. The ATmega2560 datasheet (Table 16-8 for Timers
+ * 0 and 2, Table 17-2 for 1, 3, 4, 5: Waveform Generation Mode Bit Description) gives these
+ * modes their TOP; the entries below are the ones simavr's later releases added (avr_timer.h
+ * WGM_OPS_16: 1-3 "FCPWM" 8, 9, 10 bits), in simavr's kinds. simavr counts them up only, so a
+ * phase-correct period is (TOP + 1) ticks, not the datasheet's 2 TOP: the TOVn and OCFnx flags
+ * come twice as often as on the chip (neither firmware here reads them; a note in docs/avr.md). */
+static void fill_timer_modes(avr_t *avr) {
+    for (avr_io_t *io = avr->io_port; io; io = io->next) {
+        if (!io->kind || strcmp(io->kind, "timer") != 0) continue;
+        avr_timer_t *t = (avr_timer_t *)io;
+        int sixteen = t->wgm[3].reg != 0; /* WGMn3: Timers 1, 3, 4, 5 */
+        const avr_timer_wgm_t pc8 = AVR_TIMER_WGM_FCPWM8(), pc9 = AVR_TIMER_WGM_FCPWM9(),
+                              pc10 = AVR_TIMER_WGM_FCPWM10(), pc_ocra = AVR_TIMER_WGM_OCPWM(),
+                              pc_icr = AVR_TIMER_WGM_ICPWM();
+        avr_timer_wgm_t want[16] = {{0}};
+        if (sixteen) {
+            want[1] = pc8;   /* PWM, phase correct, 8-bit: TOP 0x00FF */
+            want[2] = pc9;   /* 9-bit: 0x01FF */
+            want[3] = pc10;  /* 10-bit: 0x03FF */
+            want[8] = pc_icr; /* phase and frequency correct, TOP ICRn */
+            want[9] = pc_ocra; /* phase and frequency correct, TOP OCRnA */
+            want[10] = pc_icr; /* phase correct, TOP ICRn */
+            want[11] = pc_ocra; /* phase correct, TOP OCRnA */
+        } else {
+            want[1] = pc8;     /* PWM, phase correct: TOP 0xFF */
+            want[5] = pc_ocra; /* PWM, phase correct: TOP OCRA */
+        }
+        for (int m = 0; m < 16; ++m) {
+            if (t->wgm_op[m].kind == avr_timer_wgm_none && want[m].kind != avr_timer_wgm_none)
+                t->wgm_op[m] = want[m];
+        }
+    }
+}
+
+/* ---- fast-forward over a loop whose state repeats ----------------------------------
+ * A firmware that busy-waits (Arduino's Stream::timedRead polling millis() and its receive
+ * buffer, HardwareSerial::flush polling TXCn) runs the same few instructions thousands of
+ * times between two events, with the same registers and RAM each time round. When the
+ * machine's whole state at one PC (data space: registers, IO, RAM; SREG; the interrupt
+ * state; simavr's cycle timers; the harness's own UART queues and logs) is the same after a
+ * pass as before it, twice running, and nothing but the CPU acted meanwhile (no cycle timer
+ * fired, no IO callback ran except the UART status reads, which only read the UART's state),
+ * then every further pass that ends before the next cycle timer is that same pass again: the
+ * harness adds their cycles to the counter instead of running them. The CPU then meets the
+ * next timer at the cycle and in the state it would have: instructions, bytes and cycles are
+ * those of a run without it (omb_avr_fast_forward(h, 0); tests/sim_hw/test_avr_fast_forward.py
+ * compares the two). Not with the gdb stub on (a breakpoint inside the loop). A loop that
+ * reads a timer's count (micros() reads TCNT0) has no repeating state and runs as before. */
+
+static uint8_t counted_read(avr_t *avr, avr_io_addr_t addr, void *param) {
+    io_hook_t *k = param;
+    k->h->io_calls++;
+    return k->read(avr, addr, k->param);
+}
+
+static void counted_write(avr_t *avr, avr_io_addr_t addr, uint8_t v, void *param) {
+    io_hook_t *k = param;
+    k->h->io_calls++;
+    k->write(avr, addr, v, k->param);
+}
+
+/* UCSRnA: simavr's status read (avr_uart.c avr_uart_status_read in 1.6) returns the
+ * register with the frame-error bit of the FIFO's head and signals XON when the FIFO is
+ * empty: a function of the UART's state, which only timers and UDRn change. */
+static int uart_status_io(const omb_avr_t *h, int io) {
+    for (int i = 0; i < OMB_AVR_UARTS; ++i) {
+        avr_io_addr_t a = h->uart[i].uart->r_ucsra;
+        if (a && AVR_DATA_TO_IO(a) == io) return 1;
+    }
+    return 0;
+}
+
+/* Every IO callback registered so far (simavr's peripherals, the harness's GPIOR0), but the
+ * UART status reads, counts its calls in h->io_calls. */
+static void hook_io(omb_avr_t *h) {
+    avr_t *avr = h->avr;
+    for (int io = 0; io < MAX_IOs; ++io) {
+        if (avr->io[io].r.c && !uart_status_io(h, io)) {
+            io_hook_t *k = &h->hooks_r[io];
+            k->h = h;
+            k->read = avr->io[io].r.c;
+            k->param = avr->io[io].r.param;
+            avr->io[io].r.c = counted_read;
+            avr->io[io].r.param = k;
+        }
+        if (avr->io[io].w.c) {
+            io_hook_t *k = &h->hooks_w[io];
+            k->h = h;
+            k->write = avr->io[io].w.c;
+            k->param = avr->io[io].w.param;
+            avr->io[io].w.c = counted_write;
+            avr->io[io].w.param = k;
+        }
+    }
+}
+
+static size_t ff_timers(const avr_t *avr, timer_sig_t *out) {
+    size_t n = 0;
+    for (avr_cycle_timer_slot_p t = avr->cycle_timers.timer; t && n < MAX_CYCLE_TIMERS;
+         t = t->next) {
+        out[n].when = t->when;
+        out[n].timer = t->timer;
+        out[n].param = t->param;
+        n++;
+    }
+    return n;
+}
+
+static void ff_harness_sig(const omb_avr_t *h, uint64_t *sig) {
+    size_t k = 0;
+    for (int i = 0; i < OMB_AVR_UARTS; ++i) {
+        const uart_t *u = &h->uart[i];
+        sig[k++] = u->q_count;
+        sig[k++] = u->q_head;
+        sig[k++] = u->next_free;
+        sig[k++] = (uint64_t)u->xoff;
+        sig[k++] = (uint64_t)u->timer_armed;
+        sig[k++] = (uint64_t)u->frame_n;
+        sig[k++] = u->out.count;
+        sig[k++] = u->in.count + u->gated_in;
+        sig[k++] = u->tx_last;
+    }
+    uint64_t pins = 0;
+    for (int i = 0; i < h->npins; ++i) pins += h->pins[i].log.count;
+    sig[k++] = pins;
+    sig[k++] = h->markers.count;
+    sig[k++] = (uint64_t)(int64_t)h->stopped_uart;
+}
+
+/* The registers, SREG and the stack pointer: what a pass of a loop that is not the same
+ * pass again nearly always changes (a counter, a pointer), compared before the rest. */
+static int ff_same_registers(const omb_avr_t *h) {
+    const ff_t *f = &h->ff;
+    const avr_t *avr = h->avr;
+    return memcmp(avr->data, f->ram, 32) == 0 &&
+           memcmp(avr->sreg, f->sreg, sizeof f->sreg) == 0 &&
+           avr->data[R_SPL] == f->ram[R_SPL] && avr->data[R_SPH] == f->ram[R_SPH];
+}
+
+/* The registers to see come round at the watched PC, from now. */
+static void ff_watch_from_here(omb_avr_t *h) {
+    ff_t *f = &h->ff;
+    avr_t *avr = h->avr;
+    memcpy(f->ram, avr->data, 32);
+    f->ram[R_SPL] = avr->data[R_SPL];
+    f->ram[R_SPH] = avr->data[R_SPH];
+    memcpy(f->sreg, avr->sreg, sizeof f->sreg);
+    f->mark = avr->cycle;
+    f->matched = 0;
+}
+
+/* Start watching at this PC (the rest of the state once its registers come round). */
+static void ff_arm(omb_avr_t *h) {
+    ff_t *f = &h->ff;
+    avr_t *avr = h->avr;
+    avr_cycle_timer_slot_p first = avr->cycle_timers.timer;
+    f->first_when = first ? first->when : UINT64_MAX;
+    f->io_calls = h->io_calls;
+    f->pc0 = avr->pc;
+    f->steps = f->since = 0;
+    ff_watch_from_here(h);
+    f->phase = FF_ARMED;
+}
+
+/* The whole state, taken when the registers have come round once. */
+static void ff_snapshot(omb_avr_t *h) {
+    ff_t *f = &h->ff;
+    avr_t *avr = h->avr;
+    memcpy(f->ram, avr->data, (size_t)avr->ramend + 1);
+    memcpy(f->sreg, avr->sreg, sizeof f->sreg);
+    f->istate = avr->interrupt_state;
+    f->pend_r = avr->interrupts.pending.read;
+    f->pend_w = avr->interrupts.pending.write;
+    f->running = avr->interrupts.running_ptr;
+    f->ntimers = ff_timers(avr, f->timers);
+    ff_harness_sig(h, f->sig);
+}
+
+/* The machine's state is the snapshot's (the registers already are). */
+static int ff_same(const omb_avr_t *h) {
+    const ff_t *f = &h->ff;
+    const avr_t *avr = h->avr;
+    if (avr->interrupt_state != f->istate || avr->interrupts.pending.read != f->pend_r ||
+        avr->interrupts.pending.write != f->pend_w || avr->interrupts.running_ptr != f->running)
+        return 0;
+    if (memcmp(avr->data + 32, f->ram + 32, (size_t)avr->ramend + 1 - 32) != 0) return 0;
+    timer_sig_t now[MAX_CYCLE_TIMERS];
+    size_t n = ff_timers(avr, now);
+    if (n != f->ntimers) return 0;
+    for (size_t i = 0; i < n; ++i) {
+        if (now[i].when != f->timers[i].when || now[i].timer != f->timers[i].timer ||
+            now[i].param != f->timers[i].param)
+            return 0;
+    }
+    uint64_t sig[FF_SIG_WORDS];
+    ff_harness_sig(h, sig);
+    return memcmp(sig, f->sig, sizeof sig) == 0;
+}
+
+static void ff_fail(ff_t *f) {
+    f->backoff = f->backoff < FF_MAX_WAIT / 2 ? f->backoff * 2 : FF_MAX_WAIT;
+    f->wait = f->backoff;
+    f->phase = FF_IDLE;
+}
+
+/* After each instruction while fast-forward is on: wait, arm at the PC, see the registers
+ * come round there (one pass), take the whole state, see it all come round after a second
+ * pass of the same length, then jump over the passes that end before the next cycle timer. */
+static void ff_step(omb_avr_t *h) {
+    ff_t *f = &h->ff;
+    avr_t *avr = h->avr;
+    if (avr->state != cpu_Running) {
+        if (f->phase == FF_ARMED) ff_fail(f);
+        return;
+    }
+    if (f->phase == FF_IDLE) {
+        if (--f->wait == 0) ff_arm(h);
+        return;
+    }
+    if (++f->steps > FF_MAX_STEPS || h->io_calls != f->io_calls || avr->cycle >= f->first_when) {
+        ff_fail(f); /* not a loop of the CPU alone, or a timer fired */
+        return;
+    }
+    if (avr->pc != f->pc0) {
+        if (++f->since > FF_MAX_PASS) ff_arm(h); /* a PC off the loop (its way in): here */
+        return;
+    }
+    f->since = 0;
+    if (!ff_same_registers(h) || (f->matched && !ff_same(h))) {
+        /* not yet the same pass (the loop's entry, a byte just taken): watch from here */
+        ff_watch_from_here(h);
+        return;
+    }
+    uint64_t p = avr->cycle - f->mark;
+    if (!f->matched) { /* one pass: the whole state now, and a second pass to compare */
+        ff_snapshot(h);
+        f->period = p;
+        f->mark = avr->cycle;
+        f->matched = 1;
+        return;
+    }
+    if (p != f->period) {
+        ff_fail(f);
+        return;
+    }
+    /* passes that end before the next timer: cycle + n p < first_when */
+    uint64_t n = (f->first_when - 1 - avr->cycle) / p;
+    if (n > 0) {
+        avr->cycle += n * p;
+        f->skipped += n * p;
+        f->skips++;
+    }
+    f->backoff = f->wait = FF_MIN_WAIT;
+    f->phase = FF_IDLE;
+}
+
+void omb_avr_fast_forward(omb_avr_t *h, int on) {
+    h->ff.on = on != 0;
+    h->ff.phase = FF_IDLE;
+    h->ff.backoff = h->ff.wait = FF_MIN_WAIT;
+}
+
+uint64_t omb_avr_skipped_cycles(omb_avr_t *h) { return h->ff.skipped; }
+
 /* ---- life cycle --------------------------------------------------------------------- */
 
 static avr_uart_t *find_uart(avr_t *avr, char name) {
@@ -318,6 +695,7 @@ omb_avr_t *omb_avr_new(const char *elf_path, uint32_t frequency, char *err, size
         return NULL;
     }
     avr_init(h->avr);
+    fill_timer_modes(h->avr);
     h->avr->frequency = frequency;
     h->avr->sleep = never_sleep;
     h->avr->log = LOG_ERROR;
@@ -360,6 +738,7 @@ omb_avr_t *omb_avr_new(const char *elf_path, uint32_t frequency, char *err, size
             omb_avr_free(h);
             return NULL;
         }
+        u->gate_watch = -1;
         uint32_t flags = 0; /* no stdio echo, no usleep() while the firmware polls */
         avr_ioctl(h->avr, AVR_IOCTL_UART_SET_FLAGS('0' + i), &flags);
         u->q_cap = 1024;
@@ -373,6 +752,14 @@ omb_avr_t *omb_avr_new(const char *elf_path, uint32_t frequency, char *err, size
         avr_irq_register_notify(u->irq_base + UART_IRQ_OUT_XOFF, on_xoff, u);
     }
     avr_register_io_write(h->avr, GPIOR0_DATA_ADDR, on_gpior0, h);
+    hook_io(h); /* after every registration: the fast-forward counts their calls */
+    h->ff.ram = malloc((size_t)h->avr->ramend + 1);
+    if (!h->ff.ram) {
+        snprintf(err, err_len, "out of memory");
+        omb_avr_free(h);
+        return NULL;
+    }
+    omb_avr_fast_forward(h, 1);
 
     if (h->heap_start > 0 && h->heap_start <= h->avr->ramend) {
         memset(h->avr->data + h->heap_start, OMB_AVR_STACK_PAINT,
@@ -390,6 +777,7 @@ void omb_avr_free(omb_avr_t *h) {
     }
     for (int i = 0; i < h->npins; ++i) log_free(&h->pins[i].log);
     log_free(&h->markers);
+    free(h->ff.ram);
     for (size_t i = 0; i < h->nsymbols; ++i) free(h->symbols[i].name);
     free(h->symbols);
     if (h->avr) {
@@ -482,6 +870,7 @@ int omb_avr_run_until(omb_avr_t *h, uint64_t cycle) {
     while (avr->cycle < cycle) {
         state = run_one(h);
         if (state == cpu_Done || state == cpu_Crashed || held(h)) break;
+        if (h->ff.on && !h->gdb) ff_step(h);
     }
     avr_cycle_timer_cancel(avr, stop_here, h);
     stub_output_end(h);
@@ -489,22 +878,24 @@ int omb_avr_run_until(omb_avr_t *h, uint64_t cycle) {
 }
 
 int omb_avr_run_until_event(omb_avr_t *h, uint64_t cycle, unsigned packet_mask,
-                            unsigned byte_mask, int *stopped_uart) {
+                            unsigned byte_mask, unsigned mip_mask, int *stopped_uart) {
     avr_t *avr = h->avr;
     int state = avr->state;
     h->packet_mask = packet_mask;
     h->byte_mask = byte_mask;
+    h->mip_mask = mip_mask;
     h->stopped_uart = -1;
     stub_output_begin(h);
     arm_stop(h, cycle);
     while (avr->cycle < cycle && h->stopped_uart < 0) {
         state = run_one(h);
         if (state == cpu_Done || state == cpu_Crashed || held(h)) break;
+        if (h->ff.on && !h->gdb) ff_step(h);
     }
     avr_cycle_timer_cancel(avr, stop_here, h);
     stub_output_end(h);
     *stopped_uart = h->stopped_uart;
-    h->packet_mask = h->byte_mask = 0;
+    h->packet_mask = h->byte_mask = h->mip_mask = 0;
     h->stopped_uart = -1;
     return state;
 }
@@ -553,6 +944,19 @@ int omb_avr_uart_send(omb_avr_t *h, int uart, const uint8_t *data, size_t n, uin
 int omb_avr_uart_send_each(omb_avr_t *h, int uart, const uint8_t *data,
                            const uint64_t *at_cycles, size_t n) {
     return queue_bytes(h, uart, data, n, at_cycles, 1);
+}
+
+int omb_avr_uart_direction_pin(omb_avr_t *h, int uart, char port, int bit, int transmit_level) {
+    if (uart < 0 || uart >= OMB_AVR_UARTS) return -1;
+    int watch = omb_avr_watch_pin(h, port, bit);
+    if (watch < 0) return -1;
+    h->uart[uart].gate_watch = watch;
+    h->uart[uart].gate_tx_level = transmit_level != 0;
+    return watch;
+}
+
+uint64_t omb_avr_uart_gated_in(omb_avr_t *h, int uart) {
+    return uart >= 0 && uart < OMB_AVR_UARTS ? h->uart[uart].gated_in : 0;
 }
 
 size_t omb_avr_uart_queued(omb_avr_t *h, int uart) {

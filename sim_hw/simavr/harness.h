@@ -37,6 +37,12 @@ uint64_t omb_avr_cycle(omb_avr_t *h);
  * to its next timer or UART event instead of running them one by one. */
 uint64_t omb_avr_slept_cycles(omb_avr_t *h);
 int omb_avr_state(omb_avr_t *h);
+/* Fast-forward over a busy-wait (on from load): a loop whose whole state comes round again
+ * at one PC with nothing but the CPU acting is jumped over up to the next cycle timer,
+ * cycle-exact (harness.c says when). Off: every instruction is run. */
+void omb_avr_fast_forward(omb_avr_t *h, int on);
+/* Cycles the fast-forward has jumped over since load. */
+uint64_t omb_avr_skipped_cycles(omb_avr_t *h);
 /* Start simavr's gdb stub (avr_gdb_init) on TCP `port` (it listens on every interface) and
  * hold the CPU at its reset vector: runs advance no cycle while the debugger holds it (not
  * yet connected, at a breakpoint, between steps), so simulated time stops with it. When the
@@ -49,10 +55,12 @@ int omb_avr_gdb_start(omb_avr_t *h, int port);
  * firmware's UDRn write of a byte that is an event for the devices on the other end:
  * on a UART in `packet_mask` (bit n: USARTn) the last byte of a Dynamixel 1.0 packet by
  * its framing alone (FF FF ID LEN, then LEN bytes; no checksum check), on one in
- * `byte_mask` any byte. A co-simulation then meets the devices only where they can act.
+ * `mip_mask` a byte that may end a MIP packet (the last of length + 6 bytes from any 75 65
+ * before it: harness.c mip_may_end), on one in `byte_mask` any byte. A co-simulation then
+ * meets the devices only where they can act.
  * Returns simavr's CPU state; *stopped_uart is the UART that stopped it, or -1. */
 int omb_avr_run_until_event(omb_avr_t *h, uint64_t cycle, unsigned packet_mask,
-                            unsigned byte_mask, int *stopped_uart);
+                            unsigned byte_mask, unsigned mip_mask, int *stopped_uart);
 
 /* Queue bytes to receive on a UART, the first not before `at_cycle`. 0, or -1. */
 int omb_avr_uart_send(omb_avr_t *h, int uart, const uint8_t *data, size_t n, uint64_t at_cycle);
@@ -61,6 +69,14 @@ int omb_avr_uart_send(omb_avr_t *h, int uart, const uint8_t *data, size_t n, uin
  * 0, or -1. */
 int omb_avr_uart_send_each(omb_avr_t *h, int uart, const uint8_t *data,
                            const uint64_t *at_cycles, size_t n);
+/* A half-duplex line's direction pin (port 'A'..'L', bit): bytes queued for `uart` reach its
+ * receiver only while the pin is not at `transmit_level` (the transceiver's receiver is off
+ * while it drives the line); the pin is watched from now (omb_avr_watch_pin). Returns the
+ * watch index, or -1. What the firmware transmits is gated by the caller (the pin's changes
+ * are in the watch's log). */
+int omb_avr_uart_direction_pin(omb_avr_t *h, int uart, char port, int bit, int transmit_level);
+/* Bytes the direction pin kept from the receiver so far. */
+uint64_t omb_avr_uart_gated_in(omb_avr_t *h, int uart);
 /* Bytes still queued for the firmware to receive. */
 size_t omb_avr_uart_queued(omb_avr_t *h, int uart);
 /* simavr's byte time of a UART in cycles (it counts 11 bits per 8N1 byte). */
