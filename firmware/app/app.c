@@ -4,6 +4,7 @@
 #include <string.h>
 
 #include "app/app_config.h"
+#include "app/params.h"
 #include "app/telemetry.h"
 #include "board/hal.h"
 #include "core/imu_input.h"
@@ -95,10 +96,18 @@ static void send_bulk_read(app_t *a, uint32_t now)
     a->bus.sent_us = now;
 }
 
+/* boot refused the EEPROM's block and no save has written a good one since (app.h) */
+static uint8_t params_on_defaults(const app_t *a)
+{
+    return (uint8_t)(a->param_load != APP_PARAM_LOADED && a->param_load != APP_PARAM_BLANK);
+}
+
 static void send_telemetry(app_t *a, uint8_t flags, uint32_t t_us)
 {
     uint8_t buf[APP_TELEM_FRAME];
-    uint8_t n = app_telemetry_frame(a, flags, t_us, buf, sizeof buf);
+    uint8_t n;
+    if (params_on_defaults(a)) flags = (uint8_t)(flags | APP_FLAG_PARAM_DEFAULTS);
+    n = app_telemetry_frame(a, flags, t_us, buf, sizeof buf);
     /* Only whole frames, and only onto an idle line: a frame still leaving (6.25 ms of 8)
      * means the link is behind; skipping one shows as a gap in seq. */
     if (n != 0 && hal_serial_tx_pending(HAL_PORT_TELEMETRY) == 0) {
@@ -474,6 +483,121 @@ static void bulk_status(app_t *a, const dxl_packet *pkt)
     if (a->bulk_got == APP_BOTH_SERVOS) bulk_close(a);
 }
 
+/* ---------------------------------------------------------------- parameters (params.h) */
+
+/* A reply frame: A5 5C | LEN | cmd | result | data | CK_A CK_B (LEN = 2 + n). */
+static void send_reply(app_t *a, uint8_t cmd, uint8_t result, const uint8_t *data, uint8_t n)
+{
+    uint8_t buf[APP_REPLY_MAX];
+    uint8_t ck_a = 0;
+    uint8_t ck_b = 0;
+    uint8_t k;
+    uint8_t len = (uint8_t)(6u + n);
+    buf[0] = APP_CMD_SYNC1;
+    buf[1] = APP_REPLY_SYNC2;
+    buf[2] = (uint8_t)(2u + n);
+    buf[3] = cmd;
+    buf[4] = result;
+    memcpy(buf + 5, data, n);
+    for (k = 0; k < (uint8_t)(len - 2u); k++) {
+        ck_a = (uint8_t)(ck_a + buf[k]);
+        ck_b = (uint8_t)(ck_b + ck_a);
+    }
+    buf[len - 2u] = ck_a;
+    buf[len - 1u] = ck_b;
+    send(a, HAL_PORT_TELEMETRY, buf, (int16_t)len);
+}
+
+static uint8_t put16(uint8_t *p, int16_t v)
+{
+    uint16_t u = (uint16_t)v;
+    p[0] = (uint8_t)(u & 0xFFu);
+    p[1] = (uint8_t)(u >> 8);
+    return 2;
+}
+
+/* PARAM_GET's reply (and PARAM_SET's, with the value in force). */
+static void send_param(app_t *a, uint8_t cmd, uint8_t result, uint8_t i)
+{
+    uint8_t data[APP_REPLY_MAX - 7];
+    app_param_def_t d;
+    uint8_t n = 0;
+    uint8_t k;
+    data[n++] = i;
+    if (!app_param_def(i, &d)) {
+        send_reply(a, cmd, APP_PARAM_ERR_INDEX, data, n);
+        return;
+    }
+    n = (uint8_t)(n + put16(data + n, app_param_read(&a->core.cfg, i)));
+    n = (uint8_t)(n + put16(data + n, d.min));
+    n = (uint8_t)(n + put16(data + n, d.max));
+    n = (uint8_t)(n + put16(data + n, app_param_default(i)));
+    data[n++] = d.type;
+    data[n++] = d.frac;
+    data[n++] = d.flags;
+    for (k = 0; k < APP_PARAM_NAME_MAX && d.name[k] != 0; k++) data[n++] = (uint8_t)d.name[k];
+    send_reply(a, cmd, result, data, n);
+}
+
+/* The core runs: only parameters marked safe may change, and nothing is saved or reset. */
+static uint8_t armed(const app_t *a)
+{
+    return (uint8_t)(a->state == APP_STATE_RUN);
+}
+
+/* Parameter i = value from now on (between two control steps: the step after sees all of
+ * it); the reply says what is in force. Written in place (no copy of the configuration on
+ * the stack): app_param_write changes nothing unless the value is good, and
+ * omb_core_configure then derives what the step needs from it. */
+static void param_apply(app_t *a, uint8_t i, int16_t value)
+{
+    uint8_t r = app_param_write(&a->core.cfg, i, value, armed(a));
+    if (r == APP_PARAM_OK) omb_core_configure(&a->core, &a->core.cfg);
+    send_param(a, APP_CMD_PARAM_SET, r, i);
+}
+
+/* Before a control step: the set waiting for it. */
+static void params_due(app_t *a)
+{
+    if (a->param_due == 0u) return;
+    param_apply(a, (uint8_t)(a->param_due - 1u), a->param_value);
+    a->param_due = 0;
+}
+
+static void on_param_command(app_t *a, const app_cmd_t *cmd)
+{
+    uint8_t data[2] = {0, 0};
+    if (cmd->cmd == APP_CMD_PARAM_COUNT) {
+        data[0] = APP_PARAM_COUNT;
+        data[1] = a->param_load;
+        send_reply(a, cmd->cmd, APP_PARAM_OK, data, 2);
+    } else if (cmd->cmd == APP_CMD_PARAM_GET) {
+        send_param(a, cmd->cmd, APP_PARAM_OK, cmd->args[0]);
+    } else if (cmd->cmd == APP_CMD_PARAM_SET) {
+        if (!armed(a)) { /* no step runs: at once (after one left waiting by a fault) */
+            params_due(a);
+            param_apply(a, cmd->args[0], app_cmd_i16(cmd, 1));
+        } else if (a->param_due != 0u) {
+            send_param(a, cmd->cmd, APP_PARAM_ERR_BUSY, cmd->args[0]);
+        } else if (cmd->args[0] >= APP_PARAM_COUNT) {
+            send_param(a, cmd->cmd, APP_PARAM_ERR_INDEX, cmd->args[0]);
+        } else {
+            a->param_due = (uint8_t)(cmd->args[0] + 1u); /* run_step applies and answers */
+            a->param_value = app_cmd_i16(cmd, 1);
+        }
+    } else if (armed(a)) { /* SAVE blocks for milliseconds; RESET changes every parameter */
+        send_reply(a, cmd->cmd, APP_PARAM_ERR_ARMED, data, cmd->cmd == APP_CMD_PARAM_SAVE);
+    } else if (cmd->cmd == APP_CMD_PARAM_SAVE) {
+        data[0] = app_param_save(&a->core.cfg);
+        a->param_load = APP_PARAM_LOADED; /* the block is good now */
+        send_reply(a, cmd->cmd, APP_PARAM_OK, data, 1);
+    } else if (cmd->cmd == APP_CMD_PARAM_RESET) {
+        omb_config_default(&a->core.cfg); /* in place, as param_apply */
+        omb_core_configure(&a->core, &a->core.cfg);
+        send_reply(a, cmd->cmd, APP_PARAM_OK, data, 0);
+    }
+}
+
 /* The control step: the core, then the goal words (APP_GOAL_ADDR), then the next bulk read. */
 static void run_step(app_t *a, uint8_t imu_fresh, uint8_t watchdog)
 {
@@ -484,6 +608,7 @@ static void run_step(app_t *a, uint8_t imu_fresh, uint8_t watchdog)
     a->enc_fresh = 0;
     a->step_us = now;
     if (a->state == APP_STATE_RUN) {
+        params_due(a); /* a set takes effect here, whole, at a period's start */
         a->sens.flags = flags;
         omb_core_step(&a->core, &a->sens, &a->out);
         if (!a->out.torque_on) {
@@ -596,6 +721,8 @@ static void on_command(app_t *a, const app_cmd_t *cmd)
         omb_core_set_velocity(&a->core, app_cmd_i16(cmd, 0), app_cmd_i16(cmd, 2));
     } else if (cmd->cmd == APP_CMD_DISARM) {
         fault(a, APP_FAULT_COMMAND, 0, 0);
+    } else {
+        on_param_command(a, cmd);
     }
 }
 
@@ -632,6 +759,11 @@ void app_init(app_t *a)
     (void)hal_serial_set_baud(HAL_PORT_DXL, APP_DXL_BAUD);
     (void)hal_serial_set_baud(HAL_PORT_IMU, APP_IMU_BAUD);
     omb_core_init(&a->core);
+    {
+        omb_config_t cfg = a->core.cfg; /* the compiled defaults */
+        a->param_load = app_param_load(&cfg);
+        if (a->param_load == APP_PARAM_LOADED) omb_core_configure(&a->core, &cfg);
+    }
     dxl_parser_init(&a->dxl);
     mip_parser_init(&a->mip);
     app_cmd_init(&a->cmd, APP_CMD_GAP_US);

@@ -97,7 +97,10 @@ enum app_frame_flags {
     APP_FLAG_ENC_FRESH = 0x02, /* ... both encoder readings (OMB_ENC_FRESH) */
     APP_FLAG_TORQUE_ON = 0x04, /* the step sent goal torques (else torque off) */
     APP_FLAG_STEP = 0x08,      /* the frame is a control step's (else a boot/fault tick's) */
-    APP_FLAG_WATCHDOG = 0x10   /* the step was run by the tick watchdog, not by an IMU packet */
+    APP_FLAG_WATCHDOG = 0x10,  /* the step was run by the tick watchdog, not by an IMU packet */
+    APP_FLAG_PARAM_DEFAULTS = 0x20 /* boot refused the EEPROM's parameter block (app_t.param_load
+                                      says why) and no save has written a good one since: the
+                                      compiled defaults, and any set since, are in force */
 };
 
 /* One request/response exchange on a link (boot steps, the cycle's bulk read). */
@@ -145,6 +148,10 @@ typedef struct {
     uint32_t step_us;     /* hal_micros() at the last step */
     uint32_t imu_us;      /* hal_micros() at the last IMU packet that drove a step */
     uint32_t imu_sched_us; /* the step schedule: when the last IMU-driven step was due */
+    uint8_t param_load;   /* enum app_param_load (params.h): what boot found in the EEPROM */
+    uint8_t param_due;    /* a PARAM_SET waiting for the next control period: its index + 1
+                             (0: none), applied before the step and answered then */
+    int16_t param_value;  /* ... and its value */
 } app_t;
 
 /* The configuration a build was made with (app_config.h). */

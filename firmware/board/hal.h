@@ -9,7 +9,7 @@
  * Ports: three serial links. The Dynamixel bus is RS-485 half duplex: the board drives the
  * transceiver's direction pin itself (transmit while bytes are queued, back to receive when
  * the last stop bit has left), so the application only writes and reads bytes.
- * All functions are non-blocking.
+ * All functions are non-blocking, but hal_eeprom_update.
  */
 #ifndef OMBURO_BOARD_HAL_H
 #define OMBURO_BOARD_HAL_H
@@ -45,6 +45,13 @@ void hal_watchdog_kick(void);
  * never held back from hal_serial_read: `bytes` only spares a wake-up per byte. A no-op on
  * the host. */
 void hal_idle(uint8_t port, uint8_t bytes);
+/* The parameters' non-volatile memory (the ATmega2560's 4 KB EEPROM; a RAM array, or a file
+ * the runner loads and saves, on the host). Read n bytes from addr. */
+void hal_eeprom_read(uint16_t addr, uint8_t *dst, uint8_t n);
+/* Write n bytes at addr, programming only the bytes that differ; returns how many were
+ * programmed. The one function here that blocks: about 3.4 ms per programmed byte on the
+ * AVR (ATmega2560 datasheet, EEPROM programming time), kicking the watchdog between bytes. */
+uint8_t hal_eeprom_update(uint16_t addr, const uint8_t *src, uint8_t n);
 // @cffi-end
 
 #endif

@@ -53,7 +53,12 @@ enum {
     APP_CMD_MAX_ARGS = 8,
     APP_CMD_FRAME_MAX = 14, /* 2 sync + LEN + CMD + APP_CMD_MAX_ARGS + 2 checksum */
     APP_CMD_SET_VELOCITY = 0x01,
-    APP_CMD_DISARM = 0x02
+    APP_CMD_DISARM = 0x02,
+    APP_CMD_PARAM_COUNT = 0x03,
+    APP_CMD_PARAM_GET = 0x04,
+    APP_CMD_PARAM_SET = 0x05,
+    APP_CMD_PARAM_SAVE = 0x06,
+    APP_CMD_PARAM_RESET = 0x07
 };
 /* telemetry-commands: end */
 

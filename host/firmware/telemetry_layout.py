@@ -68,6 +68,16 @@ CMD_MAX_ARGS = 8
 COMMANDS: dict[str, tuple[int, tuple[tuple[str, str], ...]]] = {
     "SET_VELOCITY": (1, (("vx", "i16"), ("vy", "i16"))),
     "DISARM": (2, ()),
+    "PARAM_COUNT": (3, ()),
+    "PARAM_GET": (4, (("index", "u8"),)),
+    "PARAM_SET": (5, (("index", "u8"), ("value", "i16"))),
+    "PARAM_SAVE": (6, ()),
+    "PARAM_RESET": (7, ()),
 }
 CMD_SET_VELOCITY = 0x01
 CMD_DISARM = 0x02
+CMD_PARAM_COUNT = 0x03
+CMD_PARAM_GET = 0x04
+CMD_PARAM_SET = 0x05
+CMD_PARAM_SAVE = 0x06
+CMD_PARAM_RESET = 0x07

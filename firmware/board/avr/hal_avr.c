@@ -25,6 +25,7 @@
  *
  * Register and bit names are the datasheet's (ATmega2560, Atmel-2549).
  */
+#include <avr/eeprom.h>
 #include <avr/interrupt.h>
 #include <avr/io.h>
 #include <avr/sleep.h>
@@ -366,6 +367,24 @@ uint8_t hal_take_ticks(void) {
 }
 
 void hal_watchdog_kick(void) { wdt_reset(); }
+
+/* avr-libc's EEPROM access (<avr/eeprom.h>): each write waits for the one before (EEPE),
+ * about 3.4 ms (ATmega2560 datasheet, Table 8-1 EEPROM programming time). */
+void hal_eeprom_read(uint16_t addr, uint8_t *dst, uint8_t n) {
+    eeprom_read_block(dst, (const void *)(uintptr_t)addr, n);
+}
+
+uint8_t hal_eeprom_update(uint16_t addr, const uint8_t *src, uint8_t n) {
+    uint8_t programmed = 0;
+    for (uint8_t k = 0; k < n; ++k) {
+        uint8_t *at = (uint8_t *)(uintptr_t)(addr + k);
+        if (eeprom_read_byte(at) == src[k]) continue;
+        hal_watchdog_kick();
+        eeprom_write_byte(at, src[k]);
+        programmed++;
+    }
+    return programmed;
+}
 
 /* Whether ISRs have left the main line work: a tick, a received byte, on `port` `bytes` of
  * them. Interrupts off. */

@@ -16,6 +16,9 @@ static ring_t tx[HAL_PORT_COUNT];
 static uint32_t baud[HAL_PORT_COUNT];
 static uint32_t now_us;
 static uint8_t ticks;
+/* stored inverted, so that the zero-initialised array reads as erased EEPROM (0xFF) */
+static uint8_t eeprom_inv[HAL_HOST_EEPROM];
+static uint32_t eeprom_writes;
 
 static uint16_t ring_put(ring_t *r, const uint8_t *data, uint16_t n) {
     uint16_t put = 0;
@@ -104,3 +107,45 @@ void hal_host_add_ticks(uint8_t n) {
 uint32_t hal_host_baud(uint8_t port) { return port < HAL_PORT_COUNT ? baud[port] : 0; }
 uint32_t hal_host_rx_dropped(uint8_t port) { return port < HAL_PORT_COUNT ? rx[port].dropped : 0; }
 uint32_t hal_host_tx_dropped(uint8_t port) { return port < HAL_PORT_COUNT ? tx[port].dropped : 0; }
+
+void hal_eeprom_read(uint16_t addr, uint8_t *dst, uint8_t n) {
+    for (uint8_t k = 0; k < n; ++k) {
+        uint16_t a = (uint16_t)(addr + k);
+        dst[k] = a < HAL_HOST_EEPROM ? (uint8_t)(eeprom_inv[a] ^ 0xFFu) : 0xFFu;
+    }
+}
+
+uint8_t hal_eeprom_update(uint16_t addr, const uint8_t *src, uint8_t n) {
+    uint8_t programmed = 0;
+    for (uint8_t k = 0; k < n; ++k) {
+        uint16_t a = (uint16_t)(addr + k);
+        uint8_t now;
+        if (a >= HAL_HOST_EEPROM) continue;
+        now = (uint8_t)(eeprom_inv[a] ^ 0xFFu);
+        if (now == src[k]) continue;
+        eeprom_inv[a] = (uint8_t)(src[k] ^ 0xFFu);
+        programmed++;
+        eeprom_writes++;
+    }
+    return programmed;
+}
+
+void hal_host_eeprom_erase(void) {
+    for (uint16_t a = 0; a < HAL_HOST_EEPROM; ++a) eeprom_inv[a] = 0;
+    eeprom_writes = 0;
+}
+
+void hal_host_eeprom_load(const uint8_t *data, uint16_t n) {
+    hal_host_eeprom_erase();
+    for (uint16_t a = 0; a < n && a < HAL_HOST_EEPROM; ++a) {
+        eeprom_inv[a] = (uint8_t)(data[a] ^ 0xFFu);
+    }
+}
+
+void hal_host_eeprom_copy(uint8_t *out, uint16_t n) {
+    for (uint16_t a = 0; a < n; ++a) {
+        out[a] = a < HAL_HOST_EEPROM ? (uint8_t)(eeprom_inv[a] ^ 0xFFu) : 0xFFu;
+    }
+}
+
+uint32_t hal_host_eeprom_writes(void) { return eeprom_writes; }

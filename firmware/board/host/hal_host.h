@@ -21,6 +21,15 @@ uint32_t hal_host_baud(uint8_t port);
 /* Counters of bytes that did not fit (a real board's ring overflowing loses them too). */
 uint32_t hal_host_rx_dropped(uint8_t port);
 uint32_t hal_host_tx_dropped(uint8_t port);
+/* The EEPROM (the ATmega2560's 4 KB; erased: 0xFF). hal_init keeps it, as a chip keeps its
+ * EEPROM over a reset: the runner erases, loads (a file) and copies it out (to save it). */
+enum { HAL_HOST_EEPROM = 4096 };
+void hal_host_eeprom_erase(void);
+/* Bytes 0 .. n - 1 from data (n <= HAL_HOST_EEPROM; the rest erased). */
+void hal_host_eeprom_load(const uint8_t *data, uint16_t n);
+void hal_host_eeprom_copy(uint8_t *out, uint16_t n);
+/* Bytes programmed by hal_eeprom_update since the last erase or load. */
+uint32_t hal_host_eeprom_writes(void);
 // @cffi-end
 
 #endif
