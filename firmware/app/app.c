@@ -492,7 +492,7 @@ static void send_reply(app_t *a, uint8_t cmd, uint8_t result, const uint8_t *dat
     uint8_t ck_a = 0;
     uint8_t ck_b = 0;
     uint8_t k;
-    uint8_t len = (uint8_t)(6u + n);
+    uint8_t len = (uint8_t)(7u + n); /* sync 2, LEN, cmd, result, data, CK 2 */
     buf[0] = APP_CMD_SYNC1;
     buf[1] = APP_REPLY_SYNC2;
     buf[2] = (uint8_t)(2u + n);

@@ -26,6 +26,7 @@ PORT_DXL = int(lib.HAL_PORT_DXL)
 PORT_IMU = int(lib.HAL_PORT_IMU)
 PORTS = (PORT_TELEMETRY, PORT_DXL, PORT_IMU)
 HOST_BUFFER = int(lib.HAL_HOST_BUFFER)
+EEPROM_SIZE = int(lib.HAL_HOST_EEPROM)
 
 # The application's state and fault names, from the C enums (app.h) through facts.
 STATE_NAMES = APP_STATE_NAMES
@@ -82,7 +83,13 @@ def app_config() -> AppConfig:
 class FirmwareApp:
     """One app on the host board. Time is in microseconds (the HAL's clock, 32 bits)."""
 
-    def __init__(self, start_us: int = 0) -> None:
+    def __init__(self, start_us: int = 0, eeprom: bytes | None = None) -> None:
+        # the board's EEPROM: erased (every run starts on the compiled defaults), or the
+        # image given (a board that was saved to: firmware/app/params.h)
+        if eeprom is None:
+            lib.hal_host_eeprom_erase()
+        else:
+            lib.hal_host_eeprom_load(eeprom, min(len(eeprom), EEPROM_SIZE))
         lib.hal_init()
         self.now_us = start_us
         lib.hal_host_set_micros(start_us & 0xFFFFFFFF)
@@ -95,6 +102,17 @@ class FirmwareApp:
         self._out = ffi.new(f"uint8_t[{3 * HOST_BUFFER}]")
         self._out_view = ffi.buffer(self._out)
         self._n_out = ffi.new("uint16_t[3]")
+
+    def eeprom(self) -> bytes:
+        """The board's EEPROM now (HAL_HOST_EEPROM bytes)."""
+        out = ffi.new(f"uint8_t[{EEPROM_SIZE}]")
+        lib.hal_host_eeprom_copy(out, EEPROM_SIZE)
+        return bytes(out)
+
+    @staticmethod
+    def eeprom_writes() -> int:
+        """Bytes programmed into the EEPROM since this app's board was made."""
+        return int(lib.hal_host_eeprom_writes())
 
     # --- the wires
     def push(self, port: int, data: bytes) -> int:

@@ -201,11 +201,12 @@ class Rig:
         imu: ScriptedImu | None = None,
         dt_us: int = 100,
         imu_phase_us: int = 3000,
+        eeprom: bytes | None = None,
     ) -> None:
         from omburo.host.firmware.app import FirmwareApp
         from omburo.host.firmware.telemetry import TelemetryStream
 
-        self.fw = FirmwareApp()
+        self.fw = FirmwareApp(eeprom=eeprom)
         self.servos = servos if servos is not None else [ScriptedServo(1), ScriptedServo(2)]
         self.bus = ScriptedBus(self.servos)
         self.imu = imu if imu is not None else ScriptedImu()
@@ -215,6 +216,7 @@ class Rig:
         self.next_sample = imu_phase_us
         self.sample: Callable[[int], bytes] = lambda t: filter_packet()
         self.telemetry = TelemetryStream()
+        self.telemetry_bytes = bytearray()  # everything the telemetry port sent (replies too)
         self.frames: list = []
         self.dxl_sent: list[tuple[int, bytes]] = []
         self.imu_pushed_at: list[int] = []
@@ -232,7 +234,9 @@ class Rig:
                 self.dxl_sent.append((self.t_us, sent))
             replies = self.bus.feed(sent, self.t_us) if sent else b""
             imu_replies = self.imu.feed(self.fw.pop(PORT_IMU), self.t_us)
-            self.frames += self.telemetry.feed(self.fw.pop(PORT_TELEMETRY))
+            out = self.fw.pop(PORT_TELEMETRY)
+            self.telemetry_bytes += out
+            self.frames += self.telemetry.feed(out)
             if not replies and not imu_replies:
                 break
             self.fw.push(PORT_DXL, replies)
