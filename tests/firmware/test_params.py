@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 from test_app_rig import PERIOD_US, Rig
 
-from omburo.host.firmware import params as P
+from omburo.host.firmware import params as prm
 from omburo.host.firmware.app import PORT_TELEMETRY
 from omburo.host.firmware.loader import ffi, lib
 from omburo.host.firmware.telemetry import disarm_command
@@ -19,9 +19,9 @@ pytestmark = pytest.mark.ffi
 ROOT = Path(__file__).resolve().parents[2]
 
 FLAG_DEFAULTS = int(lib.APP_FLAG_PARAM_DEFAULTS)
-K1_TH1 = P.by_name("K1_TH1")  # safe while armed
-FALL = P.by_name("FALL_LIMIT")  # not safe while armed
-CORR = P.by_name("CORR_MAX")
+K1_TH1 = prm.by_name("K1_TH1")  # safe while armed
+FALL = prm.by_name("FALL_LIMIT")  # not safe while armed
+CORR = prm.by_name("CORR_MAX")
 
 # The table's order, names and types as of APP_PARAM_VERSION: a block saved by a build
 # whose table differs must read as "old", so a change of the table has to change the
@@ -30,16 +30,16 @@ FINGERPRINTS = {1: "c5e9"}
 
 
 def fingerprint() -> str:
-    text = ";".join(f"{p.name}:{p.type}:{p.offset}" for p in P.PARAMS)
+    text = ";".join(f"{p.name}:{p.type}:{p.offset}" for p in prm.PARAMS)
     return hashlib.sha256(text.encode()).hexdigest()[:4]
 
 
-def ask(rig: Rig, frame: bytes, cmd: int, periods: int = 2) -> P.Reply:
+def ask(rig: Rig, frame: bytes, cmd: int, periods: int = 2) -> prm.Reply:
     """Send frame on the telemetry port, run `periods` control periods, the one reply."""
     start = len(rig.telemetry_bytes)
     rig.fw.push(PORT_TELEMETRY, frame)
     rig.run_us(periods * PERIOD_US)
-    got = [r for r in P.ReplyStream().feed(bytes(rig.telemetry_bytes[start:])) if r.cmd == cmd]
+    got = [r for r in prm.ReplyStream().feed(bytes(rig.telemetry_bytes[start:])) if r.cmd == cmd]
     assert len(got) == 1, got
     return got[0]
 
@@ -53,7 +53,7 @@ def disarmed_rig(eeprom: bytes | None = None) -> Rig:
     return rig
 
 
-def block(values: list[int], version: int = P.VERSION, crc_fix: int = 0) -> bytes:
+def block(values: list[int], version: int = prm.VERSION, crc_fix: int = 0) -> bytes:
     """An EEPROM block as params.h describes it, built here from the description."""
     body = b"OP" + bytes((version, len(values)))
     body += b"".join(v.to_bytes(2, "little", signed=True) for v in values)
@@ -62,17 +62,17 @@ def block(values: list[int], version: int = P.VERSION, crc_fix: int = 0) -> byte
 
 
 def test_the_table_describes_the_core_configuration() -> None:
-    assert len(P.PARAMS) == P.BLOCK_BYTES // 2 - 3
-    assert len({p.name for p in P.PARAMS}) == len(P.PARAMS)
+    assert len(prm.PARAMS) == prm.BLOCK_BYTES // 2 - 3
+    assert len({p.name for p in prm.PARAMS}) == len(prm.PARAMS)
     cfg = ffi.new("omb_config_t *")
     lib.omb_config_default(cfg)
-    for p in P.PARAMS:
+    for p in prm.PARAMS:
         assert p.min <= p.default <= p.max, p
         assert int(lib.app_param_read(cfg, p.index)) == p.default
     # the defaults are the generated header's (one definition, read both ways)
     header = (ROOT / "firmware/core/gains_generated.h").read_text()
-    assert P.params_from_header(header) == {p.name: p.default for p in P.PARAMS}
-    assert fingerprint() == FINGERPRINTS[P.VERSION], "table changed: bump APP_PARAM_VERSION"
+    assert prm.params_from_header(header) == {p.name: p.default for p in prm.PARAMS}
+    assert fingerprint() == FINGERPRINTS[prm.VERSION], "table changed: bump APP_PARAM_VERSION"
 
 
 def test_crc_is_ccitt_false() -> None:
@@ -85,55 +85,55 @@ def test_crc_is_ccitt_false() -> None:
 
 def test_list_get_set_save_reset_round_trip() -> None:
     rig = disarmed_rig()
-    r = ask(rig, P.count_command(), P.CMD_PARAM_COUNT)
-    assert (r.ok, r.data[0], P.LOAD_NAMES[r.data[1]]) == (True, len(P.PARAMS), "blank")
-    for p in P.PARAMS:
-        v = P.decode_value(ask(rig, P.get_command(p.index), P.CMD_PARAM_GET, periods=1))
+    r = ask(rig, prm.count_command(), prm.CMD_PARAM_COUNT)
+    assert (r.ok, r.data[0], prm.LOAD_NAMES[r.data[1]]) == (True, len(prm.PARAMS), "blank")
+    for p in prm.PARAMS:
+        v = prm.decode_value(ask(rig, prm.get_command(p.index), prm.CMD_PARAM_GET, periods=1))
         assert (v.name, v.value, v.default, v.min, v.max) == (p.name, p.default, p.default,
                                                               p.min, p.max)  # fmt: skip
-    r = ask(rig, P.set_command(FALL.index, 3000), P.CMD_PARAM_SET)
-    assert r.ok and P.decode_value(r).value == 3000 == rig.fw.app.core.cfg.fall_limit
+    r = ask(rig, prm.set_command(FALL.index, 3000), prm.CMD_PARAM_SET)
+    assert r.ok and prm.decode_value(r).value == 3000 == rig.fw.app.core.cfg.fall_limit
     assert rig.fw.eeprom_writes() == 0  # a set is not saved
-    r = ask(rig, P.save_command(), P.CMD_PARAM_SAVE)
-    values = [p.default for p in P.PARAMS]
+    r = ask(rig, prm.save_command(), prm.CMD_PARAM_SAVE)
+    values = [p.default for p in prm.PARAMS]
     values[FALL.index] = 3000
-    assert rig.fw.eeprom()[: P.BLOCK_BYTES] == block(values)
+    assert rig.fw.eeprom()[: prm.BLOCK_BYTES] == block(values)
     # every byte of the erased EEPROM that is not already 0xFF was programmed, once
     assert r.ok and r.data[0] == sum(b != 0xFF for b in block(values)) == rig.fw.eeprom_writes()
     # a second save of the same values programs nothing (only changed bytes are written)
-    assert ask(rig, P.save_command(), P.CMD_PARAM_SAVE).data[0] == 0
-    r = ask(rig, P.reset_command(), P.CMD_PARAM_RESET)
+    assert ask(rig, prm.save_command(), prm.CMD_PARAM_SAVE).data[0] == 0
+    r = ask(rig, prm.reset_command(), prm.CMD_PARAM_RESET)
     assert r.ok and rig.fw.app.core.cfg.fall_limit == FALL.default
-    assert rig.fw.eeprom()[: P.BLOCK_BYTES] == block(values)  # reset does not save
+    assert rig.fw.eeprom()[: prm.BLOCK_BYTES] == block(values)  # reset does not save
     # a restart boots on the saved block
     again = Rig(eeprom=rig.fw.eeprom())
     again.boot()
     assert again.fw.app.core.cfg.fall_limit == 3000
-    assert P.LOAD_NAMES[ask(again, P.count_command(), P.CMD_PARAM_COUNT).data[1]] == "loaded"
+    assert prm.LOAD_NAMES[ask(again, prm.count_command(), prm.CMD_PARAM_COUNT).data[1]] == "loaded"
 
 
 def test_out_of_range_and_unknown_are_refused_with_the_reason() -> None:
     rig = disarmed_rig()
-    for p, value in ((CORR, CORR.max + 1), (CORR, -1), (P.by_name("MOTOR_DIR1"), 0)):
-        r = ask(rig, P.set_command(p.index, value), P.CMD_PARAM_SET)
-        assert P.RESULT_NAMES[r.result] == "range"
-        assert P.decode_value(r).value == p.default  # unchanged, and said so
+    for p, value in ((CORR, CORR.max + 1), (CORR, -1), (prm.by_name("MOTOR_DIR1"), 0)):
+        r = ask(rig, prm.set_command(p.index, value), prm.CMD_PARAM_SET)
+        assert prm.RESULT_NAMES[r.result] == "range"
+        assert prm.decode_value(r).value == p.default  # unchanged, and said so
     assert rig.fw.app.core.cfg.corr_max == CORR.default
-    r = ask(rig, P.set_command(len(P.PARAMS), 0), P.CMD_PARAM_SET)
-    assert P.RESULT_NAMES[r.result] == "index"
-    r = ask(rig, P.set_command(CORR.index, CORR.max), P.CMD_PARAM_SET)  # the bound itself: in
+    r = ask(rig, prm.set_command(len(prm.PARAMS), 0), prm.CMD_PARAM_SET)
+    assert prm.RESULT_NAMES[r.result] == "index"
+    r = ask(rig, prm.set_command(CORR.index, CORR.max), prm.CMD_PARAM_SET)  # the bound itself: in
     assert r.ok
 
 
 def test_while_armed_only_safe_parameters_change() -> None:
     rig = Rig()
     rig.boot()
-    r = ask(rig, P.set_command(FALL.index, 3000), P.CMD_PARAM_SET)
-    assert P.RESULT_NAMES[r.result] == "armed" and rig.fw.app.core.cfg.fall_limit == FALL.default
-    for cmd in (P.CMD_PARAM_SAVE, P.CMD_PARAM_RESET):
-        frame = P.save_command() if cmd == P.CMD_PARAM_SAVE else P.reset_command()
-        assert P.RESULT_NAMES[ask(rig, frame, cmd).result] == "armed"
-    r = ask(rig, P.set_command(K1_TH1.index, K1_TH1.default - 100), P.CMD_PARAM_SET)
+    r = ask(rig, prm.set_command(FALL.index, 3000), prm.CMD_PARAM_SET)
+    assert prm.RESULT_NAMES[r.result] == "armed" and rig.fw.app.core.cfg.fall_limit == FALL.default
+    for cmd in (prm.CMD_PARAM_SAVE, prm.CMD_PARAM_RESET):
+        frame = prm.save_command() if cmd == prm.CMD_PARAM_SAVE else prm.reset_command()
+        assert prm.RESULT_NAMES[ask(rig, frame, cmd).result] == "armed"
+    r = ask(rig, prm.set_command(K1_TH1.index, K1_TH1.default - 100), prm.CMD_PARAM_SET)
     assert r.ok and rig.fw.app.core.cfg.gain[0][0] == K1_TH1.default - 100
     assert rig.fw.state == "run"
     assert rig.fw.eeprom_writes() == 0
@@ -145,47 +145,47 @@ def test_a_set_takes_effect_at_the_next_control_period() -> None:
     steps = len([f for f in rig.frames if f.is_step])
     rig.run_until(lambda: len([f for f in rig.frames if f.is_step]) > steps)  # just stepped
     start = len(rig.telemetry_bytes)
-    rig.fw.push(PORT_TELEMETRY, P.set_command(K1_TH1.index, 1234))
+    rig.fw.push(PORT_TELEMETRY, prm.set_command(K1_TH1.index, 1234))
     rig.exchange()  # the command is read; no step has run since
     assert rig.fw.app.core.cfg.gain[0][0] == K1_TH1.default  # not yet: waits for the period
     assert rig.fw.app.param_due == K1_TH1.index + 1
-    assert not P.ReplyStream().feed(bytes(rig.telemetry_bytes[start:]))
+    assert not prm.ReplyStream().feed(bytes(rig.telemetry_bytes[start:]))
     n = len(rig.frames)
     rig.run_until(lambda: any(f.is_step for f in rig.frames[n:]))
     # the step that followed ran with it, and its reply came just before that step's frame
     assert rig.fw.app.core.cfg.gain[0][0] == 1234 and rig.fw.app.param_due == 0
     tail = bytes(rig.telemetry_bytes[start:])
-    (reply,) = P.ReplyStream().feed(tail)
-    assert reply.ok and P.decode_value(reply).value == 1234
-    assert tail.index(P.REPLY_SYNC) < tail.index(bytes((0xA5, 0x5A)))
+    (reply,) = prm.ReplyStream().feed(tail)
+    assert reply.ok and prm.decode_value(reply).value == 1234
+    assert tail.index(prm.REPLY_SYNC) < tail.index(bytes((0xA5, 0x5A)))
     # a second set before that period is answered busy at once (the client sends it again)
     start = len(rig.telemetry_bytes)
-    rig.fw.push(PORT_TELEMETRY, P.set_command(K1_TH1.index, 1) + P.set_command(CORR.index, 1))
+    rig.fw.push(PORT_TELEMETRY, prm.set_command(K1_TH1.index, 1) + prm.set_command(CORR.index, 1))
     rig.exchange()
-    got = P.ReplyStream().feed(bytes(rig.telemetry_bytes[start:]))
-    assert [(P.RESULT_NAMES[r.result], r.data[0]) for r in got] == [("busy", CORR.index)]
+    got = prm.ReplyStream().feed(bytes(rig.telemetry_bytes[start:]))
+    assert [(prm.RESULT_NAMES[r.result], r.data[0]) for r in got] == [("busy", CORR.index)]
 
 
 @pytest.mark.parametrize(
     ("why", "image"),
     [
-        ("bad_crc", block([p.default + (p.index == 20) for p in P.PARAMS], crc_fix=1)),
-        ("bad_crc", b"XP" + block([p.default for p in P.PARAMS])[2:]),
-        ("old", block([p.default for p in P.PARAMS], version=P.VERSION + 1)),
-        ("bad_value", block([p.default if p is not CORR else CORR.max + 1 for p in P.PARAMS])),
+        ("bad_crc", block([p.default + (p.index == 20) for p in prm.PARAMS], crc_fix=1)),
+        ("bad_crc", b"XP" + block([p.default for p in prm.PARAMS])[2:]),
+        ("old", block([p.default for p in prm.PARAMS], version=prm.VERSION + 1)),
+        ("bad_value", block([p.default if p is not CORR else CORR.max + 1 for p in prm.PARAMS])),
     ],
 )
 def test_a_bad_block_boots_on_the_defaults_and_says_so(why: str, image: bytes) -> None:
     rig = Rig(eeprom=image)
     rig.boot()
     assert rig.fw.app.core.cfg.corr_max == CORR.default
-    assert P.LOAD_NAMES[ask(rig, P.count_command(), P.CMD_PARAM_COUNT).data[1]] == why
+    assert prm.LOAD_NAMES[ask(rig, prm.count_command(), prm.CMD_PARAM_COUNT).data[1]] == why
     assert rig.frames and all(f.flags & FLAG_DEFAULTS for f in rig.frames)
     assert rig.fw.eeprom_writes() == 0
 
 
 def test_a_good_block_and_a_blank_eeprom_raise_no_flag() -> None:
-    values = [p.default for p in P.PARAMS]
+    values = [p.default for p in prm.PARAMS]
     values[CORR.index] = 2000
     for image, corr in ((block(values), 2000), (None, CORR.default)):
         rig = Rig(eeprom=image)
