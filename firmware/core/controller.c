@@ -79,8 +79,9 @@ void omb_config_default(omb_config_t *cfg)
 #endif
 }
 
-/* Field by field (the struct may have padding): 1 when a and b configure the same step. */
-static uint8_t config_equal(const omb_config_t *a, const omb_config_t *b)
+/* Field by field (the struct may have padding): 1 when a and b have the same gains (the
+ * law's [-K | H], the PI's kp and ki). */
+static uint8_t gains_equal(const omb_config_t *a, const omb_config_t *b)
 {
     uint8_t i;
     uint8_t j;
@@ -90,8 +91,19 @@ static uint8_t config_equal(const omb_config_t *a, const omb_config_t *b)
                 return 0;
             }
         }
-        if (a->pi_kp[i] != b->pi_kp[i] || a->pi_ki[i] != b->pi_ki[i] ||
-            a->vel_max[i] != b->vel_max[i] || a->acc_step[i] != b->acc_step[i] ||
+        if (a->pi_kp[i] != b->pi_kp[i] || a->pi_ki[i] != b->pi_ki[i]) {
+            return 0;
+        }
+    }
+    return 1;
+}
+
+/* ... and the same everything else: limits, directions, speed source. */
+static uint8_t limits_equal(const omb_config_t *a, const omb_config_t *b)
+{
+    uint8_t i;
+    for (i = 0; i < 2; i++) {
+        if (a->vel_max[i] != b->vel_max[i] || a->acc_step[i] != b->acc_step[i] ||
             a->motor_dir[i] != b->motor_dir[i]) {
             return 0;
         }
@@ -101,6 +113,30 @@ static uint8_t config_equal(const omb_config_t *a, const omb_config_t *b)
                      a->imu_stale_limit == b->imu_stale_limit &&
                      a->enc_stale_limit == b->enc_stale_limit &&
                      a->speed_from_servo == b->speed_from_servo);
+}
+
+/* The law of the gains step (OMB_KIND_GAINS, law_row): each row reads only its own axis's
+ * columns (row r: r, r + 2, r + 4, r + 6: theta, dtheta, dphi, psidot_ref of axis r), the
+ * others zero as the design makes them, and its gains' magnitudes sum below 2^16, so that the
+ * plain sum is the saturating one (law_row's argument). */
+static uint8_t gains_split(const omb_config_t *cfg)
+{
+    uint8_t r;
+    uint8_t j;
+    for (r = 0; r < 2; r++) {
+        uint32_t sum = 0;
+        for (j = 0; j < 8; j++) {
+            int16_t g = cfg->gain[r][j];
+            if ((j & 1u) != r && g != 0) {
+                return 0;
+            }
+            sum += omb_abs16(g);
+        }
+        if (sum >= UINT32_C(65536)) {
+            return 0;
+        }
+    }
+    return 1;
 }
 
 /* The constant step's invariant on the velocities (vel_ref_bound): within the defaults'
@@ -125,7 +161,11 @@ void omb_core_configure(omb_core_t *c, const omb_config_t *cfg)
     /* the defaults, and a state the constant step's bounds hold for (they do after every
      * restart; a state left beyond them by another configuration keeps the run-time step
      * until the next omb_core_configure) */
-    c->cfg_const = (uint8_t)(config_equal(cfg, &d) && velocities_within(c, &d));
+    {
+        uint8_t limits = (uint8_t)(limits_equal(cfg, &d) && velocities_within(c, &d));
+        c->cfg_const = (uint8_t)(limits && gains_equal(cfg, &d));
+        c->cfg_gains = (uint8_t)(limits && !c->cfg_const && gains_split(cfg));
+    }
 }
 
 void omb_core_init(omb_core_t *c)
@@ -162,9 +202,11 @@ void omb_core_reset(omb_core_t *c)
 {
     omb_config_t cfg = c->cfg;
     uint8_t cfg_const = c->cfg_const;
+    uint8_t cfg_gains = c->cfg_gains;
     memset(c, 0, sizeof(*c));
     c->cfg = cfg;
     c->cfg_const = cfg_const;
+    c->cfg_gains = cfg_gains;
     restart_loops(c);
     c->mode = OMB_MODE_DISARMED;
     c->fault = OMB_FAULT_NONE;
@@ -247,8 +289,10 @@ OMB_INLINE int16_t omb_beta_to_servo(int16_t v, int8_t dir)
 
 /* Which configuration a step runs with: the one omb_core_configure stored (any values, read
  * at run time), or the compiled-in defaults (gains_generated.h) as constants, which the
- * compiler folds into the step (omb_core_t.cfg_const says which; omb_core_step). */
-enum { OMB_KIND_RUNTIME = 0, OMB_KIND_CONST = 1 };
+ * compiler folds into the step (omb_core_t.cfg_const says which; omb_core_step), or the
+ * gains stored and the rest as constants (OMB_KIND_GAINS, omb_core_t.cfg_gains: a gain set
+ * on the board, firmware/app/params.h, keeps the step within its cycle budget). */
+enum { OMB_KIND_RUNTIME = 0, OMB_KIND_CONST = 1, OMB_KIND_GAINS = 2 };
 
 /* sum_j |g_j| of a row, for a constant row (folded by the compiler in the constant step;
  * written out, as -Os would keep a loop) */
@@ -272,10 +316,14 @@ OMB_INLINE uint32_t law_row_abs_sum(const int16_t g[8])
     if (g[j] != 0) {                              \
         acc += omb_mul16(g[j], v[j]);             \
     }
-OMB_INLINE int16_t law_row(const int16_t g[8], uint8_t kind, const int16_t v[8])
+OMB_INLINE int16_t law_row(const int16_t g[8], uint8_t kind, const int16_t v[8], uint8_t r)
 {
     int32_t acc = 0;
-    if (kind == OMB_KIND_CONST && law_row_abs_sum(g) < UINT32_C(65536)) {
+    if (kind == OMB_KIND_GAINS) {
+        /* gains_split holds (omb_core_configure): the axis's own four terms, plain sum */
+        acc = omb_mul16(g[r], v[r]) + omb_mul16(g[r + 2u], v[r + 2u]) +
+              omb_mul16(g[r + 4u], v[r + 4u]) + omb_mul16(g[r + 6u], v[r + 6u]);
+    } else if (kind == OMB_KIND_CONST && law_row_abs_sum(g) < UINT32_C(65536)) {
         OMB_LAW_TERM_PLAIN(0)
         OMB_LAW_TERM_PLAIN(1)
         OMB_LAW_TERM_PLAIN(2)
@@ -302,8 +350,8 @@ OMB_INLINE int16_t law_row(const int16_t g[8], uint8_t kind, const int16_t v[8])
 /* step 7: u = [-K | H] v, v = [theta - corr, dtheta, dphi, psidot_ref] */
 OMB_INLINE void law_rows(const omb_config_t *cfg, uint8_t kind, const int16_t v[8], int16_t u[2])
 {
-    u[0] = law_row(cfg->gain[0], kind, v);
-    u[1] = law_row(cfg->gain[1], kind, v);
+    u[0] = law_row(cfg->gain[0], kind, v, 0);
+    u[1] = law_row(cfg->gain[1], kind, v, 1);
 }
 
 OMB_INLINE void law(const omb_config_t *cfg, const int16_t x[6], const int16_t theta_corr[2],
@@ -462,7 +510,7 @@ OMB_INLINE void trapezoid(omb_core_t *c, const omb_config_t *g, uint8_t moved)
  * passing it (ramp_axis). Otherwise (and for a negative default acc_step) 2^15. */
 OMB_INLINE uint32_t vel_ref_bound(const omb_config_t *g, uint8_t kind, uint8_t i)
 {
-    if (kind == OMB_KIND_CONST && g->acc_step[i] >= 0) {
+    if (kind != OMB_KIND_RUNTIME && g->acc_step[i] >= 0) { /* g: the constants */
         return omb_abs16(g->vel_max[i]);
     }
     return UINT32_C(32768);
@@ -553,7 +601,8 @@ OMB_INLINE int16_t pi_axis(omb_core_t *c, const omb_config_t *g, uint8_t i, int1
     return omb_clamp16(out, (int16_t)-lim, lim);
 }
 
-OMB_INLINE void position_pi(omb_core_t *c, const omb_config_t *g)
+/* g: the limits; k: the gains (the same configuration but in the gains step) */
+OMB_INLINE void position_pi(omb_core_t *c, const omb_config_t *g, const omb_config_t *k)
 {
     /* reference advance per period, 2^-8 phi counts: psidot (Q7.8) x dt x 4096 / 2pi */
     omb_pos_t ref0 = (omb_pos_t)c->ref_adv[0]; /* formed with psidot_ref (psidot_reference) */
@@ -581,8 +630,8 @@ OMB_INLINE void position_pi(omb_core_t *c, const omb_config_t *g)
     {
         int16_t lim = g->corr_max;
         int32_t ilim = pi_integral_limit(lim);
-        c->theta_corr[0] = pi_axis(c, g, 0, e0, lim, ilim);
-        c->theta_corr[1] = pi_axis(c, g, 1, e1, lim, ilim);
+        c->theta_corr[0] = pi_axis(c, k, 0, e0, lim, ilim);
+        c->theta_corr[1] = pi_axis(c, k, 1, e1, lim, ilim);
     }
 }
 
@@ -675,13 +724,13 @@ OMB_INLINE uint8_t supervise(const omb_core_t *c, const omb_config_t *g, const o
 }
 
 /* Steps 4-8 in fixed point: the firmware's law. */
-OMB_INLINE void fixed_law(omb_core_t *c, const omb_config_t *g, uint8_t kind,
+OMB_INLINE void fixed_law(omb_core_t *c, const omb_config_t *g, const omb_config_t *k, uint8_t kind,
                           const omb_sensors_t *s, uint8_t moved, omb_output_t *out)
 {
     int32_t tau0;
     int32_t tau1;
     psidot_reference(c, g, kind, moved);
-    position_pi(c, g);
+    position_pi(c, g, k);
     /* x and law's v formed from the same loads (v = law()'s, built here without reading
      * x back) */
     {
@@ -699,7 +748,7 @@ OMB_INLINE void fixed_law(omb_core_t *c, const omb_config_t *g, uint8_t kind,
         c->x[5] = v[5] = omb_n_times(c->w[0], c->w[1]);
         v[6] = c->psidot_ref[0];
         v[7] = c->psidot_ref[1];
-        law_rows(g, kind, v, out->u);
+        law_rows(k, kind, v, out->u);
     }
 
     /* Torque mode: tau = T^T u, Q5.10 N m; |n u2| < 2^15 * 2^15 / 2^8 fits.
@@ -875,7 +924,8 @@ static void float_law(omb_core_t *c, const omb_sensors_t *s, uint8_t enc_fresh,
 }
 #endif
 
-OMB_INLINE void core_step(omb_core_t *c, const omb_config_t *g, uint8_t kind,
+/* g: the configuration's limits, directions and speed source; k: its gains (see kind) */
+OMB_INLINE void core_step(omb_core_t *c, const omb_config_t *g, const omb_config_t *k, uint8_t kind,
                           const omb_sensors_t *s, omb_output_t *out)
 {
     uint8_t imu_fresh = (uint8_t)((s->flags & OMB_IMU_FRESH) != 0);
@@ -914,9 +964,10 @@ OMB_INLINE void core_step(omb_core_t *c, const omb_config_t *g, uint8_t kind,
 #ifdef OMB_FLOAT_LAW
     (void)moved; /* the float law forms psidot_ref every step */
     (void)kind;
+    (void)k;
     float_law(c, s, enc_fresh, out);
 #else
-    fixed_law(c, g, kind, s, moved, out);
+    fixed_law(c, g, k, kind, s, moved, out);
 #endif
     out->torque_on = 1;
     out->mode = c->mode;
@@ -924,16 +975,47 @@ OMB_INLINE void core_step(omb_core_t *c, const omb_config_t *g, uint8_t kind,
 
 /* The step with the compiled-in configuration as constants when omb_core_configure found
  * it stored (the firmware's case: every gain, limit and direction folded into the code),
- * else with the stored one read at run time. Both are the same source: the same numbers. */
+ * with the stored gains and the rest as constants when only decoupled gains differ (a gain
+ * tried on the board), else with the stored one read at run time. All the same source:
+ * the same numbers. */
+/* Each kind of step in a function of its own: one function holding them all saves, on the
+ * AVR, every register any of them uses, in each of them (measured: tests/bench/
+ * bench_avr_step.py, 160 cycles more for the constant step; the calls cost about 20). */
+#if defined(__GNUC__)
+#define OMB_NOINLINE __attribute__((noinline))
+#else
+#define OMB_NOINLINE
+#endif
+#ifndef OMB_FLOAT_LAW
+static OMB_NOINLINE void step_const(omb_core_t *c, const omb_sensors_t *s, omb_output_t *out)
+{
+    core_step(c, &k_cfg_const, &k_cfg_const, OMB_KIND_CONST, s, out);
+}
+
+static OMB_NOINLINE void step_gains(omb_core_t *c, const omb_sensors_t *s, omb_output_t *out)
+{
+    core_step(c, &k_cfg_const, &c->cfg, OMB_KIND_GAINS, s, out);
+}
+#endif
+
+static OMB_NOINLINE void step_runtime(omb_core_t *c, const omb_sensors_t *s, omb_output_t *out)
+{
+    core_step(c, &c->cfg, &c->cfg, OMB_KIND_RUNTIME, s, out);
+}
+
 void omb_core_step(omb_core_t *c, const omb_sensors_t *s, omb_output_t *out)
 {
 #ifndef OMB_FLOAT_LAW
     if (c->cfg_const) {
-        core_step(c, &k_cfg_const, OMB_KIND_CONST, s, out);
+        step_const(c, s, out);
+        return;
+    }
+    if (c->cfg_gains) {
+        step_gains(c, s, out);
         return;
     }
 #endif
-    core_step(c, &c->cfg, OMB_KIND_RUNTIME, s, out);
+    step_runtime(c, s, out);
 }
 
 void omb_core_step_raw(omb_core_t *c, int16_t theta1, int16_t theta2, int16_t dtheta1,

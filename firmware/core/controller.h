@@ -103,6 +103,9 @@ typedef struct {
     int32_t ref_adv[2];       /* psidot_ref's phi advance per period, 2^-8 counts (eq. 2) */
     uint8_t vel_settled;      /* bit i: vel_ref[i] == vel_cmd[i] after the last trapezoid */
     uint8_t cfg_const;        /* 1: cfg equals the defaults, the step has them as constants */
+    uint8_t cfg_gains;        /* 1 (cfg_const 0): cfg differs from the defaults only in gains
+                                 (the law's, the PI's) whose axes are decoupled, and the step
+                                 reads those and has the rest as constants (controller.c) */
     /* Last: the step with the defaults as constants (the firmware's) never reads it, so it
      * pushes no state away from the core pointer; on the AVR the state from mode to w is
      * within the 63-byte ldd reach of it, x and what follows beyond (controller.c checks

@@ -55,6 +55,8 @@ CASES = {
     "trajectory": (8, 9),
     "trajectory_runtime_cfg": (30, 31),
     "stress": (32, 33),
+    "trajectory_gains": (34, 35),
+    "stress_gains": (36, 37),
 }
 TARGET = 2000
 

@@ -13,6 +13,9 @@
  *  30, 31 the same trajectory with the PI switched off through omb_core_configure (what
  *         `--no-pi` does on the sil and host targets): the step that reads its
  *         configuration at run time, not the firmware's
+ *  34, 35 the same trajectory, then (36, 37) the random steps below, with gains of its own
+ *         set as the board's parameters set them (firmware/app/params.h): the gains step,
+ *         which reads the gains and has the limits as constants
  *  32, 33 2,000 steps of random and edge sensor words (any angle short of a fall, rates and
  *         speed words of any bits, encoder jumps and wraps) with a new velocity command in
  *         a fifth of them, the firmware's configuration: the data-dependent paths
@@ -211,6 +214,18 @@ int main(void)
     }
     trajectory(8, 9);
     stress(32, 33);
+    /* gains set on the board (firmware/app/params.h): every nonzero gain of the law and
+     * the PI changed by about 10 %, the limits the defaults: the gains step */
+    omb_config_default(&cfg);
+    for (k = 0; k < 8u; k++) {
+        cfg.gain[0][k] = (int16_t)(cfg.gain[0][k] - cfg.gain[0][k] / 10);
+        cfg.gain[1][k] = (int16_t)(cfg.gain[1][k] + cfg.gain[1][k] / 10);
+    }
+    cfg.pi_kp[0] = (int16_t)(cfg.pi_kp[0] + 100);
+    cfg.pi_ki[1] = (int16_t)(cfg.pi_ki[1] + 3);
+    omb_core_configure(&core, &cfg);
+    trajectory(34, 35);
+    stress(36, 37);
     omb_config_default(&cfg);
     cfg.pi_kp[0] = cfg.pi_kp[1] = 0;
     cfg.pi_ki[0] = cfg.pi_ki[1] = 0;

@@ -140,3 +140,56 @@ def test_constant_step_only_for_velocities_within_the_defaults_limits() -> None:
     core.arm()  # velocities back to zero
     core.configure(vel_max=vmax)
     assert core.raw.cfg_const == 1
+
+
+def _decoupled(gains: list[int]) -> list[list[int]]:
+    """Two rows with only their own axis's columns (row r: r, r + 2, r + 4, r + 6) nonzero."""
+    return [[g if (j & 1) == r else 0 for j, g in enumerate(gains[8 * r : 8 * r + 8])]
+            for r in range(2)]  # fmt: skip
+
+
+@settings(max_examples=examples(40), deadline=None)
+@given(
+    st.lists(st.integers(-8191, 8191), min_size=16, max_size=16),
+    st.lists(st.integers(-32768, 32767), min_size=8, max_size=8),
+    st.integers(0, 2**32 - 1),
+)
+def test_the_gains_step_computes_what_the_run_time_step_does(
+    gains: list[int], pi: list[int], seed: int
+) -> None:
+    """Decoupled gains summing below 2^16 a row (4 x 8191), the limits the defaults: the
+    step that reads only the gains (cfg_gains) gives, step by step over random sensor words
+    and velocity commands, the outputs and state of the step that reads everything."""
+    import random
+
+    cores = []
+    for gains_step in (True, False):
+        core = ffi.new("omb_core_t *")
+        lib.omb_core_init(core)
+        cfg = ffi.new("omb_config_t *", core.cfg)
+        for r, row in enumerate(_decoupled(gains)):
+            for j, g in enumerate(row):
+                cfg.gain[r][j] = g
+        cfg.pi_kp[0], cfg.pi_kp[1], cfg.pi_ki[0], cfg.pi_ki[1] = pi[:4]
+        lib.omb_core_configure(core, cfg)
+        assert (core.cfg_const, core.cfg_gains) == (0, 1)
+        if not gains_step:
+            core.cfg_gains = 0  # the same configuration through the run-time step
+        lib.omb_core_arm(core)
+        cores.append(core)
+    rng = random.Random(seed)
+    out = [ffi.new("omb_output_t *"), ffi.new("omb_output_t *")]
+    for _ in range(200):
+        words = [rng.randint(-3000, 3000) for _ in range(4)] + [rng.randint(0, 4095)
+                 for _ in range(2)] + [rng.randint(0, 2047) for _ in range(2)]  # fmt: skip
+        v = (rng.randint(-3000, 3000), rng.randint(-3000, 3000)) if rng.random() < 0.1 else None
+        for core, o in zip(cores, out, strict=True):
+            if v is not None:
+                lib.omb_core_set_velocity(core, *v)
+            lib.omb_core_step_raw(core, *words, 3, o)
+        assert bytes(ffi.buffer(out[0])) == bytes(ffi.buffer(out[1]))
+        state = ffi.offsetof("omb_core_t", "cfg_const")  # every field before the flags
+        assert bytes(ffi.buffer(cores[0]))[:state] == bytes(ffi.buffer(cores[1]))[:state]
+        if cores[0].mode != lib.OMB_MODE_RUNNING:
+            for core in cores:
+                lib.omb_core_arm(core)
