@@ -386,6 +386,27 @@ class AvrTarget:
     def ramend(self) -> int:
         return int(self._lib.omb_avr_ramend(self._h))
 
+    # -- EEPROM (the firmware's parameters: firmware/app/params.h) -----------------------
+    EEPROM_SIZE = 4096  # the ATmega2560's (datasheet, Features: 4 Kbytes EEPROM)
+
+    def eeprom(self, addr: int = 0, n: int = EEPROM_SIZE) -> bytes:
+        """n bytes of the chip's EEPROM from addr (erased: 0xFF)."""
+        buf = self._ffi.new("uint8_t[]", n)
+        if self._lib.omb_avr_eeprom_read(self._h, addr, buf, n) != 0:
+            raise AvrError(f"EEPROM bytes {addr}..{addr + n - 1}: outside the chip's")
+        return bytes(self._ffi.buffer(buf, n))
+
+    def load_eeprom(self, data: bytes, addr: int = 0) -> None:
+        """Put bytes into the EEPROM as a programmer does (not counted as the firmware's
+        writes); call before the firmware reads them (at load or after a reset)."""
+        if self._lib.omb_avr_eeprom_write(self._h, addr, data, len(data)) != 0:
+            raise AvrError(f"EEPROM bytes {addr}..{addr + len(data) - 1}: outside the chip's")
+
+    @property
+    def eeprom_writes(self) -> int:
+        """Bytes the firmware has programmed into the EEPROM since load (EEPE set in EECR)."""
+        return int(self._lib.omb_avr_eeprom_writes(self._h))
+
     def _copy(self, count: int, fill: Any) -> list[tuple[int, int]]:
         if count <= 0:
             return []

@@ -41,6 +41,9 @@ from .robot import Robot
 BEHIND_REPORT_S = 0.02  # more than this behind the wall clock is reported
 SLICE_S = 200e-6
 CATCH_UP_S = 0.002  # the longest run of simulation in one go when behind
+# the EEPROM file is written once the firmware has programmed no byte for this long (a save
+# of the parameter block takes about 0.25 s on the chip: 70 bytes of 3.4 ms)
+EEPROM_QUIET_S = 0.5
 RESET_POLL_S = 0.002  # how often the telemetry pty's speed is looked at (a B0 pulse: reset)
 
 
@@ -79,9 +82,17 @@ class VirtualBoard:
         robot: Robot,
         slice_s: float = SLICE_S,
         prepare: Callable[[AvrTarget], None] | None = None,
+        eeprom_file: str | os.PathLike[str] | None = None,
     ):
         self.image = image
         self.prepare = prepare  # called on each fresh chip (the bench tools: gdb, traces)
+        # The chip's EEPROM: kept over a reset, as a chip keeps it; with a file, loaded from
+        # it at start (when it exists) and written back whenever the firmware programmed a
+        # byte, so that the board keeps its saved parameters across restarts of this process.
+        self.eeprom_file = Path(eeprom_file) if eeprom_file is not None else None
+        self._eeprom = b""
+        if self.eeprom_file is not None and self.eeprom_file.exists():
+            self._eeprom = self.eeprom_file.read_bytes()[: AvrTarget.EEPROM_SIZE]
         self.target = self._load()
         self.resets = 0  # B0 pulses seen on the telemetry pty
         self.robot = robot
@@ -107,13 +118,29 @@ class VirtualBoard:
     def reset(self) -> None:
         """Restart the image from its reset vector, as the RESET pin does: a fresh chip (RAM,
         registers and USARTs as at power-on); bytes in flight are lost."""
+        self._keep_eeprom()
         self.target.close()  # its gdb stub's port, if any, is free for the new chip's
         self.target = self._load()
         self._sent = dict.fromkeys(self.usart, 0)
         self.resets += 1
 
+    def _keep_eeprom(self) -> None:
+        """The chip's EEPROM into memory, and into the file when the firmware wrote it."""
+        t = self.target
+        if t.eeprom_writes == self._eeprom_writes_saved:
+            return
+        self._eeprom = t.eeprom()
+        self._eeprom_writes_saved = t.eeprom_writes
+        if self.eeprom_file is not None:  # whole or not at all: a signal mid-write loses nothing
+            tmp = self.eeprom_file.with_name(self.eeprom_file.name + ".tmp")
+            tmp.write_bytes(self._eeprom)
+            os.replace(tmp, self.eeprom_file)
+
     def _load(self) -> AvrTarget:
         target = AvrTarget(self.image)
+        if self._eeprom:
+            target.load_eeprom(self._eeprom)
+        self._eeprom_writes_saved = 0
         if self.prepare is not None:
             self.prepare(target)
         return target
@@ -138,6 +165,7 @@ class VirtualBoard:
         by_fd = {p.master: role for role, p in self._ptys.items()}
         dtr_low = self._dtr_low()
         next_reset_poll = 0.0
+        last_writes, writes_at = t.eeprom_writes, 0.0
         while True:
             now = time.perf_counter() - start_wall
             if now >= next_reset_poll:
@@ -146,10 +174,16 @@ class VirtualBoard:
                 if low and not dtr_low:  # the falling edge pulses RESET through the capacitor
                     self.reset()
                     t = self.target
+                    last_writes = t.eeprom_writes
                     now = time.perf_counter() - start_wall  # loading the image took a while
                     start_cycle = t.cycle - int(now * f)
                     say(f"virtual-board: reset (DTR dropped on {self._ptys['telemetry'].name})")
                 dtr_low = low
+            writes = t.eeprom_writes
+            if writes != last_writes:  # a save under way: keep it once it is quiet
+                last_writes, writes_at = writes, now
+            elif writes != self._eeprom_writes_saved and now - writes_at > EEPROM_QUIET_S:
+                self._keep_eeprom()
             if (duration_s is not None and now >= duration_s) or (stop is not None and stop()):
                 return
             sim = (t.cycle - start_cycle) / f
@@ -190,6 +224,7 @@ class VirtualBoard:
                     self.dropped[role] += len(data) - n
 
     def close(self) -> None:
+        self._keep_eeprom()
         for p in self._ptys.values():
             p.close()
 

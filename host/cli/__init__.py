@@ -41,6 +41,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "omburo.host.cli.faults",
     "omburo.host.cli.sketch",
     "omburo.host.cli.virtual_board",
+    "omburo.host.cli.param",
     "omburo.host.cli.fidelity",
     "omburo.host.cli.compare",
     "omburo.host.cli.identify",

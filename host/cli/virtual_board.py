@@ -3,11 +3,13 @@
 Runs an ATmega2560 image in simavr, each USART of the robot file (default
 robots/omburo.toml) on a pty of its own, and prints one JSON line naming them:
 ``{"telemetry": PTY, "dynamixel": PTY, "imu": PTY}``. Then it runs until Ctrl-C, SIGTERM
-or ``--duration``. The default image is this project's firmware built for the robot file
-and for ptys, whose servo answers come later than on a board's wires (``make firmware
-DXL_TIMEOUT_US=N``, N sim_hw/virtual_board.py's PTY_DXL_TIMEOUT_US; made when missing or
-stale). Point ``omburo sim-hw --dxl-port --imu-port`` at its bus and IMU ptys and ``omburo
-monitor`` or ``omburo run --target board`` at its telemetry pty (docs/hil.md).
+or ``--duration``; ``--eeprom FILE`` keeps the chip's EEPROM (the firmware's saved
+parameters) in a file across runs. The default image is this project's firmware built
+for the robot file and for ptys, whose servo answers come later than on a board's wires
+(``make firmware DXL_TIMEOUT_US=N``, N sim_hw/virtual_board.py's PTY_DXL_TIMEOUT_US; made
+when missing or stale). Point ``omburo sim-hw --dxl-port --imu-port`` at its bus and IMU
+ptys and ``omburo monitor``, ``omburo param`` or ``omburo run --target board`` at its
+telemetry pty (docs/hil.md).
 """
 
 from __future__ import annotations
@@ -19,7 +21,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from omburo.host.cli import UsageError
+from omburo.host.cli import UsageError, output_file
 from omburo.host.cli.chip_tools import add_chip_tool_arguments
 from omburo.sim_hw.virtual_board import PTY_DXL_TIMEOUT_US
 
@@ -79,7 +81,7 @@ def run(args: argparse.Namespace) -> int:
                   f":{args.gdb}' (docs/debugging.md)", file=sys.stderr, flush=True)  # fmt: skip
 
     try:
-        board = VirtualBoard(image, robot, prepare=prepare)
+        board = VirtualBoard(image, robot, prepare=prepare, eeprom_file=args.eeprom)
     except AvrError as exc:
         raise UsageError(f"--elf {image}: {exc}") from None
     if args.rt_priority:
@@ -128,6 +130,10 @@ def register(subparsers: Any) -> None:
         help="the robot file: which USART is which (default robots/omburo.toml)",
     )
     p.add_argument("--duration", type=float, help="stop after this many seconds")
+    p.add_argument("--eeprom", type=output_file, metavar="FILE",
+                   help="the chip's EEPROM (the saved parameters, docs/parameters.md) in FILE: "
+                   "loaded at start when it exists, written after each save (default: erased "
+                   "at start, kept over resets)")  # fmt: skip
     p.add_argument(
         "--rt-priority",
         type=int,

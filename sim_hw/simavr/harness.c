@@ -13,6 +13,7 @@
 #include <string.h>
 #include <unistd.h>
 
+#include <avr_eeprom.h>
 #include <avr_ioport.h>
 #include <avr_uart.h>
 #include <sim_avr.h>
@@ -24,6 +25,8 @@
 #include <sim_irq.h>
 
 enum { GPIOR0_DATA_ADDR = 0x3E, SRAM_OFFSET = 0x800000 };
+/* EECR (I/O 0x1F, data 0x3F) and its EEPE bit (1): ATmega2560 datasheet, register summary */
+enum { EECR_DATA_ADDR = 0x3F, EECR_EEPE = 0x02 };
 /* Wall time one wait for the debugger's next packet may take while it holds the CPU: short
  * enough that a run returns promptly once the debugger continues (an assumption, 10 ms). */
 enum { GDB_POLL_US = 10000 };
@@ -85,6 +88,7 @@ struct omb_avr {
     uint64_t slept;                  /* cycles the CPU spent in SLEEP */
     int gdb;                         /* simavr's gdb stub is on (omb_avr_gdb_start) */
     int saved_stdout;                /* fd 1 while simavr's stub prints to fd 2, or -1 */
+    uint64_t eeprom_writes;          /* EECR writes with EEPE set (omb_avr_eeprom_writes) */
 };
 
 static int log_push(log_t *l, uint64_t cycle, uint8_t value) {
@@ -200,6 +204,15 @@ static void on_gpior0(avr_t *avr, avr_io_addr_t addr, uint8_t v, void *param) {
     omb_avr_t *h = param;
     avr->data[addr] = v;
     (void)log_push(&h->markers, avr->cycle, v);
+}
+
+/* Beside simavr's own EEPROM handler of EECR (simavr chains the write handlers of an
+ * address): only counts, the EEPROM module does the write. */
+static void on_eecr(avr_t *avr, avr_io_addr_t addr, uint8_t v, void *param) {
+    omb_avr_t *h = param;
+    (void)avr;
+    (void)addr;
+    if (v & EECR_EEPE) h->eeprom_writes++;
 }
 
 static void on_pin(avr_irq_t *irq, uint32_t value, void *param) {
@@ -373,6 +386,7 @@ omb_avr_t *omb_avr_new(const char *elf_path, uint32_t frequency, char *err, size
         avr_irq_register_notify(u->irq_base + UART_IRQ_OUT_XOFF, on_xoff, u);
     }
     avr_register_io_write(h->avr, GPIOR0_DATA_ADDR, on_gpior0, h);
+    avr_register_io_write(h->avr, EECR_DATA_ADDR, on_eecr, h);
 
     if (h->heap_start > 0 && h->heap_start <= h->avr->ramend) {
         memset(h->avr->data + h->heap_start, OMB_AVR_STACK_PAINT,
@@ -652,3 +666,28 @@ int32_t omb_avr_stack_high_water(omb_avr_t *h) {
 }
 
 uint32_t omb_avr_ramend(omb_avr_t *h) { return h->avr->ramend; }
+
+/* ---- EEPROM ------------------------------------------------------------------------- */
+
+static int eeprom_io(omb_avr_t *h, uint32_t addr, uint8_t *buf, size_t n, uint32_t ioctl) {
+    avr_eeprom_desc_t d;
+    if (n == 0) return 0;
+    if (addr > h->avr->e2end || n > (size_t)h->avr->e2end + 1 - addr) return -1;
+    d.ee = buf;
+    d.offset = (uint16_t)addr;
+    d.size = (uint32_t)n;
+    /* simavr 1.6's EEPROM ioctl returns -1 even when it did the copy: not a result */
+    (void)avr_ioctl(h->avr, ioctl, &d);
+    return 0;
+}
+
+int omb_avr_eeprom_read(omb_avr_t *h, uint32_t addr, uint8_t *out, size_t n) {
+    return eeprom_io(h, addr, out, n, AVR_IOCTL_EEPROM_GET);
+}
+
+int omb_avr_eeprom_write(omb_avr_t *h, uint32_t addr, const uint8_t *data, size_t n) {
+    /* simavr copies from d.ee on SET: it does not write through it */
+    return eeprom_io(h, addr, (uint8_t *)(uintptr_t)data, n, AVR_IOCTL_EEPROM_SET);
+}
+
+uint64_t omb_avr_eeprom_writes(omb_avr_t *h) { return h->eeprom_writes; }

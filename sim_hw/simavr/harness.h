@@ -97,6 +97,14 @@ size_t omb_avr_read_flash(omb_avr_t *h, uint32_t addr, uint8_t *out, size_t n);
 /* Deepest stack use in bytes since load (RAMEND - lowest touched address + 1), or -1 when
  * the image has no __heap_start/_end symbol (a HEX). */
 int32_t omb_avr_stack_high_water(omb_avr_t *h);
+
+/* The chip's EEPROM (simavr's avr_eeprom, AVR_IOCTL_EEPROM_GET/SET): copy n bytes from
+ * addr out, or in (as a programmer would, not counted below); 0, or -1 outside it. */
+int omb_avr_eeprom_read(omb_avr_t *h, uint32_t addr, uint8_t *out, size_t n);
+int omb_avr_eeprom_write(omb_avr_t *h, uint32_t addr, const uint8_t *data, size_t n);
+/* Bytes the firmware programmed: writes of EECR with EEPE set (ATmega2560 datasheet,
+ * "EEPROM Control Register": setting EEPE starts one byte's write) since load. */
+uint64_t omb_avr_eeprom_writes(omb_avr_t *h);
 uint32_t omb_avr_ramend(omb_avr_t *h);
 // @cffi-end
 
