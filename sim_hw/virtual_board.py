@@ -47,7 +47,10 @@ EEPROM_QUIET_S = 0.5
 RESET_POLL_S = 0.002  # how often the telemetry pty's speed is looked at (a B0 pulse: reset)
 
 
-class _Pty:
+class RawPty:
+    """A pseudo-terminal in raw mode: the master non-blocking (this process's end), the
+    slave's path ``name`` for a client (pyserial opens it as it would /dev/ttyUSB0)."""
+
     def __init__(self) -> None:
         self.master, self.slave = pty.openpty()
         for fd in (self.master, self.slave):
@@ -98,7 +101,7 @@ class VirtualBoard:
         self.robot = robot
         self.slice_s = slice_s
         self.usart = robot.roles()
-        self._ptys = {role: _Pty() for role in self.usart}
+        self._ptys = {role: RawPty() for role in self.usart}
         self._sent = {role: 0 for role in self.usart}
         self.behind_s = 0.0  # the largest lag seen
         self.bytes_in = {role: 0 for role in self.usart}

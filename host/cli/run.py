@@ -44,7 +44,7 @@ PROFILE_HELP = (
 
 # The options of the targets that take them (make_target's keyword arguments).
 TARGET_OPTIONS = {
-    "host": ("link",),
+    "host": ("link", "telemetry_pty"),
     "simavr": ("elf", "robot", "gdb", "vcd", "vcd_pin"),
     "board": ("board_port", "dxl_port", "imu_port", "robot"),
 }
@@ -233,6 +233,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
     target = target_from_args(
         args.target, args.clock, elf=args.elf, robot=args.robot, board_port=args.board_port,
         dxl_port=args.dxl_port, imu_port=args.imu_port, link=args.link, gdb=args.gdb,
+        telemetry_pty=args.telemetry_pty or None,
         vcd=args.vcd, vcd_pin=tuple(args.vcd_pin) if args.vcd_pin else None,
     )  # fmt: skip
     options = _scenario_options(args)
@@ -390,6 +391,12 @@ def add_run_arguments(p: argparse.ArgumentParser) -> None:
         "--clock",
         choices=("lockstep", "realtime"),
         help="lockstep (default) or realtime (host only)",
+    )
+    p.add_argument(
+        "--telemetry-pty",
+        action="store_true",
+        help="--target host --clock realtime: the firmware's telemetry port on a pty (its "
+        "path on stderr), for omburo monitor and omburo param (docs/parameters.md)",
     )
     p.add_argument(
         "--link",

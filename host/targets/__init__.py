@@ -22,6 +22,7 @@ is a class with ``name``, ``clocks``, ``refuses`` and ``_run``, added to ``TARGE
 from __future__ import annotations
 
 import dataclasses
+import sys
 from pathlib import Path
 from typing import Any, ClassVar
 
@@ -154,10 +155,17 @@ class HostTarget(Target):
         "--imu-noise), not a rate noise of its own",
     }
 
-    def __init__(self, clock: str | None = None, link: str | None = None) -> None:
+    def __init__(
+        self, clock: str | None = None, link: str | None = None, telemetry_pty: bool = False
+    ) -> None:
         """``link``: how the firmware reaches the devices (host/targets/fil.py ``LINKS``;
-        None: in-process in lockstep, ptys in real time)."""
+        None: in-process in lockstep, ptys in real time). ``telemetry_pty``: real time, the
+        firmware's telemetry port on a pty (its path on stderr), as a board's USB serial
+        for ``omburo monitor`` and ``omburo param``."""
         super().__init__(clock)
+        if telemetry_pty and self.clock != "realtime":
+            raise ValueError("--telemetry-pty: with --clock realtime (a client's wall clock)")
+        self.telemetry_pty = telemetry_pty
         from omburo.host.targets.fil import DEFAULT_LINK, LINKS
 
         if link is not None and link not in LINKS:
@@ -169,7 +177,11 @@ class HostTarget(Target):
     def _run(self, sc: Scenario, seed: int, params: PlantParams, progress: Progress | None) -> Run:
         from omburo.host.targets.fil import run_fil
 
-        return run_fil(sc, seed, self.clock, params, progress, self.link)
+        def say(path: str) -> None:
+            print(f"omburo: the firmware's telemetry port: {path}", file=sys.stderr, flush=True)
+
+        return run_fil(sc, seed, self.clock, params, progress, self.link,
+                       say if self.telemetry_pty else None)  # fmt: skip
 
 
 class SimavrTarget(Target):

@@ -29,6 +29,7 @@ import math
 import os
 import select
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -80,6 +81,7 @@ from omburo.sim_hw.params import PAPER, PlantParams
 from omburo.sim_hw.process import Devices
 from omburo.sim_hw.realtime import realtime_scheduling
 from omburo.sim_hw.sensors import true_euler
+from omburo.sim_hw.virtual_board import RawPty
 
 ANGLE_LSB = 2.0**-ANGLE_FRAC  # the core's theta format, Q2.13 rad (host/firmware/facts.py)
 TICKS_PER_S = round(CONTROL_RATE_HZ)  # progress is reported once a simulated second
@@ -199,6 +201,7 @@ def run_fil(
     params: PlantParams = PAPER,
     progress: Progress | None = None,
     link: str | None = None,
+    telemetry_port: Callable[[str], None] | None = None,
 ) -> Run:
     """Run one scenario with the whole firmware; deterministic for a seed in lockstep.
 
@@ -219,6 +222,9 @@ def run_fil(
     link : {"inproc", "pty"} or None
         How the firmware's bytes reach the devices (``LINKS``; None: ``inproc`` in
         lockstep, ``pty`` in real time, its only link).
+    telemetry_port : callable, optional
+        Real time: put the firmware's telemetry port on a pty (commands and parameter
+        requests in, telemetry and replies out) and call this with its path first.
 
     Returns
     -------
@@ -245,8 +251,15 @@ def run_fil(
         dxl = _open_port(proc.info["dynamixel"])
         imu = _open_port(proc.info["imu"])
         try:
+            port = RawPty() if telemetry_port is not None else None
+            if port is not None and telemetry_port is not None:
+                telemetry_port(port.name)
             with realtime_scheduling(proc.proc.pid, RT_PRIORITY) as notes:
-                run = _realtime(sc, dxl, imu, robot, progress)
+                try:
+                    run = _realtime(sc, dxl, imu, robot, progress, port)
+                finally:
+                    if port is not None:
+                        port.close()
             run.extra["realtime_tuning"] = "; ".join(notes)
             return run
         finally:
@@ -372,11 +385,14 @@ class _Board:
         self.velocity = sc.velocity
         self.app = self.fw.app
 
-    def run(self, t_us: int, from_dxl: bytes, from_imu: bytes) -> tuple[bytes, bytes, bool]:
-        """Deliver bytes, move the clock, tick when due, poll; returns what it sent and
-        whether this instant was a tick."""
+    def run(
+        self, t_us: int, from_dxl: bytes, from_imu: bytes, from_pc: bytes = b""
+    ) -> tuple[bytes, bytes, bool]:
+        """Deliver bytes (``from_pc``: what a client on the telemetry port sent), move the
+        clock, tick when due, poll; returns what it sent and whether this instant was a
+        tick."""
         ticked = t_us >= self.next_tick_us
-        command = b""
+        command = from_pc
         if ticked:
             self.next_tick_us += CONTROL_PERIOD_US
             if self.velocity is not None:
@@ -513,10 +529,14 @@ def _realtime(
     imu: serial.Serial,
     robot: SimulatedRobot,
     progress: Progress | None,
+    port: RawPty | None = None,
 ) -> Run:
     """Wall-clock 125 Hz. The plant's state is not visible from here (as on a bench): the
     log holds what the firmware saw (IMU angles, bias removed as the scenario states it;
-    wheel position from the encoders by eq. 2)."""
+    wheel position from the encoders by eq. 2). ``port``: the telemetry port on a pty, as
+    a board's USB serial (``omburo monitor``, ``omburo param`` on its ``name``): what a
+    client writes reaches the firmware's command parser, the firmware's telemetry and
+    replies go out on it."""
     board = _Board(sc)
     log = _Log.empty()
     periods: list[float] = []
@@ -532,7 +552,10 @@ def _realtime(
             break
         got_dxl = dxl.read(dxl.in_waiting or 0) if dxl.in_waiting else b""
         got_imu = imu.read(imu.in_waiting or 0) if imu.in_waiting else b""
-        out_dxl, out_imu, ticked = board.run(int(now * 1e6), got_dxl, got_imu)
+        from_pc = _pty_read(port)
+        sent = len(board.telemetry)
+        out_dxl, out_imu, ticked = board.run(int(now * 1e6), got_dxl, got_imu, from_pc)
+        _pty_write(port, board.telemetry[sent:])
         if out_dxl:
             dxl.write(out_dxl)
         if out_imu:
@@ -562,10 +585,28 @@ def _realtime(
         # last SPIN_BEFORE_TICK_S before a tick is polled: select() wakes late here
         left = board.next_tick_us * 1e-6 - (time.monotonic() - start)
         timeout = min(left - SPIN_BEFORE_TICK_S, 2e-3) if left > SPIN_BEFORE_TICK_S else 0.0
-        select.select([dxl.fileno(), imu.fileno()], [], [], timeout)
+        fds = [dxl.fileno(), imu.fileno()] + ([port.master] if port is not None else [])
+        select.select(fds, [], [], timeout)
     run = _run(sc, log, board, robot.params)
     run.extra["tick_periods_s"] = periods
     return run
+
+
+def _pty_read(port: RawPty | None) -> bytes:
+    if port is None:
+        return b""
+    try:
+        return os.read(port.master, 4096)
+    except (BlockingIOError, OSError):  # nothing waiting, or no client has it open
+        return b""
+
+
+def _pty_write(port: RawPty | None, data: bytes) -> None:
+    if port is not None and data:
+        try:
+            os.write(port.master, bytes(data))
+        except (BlockingIOError, OSError):  # nobody reads: a serial line loses it too
+            pass
 
 
 def _run(

@@ -13,6 +13,7 @@ import signal
 import subprocess
 import sys
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -115,7 +116,7 @@ def _board(eeprom: Path) -> tuple[subprocess.Popen, str]:
     return proc, ports["telemetry"]
 
 
-def _client(tty: str) -> tuple[object, prm.ParamClient]:
+def _client(tty: str) -> tuple[Any, prm.ParamClient]:
     import serial
 
     link = serial.Serial(tty, timeout=0.02)
