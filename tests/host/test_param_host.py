@@ -43,7 +43,9 @@ def test_parameters_of_the_host_build_on_its_telemetry_pty() -> None:
         assert client.set(k.index, k.default - 50).value == k.default - 50
         assert client.get(k.index).value == k.default - 50
         link.close()
-        proc.communicate(timeout=120)  # (the JSON on stdout: read, not left in the pipe)
+        assert proc.stdout is not None
+        proc.stdout.read()  # the run's JSON: read, not left filling the pipe
+        proc.wait(timeout=120)
     finally:
         proc.kill()
         proc.wait()
