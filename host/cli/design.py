@@ -28,6 +28,8 @@ def _text(result: dict[str, Any]) -> str:
     ]
     if "header" in result:
         lines.append(f"header: {result['header']}")
+    if "params" in result:
+        lines.append(f"parameters: {result['params']}")
     return "\n".join(lines)
 
 
@@ -62,6 +64,12 @@ def run(args: argparse.Namespace) -> int:
     if args.write:
         target.write_text(header)
         result["header"] = str(target)
+    if args.params is not None:  # the same set as the board's parameters (docs/parameters.md)
+        from omburo.host.firmware.params import format_param_file, params_from_header
+
+        note = f"the gain design of {args.config} (omburo design --params)"
+        args.params.write_text(format_param_file(params_from_header(header), note))
+        result["params"] = str(args.params)
     emit(result, args.json, _text)
     return 0
 
@@ -78,5 +86,8 @@ def register(subparsers: Any) -> None:
     )
     p.add_argument("--write", action="store_true", help="write the header")
     p.add_argument("--check", action="store_true", help="exit 1 if the header differs")
+    p.add_argument("--params", type=output_file, metavar="FILE",
+                   help="also write the design as the board's parameters (omburo param load "
+                   "PORT FILE: tried without a rebuild, docs/parameters.md)")  # fmt: skip
     p.add_argument("--json", action="store_true", help="one JSON object on stdout")
     p.set_defaults(func=run)

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import binascii
 import hashlib
+import re
 from pathlib import Path
 
 import pytest
@@ -199,3 +200,33 @@ def test_param_files_and_words() -> None:
     assert CORR.word("0.25") == round(0.25 * 2**13) and CORR.word("100") == 100
     with pytest.raises(ValueError, match="not a number"):
         CORR.word("x")
+
+
+def test_the_design_writes_the_parameter_set_that_load_sets(tmp_path: Path) -> None:
+    """``omburo design --params FILE``: the design's words as parameters, the file that
+    ``omburo param load`` reads; a gains.toml changed in one weight moves the gains."""
+    from omburo.host.cli import main
+
+    out = tmp_path / "design.param"
+    assert main(["design", "--params", str(out)]) == 0
+    assert prm.read_param_file(out) == {p.name: p.default for p in prm.PARAMS}
+    toml = (ROOT / "host/gains.toml").read_text()
+    changed = tmp_path / "gains.toml"
+    # the LQR's first state weight halved (whatever its value)
+    halved = re.sub(r"^q = \[([0-9.eE+-]+)", lambda m: f"q = [{float(m[1]) / 2}", toml,
+                    count=1, flags=re.M)  # fmt: skip
+    changed.write_text(halved)
+    assert changed.read_text() != toml, "the test's edit of gains.toml no longer applies"
+    assert main(["design", "--config", str(changed), "--params", str(out)]) == 0
+    values = prm.read_param_file(out)
+    assert values["K1_TH1"] != K1_TH1.default and values["TORQUE_LIMIT"] == 1023
+    for k, v in values.items():
+        p = prm.by_name(k)
+        assert p.min <= v <= p.max
+
+
+def test_a_bad_param_file_line_is_named(tmp_path: Path) -> None:
+    f = tmp_path / "x.param"
+    f.write_text("# ok\nK1_TH1 100\nNOPE 3\n")
+    with pytest.raises(ValueError, match=r"x.param:3: no parameter 'NOPE'"):
+        prm.read_param_file(f)
