@@ -8,7 +8,9 @@ and around one float-to-fixed conversion of an IMU angle, then around the steps 
 velocity reference ramps towards a command (the case where psidot_ref is formed again), the
 first steps after arming, a velocity-tracking trajectory of 1,500 steps, and the same
 trajectory with a configuration of its own (the step that reads its configuration at run
-time). The target is the max over every step with the firmware's configuration.
+time), with gains set as the board's parameters set them (the gains step) and with a limit
+set too (the step that reads everything). The target is the max over every step with the
+firmware's configuration; the gains step's max is reported beside it.
 """
 
 from __future__ import annotations
@@ -57,6 +59,7 @@ CASES = {
     "stress": (32, 33),
     "trajectory_gains": (34, 35),
     "stress_gains": (36, 37),
+    "stress_runtime_cfg": (38, 39),
 }
 TARGET = 2000
 
@@ -158,9 +161,16 @@ def main(argv: list[str] | None = None) -> None:
          "after a run, a fault or a disarm"),
         ("trajectory", "core step over a velocity-tracking trajectory, median",
          f"{f['trajectory_step_count']} steps: ramps in X, Y, both, a circle, a fall, a restart"),
-        ("trajectory_runtime_cfg", "core step with a run-time configuration (PI off), median",
-         "the same trajectory after omb_core_configure with other gains: the step that reads"
-         " its configuration"),
+        ("trajectory_runtime_cfg", "core step with the PI off (its gains 0), median",
+         "the same trajectory after omb_core_configure with other gains: the gains step"),
+        ("trajectory_gains", "core step with gains set as parameters, median",
+         "the same trajectory, every gain about 10 % off (firmware/app/params.h): the gains"
+         " step, which reads the gains and has the limits as constants"),
+        ("stress_gains", "core step with gains set as parameters, random words, median",
+         "the stress steps with those gains: the gains step's worst case; target <= 2000"),
+        ("stress_runtime_cfg", "core step with a limit set as a parameter, random words, median",
+         "the stress steps with those gains and another fall limit: the step that reads its"
+         " whole configuration; over the 2,000 target"),
     ]  # fmt: skip
     for case, name, note in rows:
         med, mx = f[f"{case}_step_cycles_median"], f[f"{case}_step_cycles_max_case"]

@@ -16,6 +16,8 @@
  *  34, 35 the same trajectory, then (36, 37) the random steps below, with gains of its own
  *         set as the board's parameters set them (firmware/app/params.h): the gains step,
  *         which reads the gains and has the limits as constants
+ *  38, 39 the random steps again with those gains and a fall limit of its own: the step
+ *         that reads everything (a limit or option set on the board)
  *  32, 33 2,000 steps of random and edge sensor words (any angle short of a fall, rates and
  *         speed words of any bits, encoder jumps and wraps) with a new velocity command in
  *         a fifth of them, the firmware's configuration: the data-dependent paths
@@ -226,6 +228,9 @@ int main(void)
     omb_core_configure(&core, &cfg);
     trajectory(34, 35);
     stress(36, 37);
+    cfg.fall_limit = (int16_t)(cfg.fall_limit - 100); /* and a limit: the run-time step */
+    omb_core_configure(&core, &cfg);
+    stress(38, 39);
     omb_config_default(&cfg);
     cfg.pi_kp[0] = cfg.pi_kp[1] = 0;
     cfg.pi_ki[0] = cfg.pi_ki[1] = 0;
