@@ -230,3 +230,22 @@ def test_a_bad_param_file_line_is_named(tmp_path: Path) -> None:
     f.write_text("# ok\nK1_TH1 100\nNOPE 3\n")
     with pytest.raises(ValueError, match=r"x.param:3: no parameter 'NOPE'"):
         prm.read_param_file(f)
+
+
+def test_docs_table_names_every_parameter_with_its_range() -> None:
+    """docs/parameters.md's table: each name (or a NAME1 .. NAME2 span of the table's
+    order) with the table's type, frac and range."""
+    rows = re.findall(r"^\| (`[^|]+) \| (\w+) \| (\d+) \| (-?\d+) \| (-?\d+) \|",
+                      (ROOT / "docs/parameters.md").read_text(), re.M)  # fmt: skip
+    names = [p.name for p in prm.PARAMS]
+    seen = set()
+    for cell, typ, frac, lo, hi in rows:
+        listed = re.findall(r"`(\w+)`", cell)
+        if ".." in cell:
+            a, b = names.index(listed[0]), names.index(listed[1])
+            listed = names[a : b + 1]
+        for name in listed:
+            p = prm.by_name(name)
+            assert (p.type, p.frac, p.min, p.max) == (typ, int(frac), int(lo), int(hi)), name
+            seen.add(name)
+    assert seen == set(names)
