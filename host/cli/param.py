@@ -131,7 +131,9 @@ def _text(r: dict[str, Any]) -> str:
 def register(sub: argparse._SubParsersAction) -> None:
     from omburo.host.firmware.telemetry import TELEMETRY_BAUD
 
-    p = sub.add_parser("param", help="read and set the board's parameters (gains, limits)")
+    p = sub.add_parser(
+        "param", help="read and set the board's parameters (gains, limits)", description=__doc__
+    )
     p.add_argument("action", choices=ACTIONS)
     p.add_argument("port", help="the board's telemetry port (/dev/ttyACM0, a pty)")
     p.add_argument("name", nargs="?", metavar="NAME|FILE",

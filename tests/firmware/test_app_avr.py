@@ -88,9 +88,10 @@ def test_app_t_fits_in_the_chips_ram(tmp_path: Path) -> None:
     words = [int(hexes[i + 2 : i + 4] + hexes[i : i + 2], 16) for i in range(0, 16, 4)]
     app, core, dxl, mip = words
     own = app - core - dxl - mip
-    # 794 bytes when written: core 132, Dynamixel parser 196, MIP parser 380, app 86
+    # 794 bytes when written: core 132, Dynamixel parser 196, MIP parser 380, app 86; the
+    # parameters (issue 29) added 4 of app_t's own (param_load, param_due, param_value)
     assert app <= 1024
-    assert own <= 128
+    assert own <= 132
     assert app < RAM // 8
 
 
