@@ -485,10 +485,10 @@ static void bulk_status(app_t *a, const dxl_packet *pkt)
 
 /* ---------------------------------------------------------------- parameters (params.h) */
 
-/* A reply frame: A5 5C | LEN | cmd | result | data | CK_A CK_B (LEN = 2 + n). */
-static void send_reply(app_t *a, uint8_t cmd, uint8_t result, const uint8_t *data, uint8_t n)
+/* A reply frame: A5 5C | LEN | cmd | result | data | CK_A CK_B (LEN = 2 + n). The data is
+ * already at buf + 5 (built in place: one buffer on the stack, not two). */
+static void send_reply_in(app_t *a, uint8_t *buf, uint8_t cmd, uint8_t result, uint8_t n)
 {
-    uint8_t buf[APP_REPLY_MAX];
     uint8_t ck_a = 0;
     uint8_t ck_b = 0;
     uint8_t k;
@@ -498,7 +498,6 @@ static void send_reply(app_t *a, uint8_t cmd, uint8_t result, const uint8_t *dat
     buf[2] = (uint8_t)(2u + n);
     buf[3] = cmd;
     buf[4] = result;
-    memcpy(buf + 5, data, n);
     for (k = 0; k < (uint8_t)(len - 2u); k++) {
         ck_a = (uint8_t)(ck_a + buf[k]);
         ck_b = (uint8_t)(ck_b + ck_a);
@@ -506,6 +505,13 @@ static void send_reply(app_t *a, uint8_t cmd, uint8_t result, const uint8_t *dat
     buf[len - 2u] = ck_a;
     buf[len - 1u] = ck_b;
     send(a, HAL_PORT_TELEMETRY, buf, (int16_t)len);
+}
+
+static void send_reply(app_t *a, uint8_t cmd, uint8_t result, const uint8_t *data, uint8_t n)
+{
+    uint8_t buf[9]; /* the short replies: COUNT (2 data bytes), SAVE (1), RESET (0) */
+    memcpy(buf + 5, data, n);
+    send_reply_in(a, buf, cmd, result, n);
 }
 
 static uint8_t put16(uint8_t *p, int16_t v)
@@ -519,13 +525,14 @@ static uint8_t put16(uint8_t *p, int16_t v)
 /* PARAM_GET's reply (and PARAM_SET's, with the value in force). */
 static void send_param(app_t *a, uint8_t cmd, uint8_t result, uint8_t i)
 {
-    uint8_t data[APP_REPLY_MAX - 7];
+    uint8_t buf[APP_REPLY_MAX];
+    uint8_t *data = buf + 5;
     app_param_def_t d;
     uint8_t n = 0;
     uint8_t k;
     data[n++] = i;
     if (!app_param_def(i, &d)) {
-        send_reply(a, cmd, APP_PARAM_ERR_INDEX, data, n);
+        send_reply_in(a, buf, cmd, APP_PARAM_ERR_INDEX, n);
         return;
     }
     n = (uint8_t)(n + put16(data + n, app_param_read(&a->core.cfg, i)));
@@ -536,7 +543,7 @@ static void send_param(app_t *a, uint8_t cmd, uint8_t result, uint8_t i)
     data[n++] = d.frac;
     data[n++] = d.flags;
     for (k = 0; k < APP_PARAM_NAME_MAX && d.name[k] != 0; k++) data[n++] = (uint8_t)d.name[k];
-    send_reply(a, cmd, result, data, n);
+    send_reply_in(a, buf, cmd, result, n);
 }
 
 /* The core runs: only parameters marked safe may change, and nothing is saved or reset. */

@@ -9,17 +9,8 @@
 #include "core/gains_generated.h"
 #include "static_assert.h"
 
-/* The table's entry: the name in flash on the AVR with the rest (OMB_TABLE_ATTR, fixed.h). */
-typedef struct {
-    char name[APP_PARAM_NAME_MAX + 1];
-    uint8_t offset;
-    uint8_t type;
-    uint8_t frac;
-    uint8_t flags;
-    int16_t min;
-    int16_t max;
-} param_entry_t;
-
+/* The table's entries are app_param_def_t (params.h), in flash on the AVR (OMB_TABLE_ATTR,
+ * fixed.h): app_param_def copies one out. */
 #define OFF(field) ((uint8_t)offsetof(omb_config_t, field))
 #define GAIN_OFF(row, col) ((uint8_t)(OFF(gain) + 2u * (8u * (row) + (col))))
 #define SAFE APP_PARAM_SAFE_ARMED
@@ -42,7 +33,7 @@ typedef struct {
 #define GAIN(name, row, col)                                                                   \
     {name, GAIN_OFF(row, col), APP_PARAM_I16, OMB_GAIN_FRAC, SAFE, -GAIN_MAX, GAIN_MAX}
 
-static const param_entry_t k_params[APP_PARAM_COUNT] OMB_TABLE_ATTR = {
+static const app_param_def_t k_params[APP_PARAM_COUNT] OMB_TABLE_ATTR = {
     GAIN("K1_TH1", 0, 0), GAIN("K1_TH2", 0, 1), GAIN("K1_DTH1", 0, 2), GAIN("K1_DTH2", 0, 3),
     GAIN("K1_DPHI1", 0, 4), GAIN("K1_DPHI2", 0, 5), GAIN("H1_PSI1", 0, 6), GAIN("H1_PSI2", 0, 7),
     GAIN("K2_TH1", 1, 0), GAIN("K2_TH2", 1, 1), GAIN("K2_DTH1", 1, 2), GAIN("K2_DTH2", 1, 3),
@@ -75,38 +66,35 @@ enum { MAGIC0 = 'O', MAGIC1 = 'P', HEADER = 4 };
 
 uint8_t app_param_def(uint8_t i, app_param_def_t *out)
 {
-    param_entry_t e;
     if (i >= APP_PARAM_COUNT) return 0;
 #if defined(__AVR__)
-    memcpy_P(&e, &k_params[i], sizeof(e));
+    memcpy_P(out, &k_params[i], sizeof(*out));
 #else
-    e = k_params[i];
+    *out = k_params[i];
 #endif
-    memcpy(out->name, e.name, sizeof(out->name));
-    out->offset = e.offset;
-    out->type = e.type;
-    out->frac = e.frac;
-    out->flags = e.flags;
-    out->min = e.min;
-    out->max = e.max;
     return 1;
 }
 
-/* The field at def's offset, through memcpy (no cast of the struct's bytes to a type). */
-static int16_t field_get(const omb_config_t *cfg, const app_param_def_t *d)
+/* A field's value from its bytes (type: enum app_param_type), through memcpy (no cast of
+ * the struct's bytes to a type). */
+static int16_t word_at(const uint8_t *p, uint8_t type)
 {
-    const uint8_t *p = (const uint8_t *)cfg + d->offset;
-    if (d->type == APP_PARAM_I16) {
+    if (type == APP_PARAM_I16) {
         int16_t v;
         memcpy(&v, p, sizeof(v));
         return v;
     }
-    if (d->type == APP_PARAM_I8) {
+    if (type == APP_PARAM_I8) {
         int8_t v;
         memcpy(&v, p, sizeof(v));
         return v;
     }
     return *p;
+}
+
+static int16_t field_get(const omb_config_t *cfg, const app_param_def_t *d)
+{
+    return word_at((const uint8_t *)cfg + d->offset, d->type);
 }
 
 static void field_set(omb_config_t *cfg, const app_param_def_t *d, int16_t value)
@@ -130,9 +118,11 @@ int16_t app_param_read(const omb_config_t *cfg, uint8_t i)
 
 int16_t app_param_default(uint8_t i)
 {
-    omb_config_t d;
-    omb_config_default(&d);
-    return app_param_read(&d, i);
+    uint8_t w[2] = {0, 0}; /* the field's bytes alone: no copy of the defaults on the stack */
+    app_param_def_t d;
+    if (!app_param_def(i, &d)) return 0;
+    omb_config_default_bytes(d.offset, d.type == APP_PARAM_I16 ? 2u : 1u, w);
+    return word_at(w, d.type);
 }
 
 static uint8_t check(const app_param_def_t *d, int16_t value, uint8_t armed)

@@ -79,6 +79,18 @@ void omb_config_default(omb_config_t *cfg)
 #endif
 }
 
+void omb_config_default_bytes(uint8_t offset, uint8_t n, void *dst)
+{
+    if ((uint16_t)offset + n > sizeof(omb_config_t)) {
+        return;
+    }
+#if defined(__AVR__)
+    memcpy_P(dst, (const uint8_t *)&k_cfg_flash + offset, n);
+#else
+    memcpy(dst, (const uint8_t *)&k_cfg_const + offset, n);
+#endif
+}
+
 /* Field by field (the struct may have padding): 1 when a and b have the same gains (the
  * law's [-K | H], the PI's kp and ki). */
 static uint8_t gains_equal(const omb_config_t *a, const omb_config_t *b)

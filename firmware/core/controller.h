@@ -115,6 +115,9 @@ typedef struct {
 
 void omb_core_init(omb_core_t *c);   /* defaults from gains_generated.h, then reset */
 void omb_config_default(omb_config_t *cfg); /* the defaults of gains_generated.h */
+/* n bytes of the defaults from byte `offset` of omb_config_t (one field, without a copy of
+ * the whole struct on the stack); nothing when they are not all inside it. */
+void omb_config_default_bytes(uint8_t offset, uint8_t n, void *dst);
 /* The one way to change the configuration: copies *cfg into c->cfg and derives what the
  * step needs (whether it is the compiled-in one); the state is kept, as before a step. */
 void omb_core_configure(omb_core_t *c, const omb_config_t *cfg);

@@ -23,6 +23,7 @@ from omburo.host.firmware.telemetry import TelemetryStream
 from omburo.sim_hw.avr import F_CPU, AvrTarget
 
 ROOT = Path(__file__).resolve().parents[2]
+RAM_START = 0x200  # the ATmega2560's internal SRAM starts after the extended I/O (datasheet)
 TELEMETRY = 0  # USART0, the Mega's USB serial (robots/omburo.toml)
 CORR = prm.by_name("CORR_MAX")
 
@@ -85,6 +86,10 @@ def test_the_eeprom_is_written_only_on_save_and_read_at_the_next_boot(elf: Path)
     assert t.eeprom(0, len(expected)) == expected
     assert ask(t, prm.save_command(), prm.CMD_PARAM_SAVE, seconds=0.1).data[0] == 0
     assert t.eeprom_writes == r.data[0]  # the same values again: nothing programmed
+    # the budget of static RAM and stack (docs/benchmarks.md: < 2 KB) holds with every
+    # command's deepest path taken (a GET reply, a set through omb_core_configure, a save)
+    static = t.symbol("_end") - RAM_START  # .data, .bss, .noinit
+    assert static + t.stack_high_water() < 2048, (static, t.stack_high_water())
     again = booted(elf, t.eeprom())
     r = ask(again, prm.get_command(CORR.index), prm.CMD_PARAM_GET)
     assert prm.decode_value(r).value == 2000
