@@ -112,6 +112,12 @@ OPTIONS: dict[tuple[str, ...], dict[str, str]] = {
         "--elf": "existing_file",
         "--robot": "existing_file",
         "--duration": "positive",
+        "--eeprom": "output_file",
+    },
+    ("param", "list", "/dev/null"): {
+        "--baud": "baud",
+        "--timeout": "positive",
+        "--write": "output_file",
     },
 }
 
@@ -216,6 +222,11 @@ def test_semantic_refusals_name_their_option(tmp: Path, capsys: pytest.CaptureFi
         (["design", "--write", "--check"], "--write"),
         (["monitor", str(tmp / "no-such-port")], "no-such-port"),
         (["faults", "--only", "nosuch"], "--only"),
+        (["param", "get", str(tmp / "no-such-port"), "K1_TH1"], "no-such-port"),
+        (["param", "get", "/dev/null", "NOSUCH"], "NOSUCH"),
+        (["param", "set", "/dev/null", "CORR_MAX", "x"], "CORR_MAX"),
+        (["param", "set", "/dev/null", "CORR_MAX"], "VALUE"),
+        (["param", "load", "/dev/null", str(tmp / "file")], "file:1"),
     ]
     for argv, named in cases:
         line = assert_one_line_refusal(capsys, argv, main(argv))
