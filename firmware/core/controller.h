@@ -119,7 +119,9 @@ void omb_config_default(omb_config_t *cfg); /* the defaults of gains_generated.h
  * the whole struct on the stack); nothing when they are not all inside it. */
 void omb_config_default_bytes(uint8_t offset, uint8_t n, void *dst);
 /* The one way to change the configuration: copies *cfg into c->cfg and derives what the
- * step needs (whether it is the compiled-in one); the state is kept, as before a step. */
+ * step needs (which kind of step runs: constants, gains, run time); the state is kept, as
+ * before a step. cfg may be &c->cfg itself, changed in place just before (the board's
+ * parameters do so: firmware/app/app.c). */
 void omb_core_configure(omb_core_t *c, const omb_config_t *cfg);
 void omb_core_reset(omb_core_t *c);  /* dynamic state to zero, mode DISARMED; cfg kept */
 void omb_core_arm(omb_core_t *c);    /* clear fault, restart PI/trapezoid, RUNNING */
