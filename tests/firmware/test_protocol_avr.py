@@ -653,7 +653,15 @@ def mip_float_cases() -> None:
 # ---------------------------------------------------------------- commands, checksums, words
 
 
+# a command ID the board does not know (firmware/app/telemetry.toml's [commands] has none)
+UNKNOWN_CMD = 0x7F
+
+
 def command_cases() -> None:
+    from omburo.host.firmware.telemetry_layout import COMMANDS
+
+    assert UNKNOWN_CMD not in {cid for cid, _ in COMMANDS.values()}
+
     def vel(vx: int, vy: int) -> bytes:
         return cmd_frame(
             1, vx.to_bytes(2, "little", signed=True) + vy.to_bytes(2, "little", signed=True)
@@ -667,7 +675,7 @@ def command_cases() -> None:
         (vel(-32768, 32767), (1, -32768, 32767)), (vel(-1, 0), (1, -1, 0)),
         (cmd_frame(2, b""), (2,)), (b"\xa5" + cmd_frame(2, b""), (2,)),
         (bytes(bad_ck), None), (b"\xa5\x5b\x00", None), (b"\xa5\x5b\x0a", None),
-        (cmd_frame(3, b""), None), (cmd_frame(1, b"\x01\x02"), None),
+        (cmd_frame(UNKNOWN_CMD, b""), None), (cmd_frame(1, b"\x01\x02"), None),
         (cmd_frame(2, b"\x00"), None), (vel(0x1234, -0x1234), (1, 0x1234, -0x1234)),
     ]  # fmt: skip
     stream = b"".join(f for f, _ in frames)
