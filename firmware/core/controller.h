@@ -103,6 +103,9 @@ typedef struct {
     int32_t ref_adv[2];       /* psidot_ref's phi advance per period, 2^-8 counts (eq. 2) */
     uint8_t vel_settled;      /* bit i: vel_ref[i] == vel_cmd[i] after the last trapezoid */
     uint8_t cfg_const;        /* 1: cfg equals the defaults, the step has them as constants */
+    uint8_t cfg_gains;        /* 1 (cfg_const 0): cfg differs from the defaults only in gains
+                                 (the law's, the PI's) whose axes are decoupled, and the step
+                                 reads those and has the rest as constants (controller.c) */
     /* Last: the step with the defaults as constants (the firmware's) never reads it, so it
      * pushes no state away from the core pointer; on the AVR the state from mode to w is
      * within the 63-byte ldd reach of it, x and what follows beyond (controller.c checks
@@ -112,8 +115,13 @@ typedef struct {
 
 void omb_core_init(omb_core_t *c);   /* defaults from gains_generated.h, then reset */
 void omb_config_default(omb_config_t *cfg); /* the defaults of gains_generated.h */
+/* n bytes of the defaults from byte `offset` of omb_config_t (one field, without a copy of
+ * the whole struct on the stack); nothing when they are not all inside it. */
+void omb_config_default_bytes(uint8_t offset, uint8_t n, void *dst);
 /* The one way to change the configuration: copies *cfg into c->cfg and derives what the
- * step needs (whether it is the compiled-in one); the state is kept, as before a step. */
+ * step needs (which kind of step runs: constants, gains, run time); the state is kept, as
+ * before a step. cfg may be &c->cfg itself, changed in place just before (the board's
+ * parameters do so: firmware/app/app.c). */
 void omb_core_configure(omb_core_t *c, const omb_config_t *cfg);
 void omb_core_reset(omb_core_t *c);  /* dynamic state to zero, mode DISARMED; cfg kept */
 void omb_core_arm(omb_core_t *c);    /* clear fault, restart PI/trapezoid, RUNNING */
