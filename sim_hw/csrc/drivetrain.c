@@ -61,12 +61,13 @@ static double couple(servo_law_t *s, double tau_m, double beta, double omega, do
         }
         double net = tau_m - tau_c;
         double w = s->omega_m, w_new;
-        if (w == 0.0 && fabs(net) <= s->stat) {
+        double load = s->load_friction * fabs(tau_m); /* BAM m5/m6: the gear's load */
+        if (w == 0.0 && fabs(net) <= s->stat + load) {
             w_new = 0.0;
         } else {
             double direction = w != 0.0 ? w : net;
             double stribeck = exp(-pow(fabs(w) / s->stribeck, s->alpha));
-            double level = s->coulomb + (s->stat - s->coulomb) * stribeck;
+            double level = s->coulomb + (s->stat - s->coulomb) * stribeck + load;
             double friction = copysign(level, direction) + s->viscous * w;
             w_new = w + (net - friction) / s->inertia * h;
             if (level > 0.0 && w != 0.0 && w_new * w < 0.0) w_new = 0.0;

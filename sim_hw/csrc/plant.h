@@ -126,6 +126,7 @@ typedef struct {
     int p_gain;           /* SERVO_POSITION: P Gain (28), for the duty-cycle law */
     double inertia, half_gap, stiffness, damping;       /* kg m^2, rad, N m/rad, N m s/rad */
     double coulomb, stat, stribeck, alpha, viscous;     /* gearbox friction at the output */
+    double load_friction; /* its growth per N m of motor torque (BAM m5/m6), 0: none */
     double k_current, wheel_duty_gain, quantum, k_speed;
     int battery;          /* servo[0] only: 1 if the battery sags (both servos share it) */
     double battery_r, standby;          /* ohm, A per servo */

@@ -66,6 +66,14 @@ class ServoImperfections:
     stribeck_rad_s: float = 1.12
     stribeck_alpha: float = 3.0
     viscous_Nm_s: float = 0.0
+    # load-dependent friction (a gear_friction field, 0 unless set: m2 has none): the
+    # friction level grows by load_friction x |tau_m|, the motor's torque through the
+    # gear. BAM's directional fits of the MX-64 (params/mx64/m5.json, m6.json:
+    # load_friction_motor 0.385, 0.311; their external-side term is ~1e-8, so the motor's
+    # torque is what loads the gear) and m3 (load_friction_base 0.076 of |tau_ext - tau_m|);
+    # their small Stribeck part of it (m5 0.030) is not modelled. Range 0..0.385
+    # (SERVO_RANGES). Where it acts: the motor pushes hardest at the extremes of a cycle
+    load_friction: float = 0.0
     # "armature": BAM m2 (params/mx64/m2.json): armature 0.0119 kg m^2 (the rotor's
     # inertia through the 200:1 gear, identified at the output; m1..m6: 0.0110..0.0123);
     # Dynaban measured 0.00353 kg m^2 for the empty gearbox (its notes count a gear ratio of
@@ -158,6 +166,7 @@ class ServoImperfections:
             or self.coulomb_Nm
             or self.static_Nm
             or self.viscous_Nm_s
+            or self.load_friction
             or self.armature_kgm2
             or (roller and self.roller_compliance_rad_per_Nm)
         )
@@ -177,6 +186,7 @@ class ServoImperfections:
             stribeck=self.stribeck_rad_s,
             alpha=self.stribeck_alpha,
             viscous=self.viscous_Nm_s,
+            load_friction=self.load_friction,
             k_current=1.0 - math.exp(-dt / self.current_tau_s) if self.current_tau_s else 1.0,
             voltage_control=self.voltage_control,
             wheel_duty_gain=self.wheel_duty_gain_s,
@@ -193,6 +203,8 @@ SERVO_RANGES: dict[str, tuple[float, float, str]] = {
     "breakaway_excess_Nm": (0.0, 0.082, "breakaway - Coulomb: BAM m1 0, m4/m5 0.022..0.024,"
                             " m2 0.082; Dynaban kstat - kcoul 0.018"),
     "viscous_Nm_s": (0.0006, 0.081, "BAM m1..m6 0.0006..0.025; Dynaban kvis 0.081"),
+    "load_friction": (0.0, 0.385, "BAM m5/m6 load_friction_motor 0.385/0.311 x |tau_m|;"
+                      " m3 0.076; m1/m2 none"),
     "armature_kgm2": (0.0035, 0.0123, "Dynaban i0 0.00353; BAM m1..m6 0.0110..0.0123"),
     "wheel_duty_gain_s": (0.01, 0.2, "assumption (no source gives the stock speed loop)"),
     "speed_filter_s": (0.002, 0.05, "assumption; Dynaban's estimate spans 50 ms"),
@@ -225,6 +237,7 @@ class DriveParams:
     stribeck: float
     alpha: float
     viscous: float
+    load_friction: float
     k_current: float
     voltage_control: bool
     wheel_duty_gain: float
@@ -337,12 +350,13 @@ def couple(p: DriveParams, st: DriveState, tau_m: float, beta: float, omega: flo
             tau_c = min(0.0, p.stiffness * (x + p.half_gap) + p.damping * (st.omega_m - omega))
         net = tau_m - tau_c
         w = st.omega_m
-        if w == 0.0 and abs(net) <= p.static:
+        load = p.load_friction * abs(tau_m)  # BAM m5/m6: the gear loaded by the motor
+        if w == 0.0 and abs(net) <= p.static + load:
             w_new = 0.0  # stuck: static friction holds what drives it
         else:
             direction = w if w != 0.0 else net
             stribeck = math.exp(-((abs(w) / p.stribeck) ** p.alpha))
-            level = p.coulomb + (p.static - p.coulomb) * stribeck
+            level = p.coulomb + (p.static - p.coulomb) * stribeck + load
             friction = math.copysign(level, direction) + p.viscous * w
             w_new = w + (net - friction) / p.inertia * h
             if level > 0.0 and w != 0.0 and w_new * w < 0.0:

@@ -885,6 +885,7 @@ class Engine:
         law.inertia, law.half_gap, law.stiffness = p.inertia, p.half_gap, p.stiffness
         law.damping, law.coulomb, law.stat = p.damping, p.coulomb, p.static
         law.stribeck, law.alpha, law.viscous = p.stribeck, p.alpha, p.viscous
+        law.load_friction = p.load_friction
         law.k_current, law.wheel_duty_gain = p.k_current, p.wheel_duty_gain
         law.quantum, law.k_speed = p.quantum, p.k_speed
 

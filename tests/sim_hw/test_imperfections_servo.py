@@ -105,6 +105,32 @@ def test_no_motion_below_the_breakaway_torque(units: int, moves: bool) -> None:
         assert s.tau == pytest.approx(units * GOAL_TORQUE_UNIT_A * K_T)  # the motor pushes
 
 
+@pytest.mark.parametrize("units, moves", [(23, False), (35, False), (37, True)])
+def test_load_dependent_friction_raises_the_breakaway_with_the_torque(
+    units: int, moves: bool
+) -> None:
+    """BAM m5's load-dependent friction (0.385 x |tau_m|): the gear holds while |tau_m| <=
+    breakaway + 0.385 |tau_m|, so the 23 steps that turn the load without it (above) now
+    leave it at rest, and the breakaway moves to 0.138 / (1 - 0.385) = 0.224 N m: 35
+    steps (0.221 N m) hold, 37 (0.233 N m) turn it."""
+    k = dtr.SERVO_RANGES["load_friction"][1]
+    imp = ServoImperfections(
+        coulomb_Nm=REAL.coulomb_Nm, static_Nm=REAL.static_Nm, viscous_Nm_s=REAL.viscous_Nm_s,
+        armature_kgm2=REAL.armature_kgm2, load_friction=k,
+    )  # fmt: skip
+    tau = units * GOAL_TORQUE_UNIT_A * K_T
+    assert (tau * (1.0 - k) <= REAL.static_Nm) is not moves
+    s = servo(imp, torque_control_mode_enable=1)
+    goal_torque(s, units)
+    load = Load(0.01)
+    for _ in range(500):
+        load.step(s)
+    if moves:
+        assert load.omega > 0.01 and s.drive_state.omega_m > 0.01
+    else:
+        assert load.beta == 0.0 and load.omega == 0.0 and s.drive_state.omega_m == 0.0
+
+
 def test_current_loop_lags_the_goal_by_its_time_constant() -> None:
     """Torque mode: the current follows a Goal Torque step as a first-order loop (1 ms)."""
     s = servo(ServoImperfections(current_tau_s=1e-3), torque_control_mode_enable=1)

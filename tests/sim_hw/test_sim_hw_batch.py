@@ -239,6 +239,9 @@ def test_servo_imperfections_in_every_mode(script: Script) -> None:
     [
         ServoImperfections(backlash_rad=REALISTIC.backlash_rad),
         ServoImperfections(coulomb_Nm=0.05, static_Nm=0.14, viscous_Nm_s=0.02),
+        ServoImperfections(
+            coulomb_Nm=0.075, static_Nm=0.097, viscous_Nm_s=0.015, load_friction=0.385
+        ),  # BAM m5
         ServoImperfections(armature_kgm2=REALISTIC.armature_kgm2),
         ServoImperfections(current_tau_s=1e-3),
         ServoImperfections(speed_filter_s=0.01),
