@@ -126,14 +126,14 @@ def _run_envelope(args: argparse.Namespace) -> int:
                    ("--elf-trajectories", args.elf_trajectories)):  # fmt: skip
         if v is not None and v < 1:
             raise UsageError(f"{opt} {v}: at least 1")
-    runs: list[tuple[str | None, str | None, bool]] = []
+    runs: list[tuple[str | None, str | None, bool, float]] = []
     if not args.elf_only:
-        runs.append((None, None, True))
+        runs.append((None, None, True, args.hold_s))
     if args.elf is not None:
         if not args.elf.is_file():
             raise UsageError(f"--elf {args.elf}: no such file")
         robot = str(args.robot) if args.robot else None
-        runs.append((str(args.elf), robot, not args.elf_no_pushes))
+        runs.append((str(args.elf), robot, not args.elf_no_pushes, args.elf_hold_s))
     trajectories = [args.trajectories] * len(runs)
     if args.elf is not None and args.elf_trajectories is not None:
         trajectories[-1] = args.elf_trajectories
@@ -143,10 +143,10 @@ def _run_envelope(args: argparse.Namespace) -> int:
     try:
         ex = make_executor(args.executor, args.workers)
         with ex:
-            for (elf, robot, pushes), r in zip(runs, trajectories, strict=True):
+            for (elf, robot, pushes, hold), r in zip(runs, trajectories, strict=True):
                 results.append(envelope.run_envelope(
                     r, args.seed, elf, robot, ex, base=args.profile,
-                    duration=args.duration, pushes=pushes))  # fmt: skip
+                    duration=args.duration, pushes=pushes, hold_s=hold))  # fmt: skip
     except ValueError as exc:
         raise UsageError(str(exc)) from None
     if args.plot is not None:
@@ -235,6 +235,9 @@ def register(sub: Any) -> None:
     )
     p.add_argument("--robot", type=Path, help="--envelope: the ELF's robot file")
     p.add_argument("--elf-only", action="store_true", help="--envelope: only the ELF's")
+    p.add_argument("--elf-hold-s", type=hold_seconds, default=0.0, metavar="T",
+                   help="--envelope: the ELF's held start (--hold-s is this project's "
+                   "firmware's; the paper's sketch boots for 0.26 s: 0.3)")  # fmt: skip
     p.add_argument(
         "--elf-no-pushes",
         action="store_true",

@@ -23,6 +23,7 @@ from pathlib import Path
 from typing import Any
 
 from omburo.host.cli import UsageError, count, emit, output_file, seed
+from omburo.sim_hw.cli import HOLD_HELP, hold_seconds
 
 
 def _fmt(v: Any) -> str:
@@ -97,7 +98,7 @@ def run(args: argparse.Namespace) -> int:
             r = identify.identify(
                 args.points, args.refine, args.seed,
                 str(args.elf) if args.elf else None, str(args.robot) if args.robot else None,
-                args.duration, ex, validate=not args.no_validation,
+                args.duration, ex, validate=not args.no_validation, hold_s=args.hold_s,
             )  # fmt: skip
     except ValueError as exc:
         raise UsageError(str(exc)) from None
@@ -129,6 +130,7 @@ def register(sub: Any) -> None:
         default=20.0,
         help="seconds of station keeping per point (its second half is judged)",
     )
+    p.add_argument("--hold-s", type=hold_seconds, default=0.0, metavar="T", help=HOLD_HELP)
     p.add_argument("--no-validation", action="store_true", help="fit only")
     p.add_argument(
         "--write",

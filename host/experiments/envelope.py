@@ -85,6 +85,7 @@ def uncertain_values() -> tuple[Uncertain, ...]:
         servo("gear_friction", "coulomb_Nm"),
         servo("gear_friction", "breakaway_excess_Nm"),
         servo("gear_friction", "viscous_Nm_s", log=True),
+        servo("gear_friction", "load_friction"),
         servo("armature", "armature_kgm2"),
         servo("current_loop", "wheel_duty_gain_s", log=True),
         servo("speed_report", "speed_filter_s", log=True),
@@ -242,6 +243,7 @@ def run_envelope(
     base: str = "realistic",
     duration: float | None = None,
     pushes: bool = True,
+    hold_s: float = 0.0,
 ) -> dict[str, Any]:
     """Sample the uncertain values, run both experiments at each point, summarise.
 
@@ -266,6 +268,10 @@ def run_envelope(
     pushes : bool
         Run the disturbance experiment too (False: the recoveries are NaN; for a slow
         target).
+    hold_s : float
+        A held start (Scenario.hold_s) for every run: a controller that boots before it
+        acts (the paper's sketch) is held upright until then; the measures start at the
+        release.
 
     Returns
     -------
@@ -286,10 +292,10 @@ def run_envelope(
         chosen.append(values)
         spec, plant = point_run(values, base)
         specs.append(FidelityRun("station-keeping", 0, spec, seed, duration, target,
-                                 plant=plant, elf=elf, robot=robot))  # fmt: skip
+                                 hold_s=hold_s, plant=plant, elf=elf, robot=robot))  # fmt: skip
         if pushes:
-            specs.append(FidelityRun("disturbance", 0, spec, seed, None, target, plant=plant,
-                                     elf=elf, robot=robot))  # fmt: skip
+            specs.append(FidelityRun("disturbance", 0, spec, seed, None, target, hold_s=hold_s,
+                                     plant=plant, elf=elf, robot=robot))  # fmt: skip
     results = run_measures(specs, executor, progress, "envelope")
     points = []
     per = 2 if pushes else 1
@@ -312,6 +318,7 @@ def run_envelope(
         "seed": seed,
         "station_keeping_s": duration or 30.0,
         "pushes": pushes,
+        "hold_s": hold_s,
         "values": [
             {"key": u.key, "low": u.low, "high": u.high, "log": u.log, "source": u.source}
             for u in unc

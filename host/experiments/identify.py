@@ -71,6 +71,7 @@ def identify(
     executor: Any = None,
     progress: bool | None = None,
     validate: bool = True,
+    hold_s: float = 0.0,
 ) -> dict[str, Any]:
     """Fit, then validate (module docstring).
 
@@ -90,6 +91,8 @@ def identify(
         Progress bars on stderr.
     validate : bool
         Run the held-out experiments with the fitted values.
+    hold_s : float
+        A held start for every run (Scenario.hold_s; the paper's sketch boots for 0.26 s).
 
     Returns
     -------
@@ -117,7 +120,8 @@ def identify(
         for u in us:
             spec, plant = point_run(_values(unc, u))
             specs.append(FidelityRun("station-keeping", 0, spec, seed, duration, target,
-                                     plant=plant, elf=elf, robot=robot))  # fmt: skip
+                                     hold_s=hold_s, plant=plant, elf=elf,
+                                     robot=robot))  # fmt: skip
         return run_campaign(_measure, specs, ex, progress=progress, desc=desc)
 
     try:
@@ -138,8 +142,8 @@ def identify(
             specs = []
             for e in VALIDATION:
                 for i in range(len(experiment(e))):
-                    specs.append(FidelityRun(e, i, spec, seed, None, target, plant=plant,
-                                             elf=elf, robot=robot))  # fmt: skip
+                    specs.append(FidelityRun(e, i, spec, seed, None, target, hold_s=hold_s,
+                                             plant=plant, elf=elf, robot=robot))  # fmt: skip
             done = run_campaign(_guarded, specs, ex, progress=progress, desc="identify: validate")
             ok = []
             for s, r in zip(specs, done, strict=True):
@@ -176,6 +180,7 @@ def identify(
         "not_validated": list(dedup.values()),
         "seed": seed,
         "station_keeping_s": duration or 30.0,
+        "hold_s": hold_s,
     }
 
 
