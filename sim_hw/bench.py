@@ -34,7 +34,13 @@ from typing import Any
 
 import numpy as np
 
-from .devices.drivetrain import SERVO_RANGES, DriveState, ServoImperfections
+from .devices.drivetrain import (
+    SERVO_RANGES,
+    DriveParams,
+    DriveState,
+    ServoImperfections,
+    put_drive,
+)
 from .devices.motor import MotorModel
 from .devices.mx64 import Measured, ServoMode, TorqueLaw
 from .params import MX64
@@ -47,16 +53,18 @@ HEADER = re.compile(
 COUNT_RAD = 2.0 * math.pi / MX64.encoder_counts_per_rev
 DT = 1e-3  # the servo's own 1 ms loop and the log's row period
 
-# what --log fits: the drive train's friction (Coulomb, viscous), armature and wheel-mode
-# speed loop, each inside the range the sources bound (SERVO_RANGES). Backlash and the
-# breakaway's excess are held at the profile's (sourced) values: at the goals a bench
-# drives, the duty gives the motor a torque ten times the breakaway at once, and the gap is
-# crossed within a few milliseconds of each start, so neither shapes the response; freed,
-# they came out 35..97 % off on simulated logs while the four below stayed within 10 %
-# (docs/model.md, "Calibrating the servo model from a bench log").
+# what --log fits: the drive train's friction (Coulomb, breakaway, viscous), backlash,
+# armature and wheel-mode speed loop, each inside the range the sources bound
+# (SERVO_RANGES). The breakaway and the gap show only at low speed: the excitation's slow
+# ramps from rest (the motor starts where the duty's torque passes the breakaway) and its
+# slow reversals (the load coasts while the motor crosses the gap) are there for them;
+# with steps alone they came out 35..97 % off on simulated logs (docs/model.md,
+# "Calibrating the servo model from a bench log").
 FIT_FIELDS: dict[str, tuple[float, float, bool]] = {
     "coulomb_Nm": (*SERVO_RANGES["coulomb_Nm"][:2], False),
+    "breakaway_excess_Nm": (0.005, SERVO_RANGES["breakaway_excess_Nm"][1], True),
     "viscous_Nm_s": (*SERVO_RANGES["viscous_Nm_s"][:2], True),
+    "backlash_rad": (*SERVO_RANGES["backlash_rad"][:2], True),
     "armature_kgm2": (*SERVO_RANGES["armature_kgm2"][:2], False),
     "wheel_duty_gain_s": (*SERVO_RANGES["wheel_duty_gain_s"][:2], True),
 }
@@ -79,21 +87,32 @@ class BenchLog:
         return np.unwrap(self.position_count * COUNT_RAD, period=2.0 * math.pi)
 
 
+EXCITATION_S = 10.6  # goal_steps' length
+
+
 def goal_steps() -> Callable[[float], float]:
-    """The default excitation (6.6 s): steps at several speeds, from rest and back to it
+    """The default excitation (10.6 s): steps at several speeds, from rest and back to it
     (the friction's Coulomb and viscous parts from the standing speed errors), and
     reversals near the no-load speed, where the duty saturates at 0.9625 and the
     acceleration shows the inertia alone (without them the speed loop's gain and the
-    inertia trade against each other); each long enough to settle."""
+    inertia trade against each other); each long enough to settle. Then (from 6.6 s) two
+    slow ramps from rest, 0.3 rad/s in 1 s each way (the start shows the breakaway), and
+    a slow sine of 0.4 rad/s at 1 Hz (each reversal crosses the backlash's gap)."""
     steps = ((0.2, 1.0), (1.0, 0.0), (1.4, -1.0), (2.2, 0.0), (2.6, 3.0), (3.4, 0.0),
              (3.8, -2.0), (4.6, 7.0), (5.4, -7.0), (6.2, 0.0))  # fmt: skip
 
     def goal(t: float) -> float:
+        if 6.6 <= t < 7.6:
+            return 0.3 * (t - 6.6)
+        if 8.0 <= t < 9.0:
+            return -0.3 * (t - 8.0)
+        if 9.4 <= t < 10.4:
+            return 0.4 * math.sin(2.0 * math.pi * (t - 9.4))
         g = 0.0
         for start, w in steps:
             if t >= start:
                 g = w
-        return g
+        return g if t < 6.6 else 0.0
 
     return goal
 
@@ -101,17 +120,22 @@ def goal_steps() -> Callable[[float], float]:
 def simulate(
     servo: ServoImperfections,
     goal: Callable[[float], float] | Sequence[float],
-    duration: float = 6.6,
+    duration: float = EXCITATION_S,
     load_inertia_kgm2: float = 0.05,
     voltage_V: float = MX64.battery_V,
+    reference: bool = False,
 ) -> BenchLog:
     """The bench's response (module docstring) to ``goal`` (a function of t, or one goal a
-    millisecond), with ``servo``'s drive train."""
+    millisecond), with ``servo``'s drive train: its C (sim_hw/csrc/drivetrain.c, some 50
+    times faster, for the fit's hundreds of runs), or with ``reference`` the Python law
+    it mirrors bit for bit (tests/sim_hw/test_bench.py)."""
     n = len(goal) if not callable(goal) else round(duration / DT)
     goals = np.array([goal(i * DT) for i in range(n)] if callable(goal) else goal, dtype=float)
     p = servo.drive(roller=False, dt=DT)
     if p is None:
         raise ValueError("bench: an ideal servo has no drive train to fit")
+    if not reference:
+        return _simulate_c(p, goals, load_inertia_kgm2, voltage_V)
     model = MotorModel()
     st = DriveState()
     beta = omega = 0.0
@@ -133,6 +157,36 @@ def simulate(
         beta = beta + omega * DT
     t = np.arange(n) * DT
     return BenchLog(t, goals, counts, speeds, load_inertia_kgm2, voltage_V, angles)
+
+
+def _simulate_c(p: DriveParams, goals: np.ndarray, J: float, voltage_V: float) -> BenchLog:
+    """simulate's loop on the C law (servo_law_t in wheel mode, drive_torque)."""
+    from ._plant import ffi, lib
+
+    motor = MX64
+    law = ffi.new("servo_law_t *")
+    law.mode, law.cap, law.voltage, law.drive = (
+        lib.SERVO_WHEEL,
+        MotorModel().stall_torque,
+        voltage_V,
+        1,
+    )
+    law.stall_12, law.stall_14v8 = motor.stall_torque_12V_Nm, motor.stall_torque_14V8_Nm
+    law.rpm_12, law.rpm_14v8 = motor.no_load_rpm_12V, motor.no_load_rpm_14V8
+    put_drive(law, p)
+    out = ffi.new("double *")
+    n = len(goals)
+    counts, speeds, angles = np.empty(n), np.empty(n), np.empty(n)
+    beta = omega = 0.0
+    for i in range(n):
+        law.w_goal = float(goals[i])
+        angles[i] = beta
+        counts[i] = round(beta / COUNT_RAD) % MX64.encoder_counts_per_rev
+        speeds[i] = law.speed_est if p.measures_speed else omega
+        lib.drive_torque(law, beta, omega, 0.0, DT, out)
+        omega = omega + out[0] / J * DT
+        beta = beta + omega * DT
+    return BenchLog(np.arange(n) * DT, goals, counts, speeds, J, voltage_V, angles)
 
 
 def write_log(log: BenchLog, path: str | Path) -> None:
@@ -185,20 +239,22 @@ def _servo_at(u: np.ndarray, base: ServoImperfections) -> ServoImperfections:
     for x, (name, (lo, hi, log)) in zip(u, FIT_FIELDS.items(), strict=True):
         x = float(np.clip(x, 0.0, 1.0))
         vals[name] = math.exp(math.log(lo) + x * math.log(hi / lo)) if log else lo + x * (hi - lo)
-    excess = base.static_Nm - base.coulomb_Nm  # the breakaway's excess is held
+    excess = vals.pop("breakaway_excess_Nm")
     return replace(base, **vals, static_Nm=vals["coulomb_Nm"] + excess)
 
 
 def fitted_values(servo: ServoImperfections) -> dict[str, float]:
     """The fitted fields of a servo model, as ``FIT_FIELDS`` names them."""
-    return {k: float(getattr(servo, k)) for k in FIT_FIELDS}
+    out = {k: float(getattr(servo, k)) for k in FIT_FIELDS if hasattr(servo, k)}
+    out["breakaway_excess_Nm"] = float(servo.static_Nm - servo.coulomb_Nm)
+    return {k: out[k] for k in FIT_FIELDS}
 
 
 def fit(
     log: BenchLog,
     base: ServoImperfections | None = None,
-    n_starts: int = 12,
-    refine: int = 3,
+    n_starts: int = 48,
+    refine: int = 4,
     seed: int = 0,
 ) -> dict[str, Any]:
     """The FIT_FIELDS that make ``simulate`` reproduce ``log``: least squares (scipy, trust
@@ -240,6 +296,11 @@ def fit(
         if best is None or r.cost < best.cost:
             best = r
     assert best is not None
+    # polished from the best with a finer difference step (the breakaway and the gap move
+    # the cost by fractions of a count near the optimum)
+    r = least_squares(residuals, best.x, bounds=(0.0, 1.0), diff_step=5e-3, max_nfev=10 * k)
+    evaluations += int(r.nfev)
+    best = r if r.cost < best.cost else best
     servo = _servo_at(best.x, base)
     sim = simulate(servo, log.goal, load_inertia_kgm2=log.load_inertia_kgm2,
                    voltage_V=log.voltage_V)  # fmt: skip

@@ -53,7 +53,10 @@ def source_stamp() -> str:
 
 
 # What the extension's own C includes (the declarations cdef'd below)
-HEADERS = '#include "plant.h"\n#include "dxl_bus.h"\n#include "link.h"\n#include "engine.h"'
+HEADERS = (
+    '#include "plant.h"\n#include "drivetrain.h"\n#include "dxl_bus.h"\n#include "link.h"\n'
+    '#include "engine.h"'
+)
 
 # The C files of the extension, in csrc/
 SOURCES = (
@@ -80,6 +83,7 @@ def make_builder(
     ext = _extensions()
     ffi = cffi.FFI()
     ffi.cdef(_cdef(CSRC / "plant.h"))
+    ffi.cdef(_cdef(CSRC / "drivetrain.h"))  # the bench's servo alone (sim_hw/bench.py)
     ffi.cdef(_cdef(CSRC / "dxl_bus.h"))
     ffi.cdef(_cdef(CSRC / "link.h"))
     ffi.cdef(_cdef(CSRC / "engine.h"))

@@ -5,6 +5,7 @@
 
 #include "plant.h"
 
+// @cffi-begin
 /* The servo's drive train (servo_law_t's drive fields). drive_torque
  * returns the motor torque and puts the torque the load receives in *out; err is the
  * position error (rad) in SERVO_POSITION. drive_battery sets both servos' voltage. */
@@ -14,5 +15,6 @@ void drive_battery(servo_law_t servo[2]);
 /* SERVO_POSITION's PD stand-in (mx64.TorqueLaw._position_pd), for the ideal servo and
  * the drive train's. */
 double position_pd(const servo_law_t *s, double err, double omega);
+// @cffi-end
 
 #endif

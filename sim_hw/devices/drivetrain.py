@@ -202,6 +202,8 @@ SERVO_RANGES: dict[str, tuple[float, float, str]] = {
     "coulomb_Nm": (0.056, 0.103, "BAM m1..m5 friction_base 0.056..0.102; Dynaban kcoul 0.103"),
     "breakaway_excess_Nm": (0.0, 0.082, "breakaway - Coulomb: BAM m1 0, m4/m5 0.022..0.024,"
                             " m2 0.082; Dynaban kstat - kcoul 0.018"),
+    "backlash_rad": (math.radians(0.1), math.radians(1.0), "e-manual 20 arcmin (0.33 deg);"
+                     " assumption: 0.1..1 deg with wear"),
     "viscous_Nm_s": (0.0006, 0.081, "BAM m1..m6 0.0006..0.025; Dynaban kvis 0.081"),
     "load_friction": (0.0, 0.385, "BAM m5/m6 load_friction_motor 0.385/0.311 x |tau_m|;"
                       " m3 0.076; m1/m2 none"),
@@ -244,6 +246,18 @@ class DriveParams:
     quantum: float
     measures_speed: bool
     k_speed: float
+
+
+def put_drive(law: Any, p: DriveParams) -> None:
+    """servo_law_t's drive fields (sim_hw/csrc/plant.h) from ``p``."""
+    law.motor_side, law.voltage_control = int(p.motor_side), int(p.voltage_control)
+    law.measures_speed = int(p.measures_speed)
+    law.inertia, law.half_gap, law.stiffness = p.inertia, p.half_gap, p.stiffness
+    law.damping, law.coulomb, law.stat = p.damping, p.coulomb, p.static
+    law.stribeck, law.alpha, law.viscous = p.stribeck, p.alpha, p.viscous
+    law.load_friction = p.load_friction
+    law.k_current, law.wheel_duty_gain = p.k_current, p.wheel_duty_gain
+    law.quantum, law.k_speed = p.quantum, p.k_speed
 
 
 def view_field(holder: str, name: str, kind: Callable[[Any], Any] | None = None) -> property:

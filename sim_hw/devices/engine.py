@@ -880,14 +880,7 @@ class Engine:
         law.drive = int(p is not None)
         if p is None:
             return
-        law.motor_side, law.voltage_control = int(p.motor_side), int(p.voltage_control)
-        law.measures_speed = int(p.measures_speed)
-        law.inertia, law.half_gap, law.stiffness = p.inertia, p.half_gap, p.stiffness
-        law.damping, law.coulomb, law.stat = p.damping, p.coulomb, p.static
-        law.stribeck, law.alpha, law.viscous = p.stribeck, p.alpha, p.viscous
-        law.load_friction = p.load_friction
-        law.k_current, law.wheel_duty_gain = p.k_current, p.wheel_duty_gain
-        law.quantum, law.k_speed = p.quantum, p.k_speed
+        drivetrain.put_drive(law, p)
 
     def _steps(self, n: int) -> None:
         """n grid steps (a stretch with nothing due between them, see _stretch)."""

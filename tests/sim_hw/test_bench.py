@@ -49,21 +49,41 @@ def test_a_bad_log_is_refused_naming_the_line(tmp_path: Path, text: str, word: s
 
 @pytest.mark.slow
 def test_the_fit_recovers_known_servo_values_from_a_simulated_log(tmp_path: Path) -> None:
-    # a log the simulator writes with known values (Coulomb and viscous friction, armature,
-    # the wheel-mode loop's gain, all off the realistic profile's, inside their ranges),
-    # through the file format a bench writes: the fit must give each back within 10 % (the
-    # issue's bound; the log's quantisation to counts is the only noise). Backlash and the
-    # breakaway are held at their sourced values (sim_hw/bench.py, FIT_FIELDS).
+    # a log the simulator writes with known values (Coulomb friction, the breakaway's
+    # excess, viscous friction, backlash, armature, the wheel-mode loop's gain, all off the
+    # realistic profile's, inside their ranges), through the file format a bench writes:
+    # the fit must give each back within 10 % (the issue's bound; the log's quantisation
+    # to counts is the only noise). Measured: worst 7.4 % (viscous, traded against Coulomb).
+    import math
     from dataclasses import replace
 
     from omburo.sim_hw.devices.drivetrain import ServoImperfections
 
-    known = {"coulomb_Nm": 0.09, "viscous_Nm_s": 0.0117, "armature_kgm2": 0.0095,
+    known = {"coulomb_Nm": 0.09, "breakaway_excess_Nm": 0.04, "viscous_Nm_s": 0.0117,
+             "backlash_rad": math.radians(0.5), "armature_kgm2": 0.0095,
              "wheel_duty_gain_s": 0.08}  # fmt: skip
-    real = ServoImperfections.realistic()
-    servo = replace(real, **known, static_Nm=0.09 + (real.static_Nm - real.coulomb_Nm))
+    assert set(known) == set(bench.FIT_FIELDS)
+    given = {k: v for k, v in known.items() if k != "breakaway_excess_Nm"}
+    servo = replace(ServoImperfections.realistic(), **given, static_Nm=0.09 + 0.04)
     path = tmp_path / "bench.csv"
     bench.write_log(bench.simulate(servo, bench.goal_steps()), path)
     result = bench.fit(bench.read_log(path))
     for key, value in known.items():
         assert result["values"][key] == pytest.approx(value, rel=0.10), key
+
+
+def test_the_bench_runs_the_drive_trains_c_as_its_python_reference() -> None:
+    """The fit's simulations run the C law (sim_hw/csrc/drivetrain.c) for speed: on the
+    whole excitation, with the load friction on too, it gives the Python law's angles and
+    speeds bit for bit (the C mirrors it operation by operation)."""
+    from dataclasses import replace
+
+    import numpy as np
+
+    from omburo.sim_hw.devices.drivetrain import ServoImperfections
+
+    servo = replace(ServoImperfections.realistic(), load_friction=0.2)
+    c = bench.simulate(servo, bench.goal_steps(), duration=3.0)
+    py = bench.simulate(servo, bench.goal_steps(), duration=3.0, reference=True)
+    assert np.array_equal(c.true_angle, py.true_angle) and np.array_equal(c.speed, py.speed)
+    assert np.abs(c.true_angle).max() > 0.5  # it moved (1 rad/s for 0.8 s, then back)
