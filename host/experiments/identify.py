@@ -210,7 +210,7 @@ def write_identified(result: dict[str, Any], path: Any) -> None:
         elif key == "gear_friction.breakaway_excess_Nm":
             coulomb = result["values"]["gear_friction.coulomb_Nm"]
             values["gear_friction.static_Nm"] = float(coulomb + v)
-    fit = {k: result[k] for k in ("controller", "fitted_to", "seed", "station_keeping_s")}
+    fit = {k: result[k] for k in ("controller", "fitted_to", "seed", "station_keeping_s", "hold_s")}
     fit["result"] = {k: result["fit"][k] for k in ("circle_cm", "frequency_ratio", "cost")}
     fit["validation"] = [
         {k: r[k] for k in ("experiment", "metric", "paper", "sim")} for r in result["validation"]
