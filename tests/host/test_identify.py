@@ -36,7 +36,7 @@ def test_the_written_profile_carries_the_fitted_values(tmp_path: Path) -> None:
     values = {u.key: u.value(0.3) for u in identify.fitted_values()}
     result = {
         "controller": "test", "fitted_to": "station keeping", "seed": 0,
-        "station_keeping_s": 20.0, "values": values,
+        "station_keeping_s": 20.0, "hold_s": 0.3, "values": values,
         "fit": {"circle_cm": 4.0, "frequency_ratio": 1.8, "cost": 0.2},
         "validation": [{"experiment": "disturbance", "metric": "recovery_time_s[0]",
                         "paper": 3.0, "sim": 2.0, "extra": 1}],
@@ -60,3 +60,4 @@ def test_the_written_profile_carries_the_fitted_values(tmp_path: Path) -> None:
         values["imu_filter.time_constant_s"]
     )
     assert mod.FIT["validation"][0]["sim"] == 2.0 and mod.FIT["fitted_to"] == "station keeping"
+    assert mod.FIT["hold_s"] == 0.3  # the held start it was fitted with
