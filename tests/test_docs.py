@@ -154,3 +154,27 @@ def test_a_bench_run_without_a_campaign_report_keeps_the_campaigns_counts(tmp_pa
     again.write_text(f"# Benchmarks\n\n{section}\n### bench_later.py\n")
     assert run_all.carried_campaign(again) == section
     assert run_all.carried_campaign(tmp_path / "none.md") is None
+
+
+def test_fidelity_md_quotes_what_its_commands_stored() -> None:
+    """docs/fidelity.md quotes its figures from docs/benchmarks.md's fidelity section (the
+    test above checks each quote against its row); that section must be exactly what
+    tests/bench/bench_fidelity.py renders from the JSON its commands wrote into
+    docs/fidelity/, so a row edited by hand or a JSON run again without --write fails
+    here, and the page must quote from it throughout (a table left unquoted fails the
+    count: it has some 150 figures from these runs)."""
+    sys.path.insert(0, str(ROOT / "tests" / "bench"))
+    try:
+        import bench_fidelity
+    finally:
+        sys.path.remove(str(ROOT / "tests" / "bench"))
+    text = BENCH.read_text()
+    start = text.find(bench_fidelity.HEADING)
+    assert start >= 0, "docs/benchmarks.md has no fidelity section (bench_fidelity.py --write)"
+    end = text.find("\n### ", start + 1)
+    kept = text[start:] if end < 0 else text[start : end + 1]
+    assert kept.strip() == bench_fidelity.section().strip()
+    page = (ROOT / "docs" / "fidelity.md").read_text()
+    quoted = [m.group(2) for m in QUOTE.finditer(page)]
+    assert len(quoted) >= 100
+    assert all(" ".join(q.split()) in kept for q in quoted)

@@ -88,11 +88,19 @@ def test_backlash_is_a_dead_zone_of_its_width_on_reversal() -> None:
 def test_no_motion_below_the_breakaway_torque(units: int, moves: bool) -> None:
     """Torque mode through the gearbox's friction (BAM m2: breakaway 0.138 N m): 21 steps
     of 4.5 mA (0.133 N m) leave a free load exactly at rest, 23 (0.145 N m) turn it."""
+    assert (units * GOAL_TORQUE_UNIT_A * K_T < REAL.static_Nm) is not moves
+    s = _torque_on_a_free_load(units, moves)
+    if not moves:
+        assert s.tau == pytest.approx(units * GOAL_TORQUE_UNIT_A * K_T)  # the motor pushes
+
+
+def _torque_on_a_free_load(units: int, moves: bool, load_friction: float = 0.0) -> Mx64Servo:
+    """Goal Torque ``units`` for 0.5 s on a free 0.01 kg m^2 load through BAM m2's friction
+    (and ``load_friction``): the load turns, or stays exactly at rest."""
     imp = ServoImperfections(
         coulomb_Nm=REAL.coulomb_Nm, static_Nm=REAL.static_Nm, viscous_Nm_s=REAL.viscous_Nm_s,
-        armature_kgm2=REAL.armature_kgm2,
+        armature_kgm2=REAL.armature_kgm2, load_friction=load_friction,
     )  # fmt: skip
-    assert (units * GOAL_TORQUE_UNIT_A * K_T < REAL.static_Nm) is not moves
     s = servo(imp, torque_control_mode_enable=1)
     goal_torque(s, units)
     load = Load(0.01)
@@ -102,7 +110,7 @@ def test_no_motion_below_the_breakaway_torque(units: int, moves: bool) -> None:
         assert load.omega > 0.01 and s.drive_state.omega_m > 0.01
     else:
         assert load.beta == 0.0 and load.omega == 0.0 and s.drive_state.omega_m == 0.0
-        assert s.tau == pytest.approx(units * GOAL_TORQUE_UNIT_A * K_T)  # the motor pushes
+    return s
 
 
 @pytest.mark.parametrize("units, moves", [(23, False), (35, False), (37, True)])
@@ -114,21 +122,8 @@ def test_load_dependent_friction_raises_the_breakaway_with_the_torque(
     leave it at rest, and the breakaway moves to 0.138 / (1 - 0.385) = 0.224 N m: 35
     steps (0.221 N m) hold, 37 (0.233 N m) turn it."""
     k = dtr.SERVO_RANGES["load_friction"][1]
-    imp = ServoImperfections(
-        coulomb_Nm=REAL.coulomb_Nm, static_Nm=REAL.static_Nm, viscous_Nm_s=REAL.viscous_Nm_s,
-        armature_kgm2=REAL.armature_kgm2, load_friction=k,
-    )  # fmt: skip
-    tau = units * GOAL_TORQUE_UNIT_A * K_T
-    assert (tau * (1.0 - k) <= REAL.static_Nm) is not moves
-    s = servo(imp, torque_control_mode_enable=1)
-    goal_torque(s, units)
-    load = Load(0.01)
-    for _ in range(500):
-        load.step(s)
-    if moves:
-        assert load.omega > 0.01 and s.drive_state.omega_m > 0.01
-    else:
-        assert load.beta == 0.0 and load.omega == 0.0 and s.drive_state.omega_m == 0.0
+    assert (units * GOAL_TORQUE_UNIT_A * K_T * (1.0 - k) <= REAL.static_Nm) is not moves
+    _torque_on_a_free_load(units, moves, load_friction=k)
 
 
 def test_current_loop_lags_the_goal_by_its_time_constant() -> None:
