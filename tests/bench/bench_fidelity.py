@@ -6,7 +6,8 @@ rows docs/fidelity.md quotes (``VALUE<!-- bench: METRIC -->``, checked by tests/
 ``python tests/bench/bench_fidelity.py`` (what ``make bench`` runs): the section from the
 stored JSON, in seconds. ``--run PART[,PART]`` runs the commands again first (long: simavr
 runs the paper's sketch at a fraction of real time; about an hour for ``all`` on two
-shared cores) and stores their JSON; ``--write`` puts the section into docs/benchmarks.md.
+shared cores) and stores their JSON; ``--write`` puts the section into docs/benchmarks.md
+and the tables docs/fidelity.md shows whole into it (its ``<!-- table: NAME -->`` blocks).
 After ``--write``, ``python tests/bench/requote.py`` brings docs/fidelity.md's quotes up
 to date. The parts:
 
@@ -142,7 +143,7 @@ def envelope_rows(env: dict[str, Any]) -> list[tuple[str, ...]]:
                          f"{n} points", ""))  # fmt: skip
         rows.append((f"{pre} points in the circle band / ratio band / both / recoveries",
                      " / ".join(str(ins[k]) for k in ("circle", "ratio", "circle_and_ratio",
-                                                      "recovery")), "points", f"of {n}",
+                                                      "recovery")), "points, of the target", str(n),
                      f"{e['fell']} fell"))  # fmt: skip
         for m in ("circle_cm", "frequency_ratio"):
             top = sorted(r["morris"][m].items(), key=lambda kv: -(kv[1]["mu_star"] or 0))[:3]
@@ -267,6 +268,106 @@ def section() -> str:
     return "\n".join(lines) + "\n"
 
 
+PAGE = ROOT / "docs" / "fidelity.md"
+BLOCK = re.compile(r"(<!-- table: (\w+) -->\n).*?(<!-- /table -->)", re.S)
+
+
+def _rows_of(text: str) -> dict[str, list[list[str]]]:
+    """Metric -> its cells after the first, each split at ' / ' (as tests/test_docs.py)."""
+    out = {}
+    for line in text.splitlines():
+        if line.startswith("|") and not line.startswith("|---"):
+            cells = [c.strip() for c in line.strip().strip("|").split("|")]
+            out[cells[0]] = [[p.strip() for p in c.split(" / ")] for c in cells[1:]]
+    return out
+
+
+def tables(text: str) -> dict[str, str]:
+    """The tables docs/fidelity.md shows whole (``<!-- table: NAME -->`` blocks), each
+    figure quoted from the section ``text`` (``VALUE<!-- bench: METRIC -->``)."""
+    rows = _rows_of(text)
+
+    def q(metric: str, i: int = 0) -> str:
+        v = rows[metric][0][i]
+        return f"{v}<!-- bench: {metric} -->" if re.fullmatch(r"[0-9][0-9.]*", v) else v
+
+    out: dict[str, str] = {}
+    env = _load("envelope")
+    if env is not None:
+        whos = sorted(("ours" if str(r["controller"]).startswith("this project") else "paper's")
+                      for r in env["envelopes"])[::-1]  # fmt: skip
+        lines = ["| measure | " + " | ".join(f"{w} controller" for w in whos) + " | paper |",
+                 "|---|" + "---|" * len(whos) + "---|"]  # fmt: skip
+        for m, label, paper in (("circle_cm", "circle (cm), min / median / max", "about 4.5"),
+                                ("frequency_ratio", "theta2 / theta1, min / median / max", "2"),
+                                ("recovery_x_s", "recovery, +X push (s)", "within 3"),
+                                ("recovery_y_s", "recovery, -Y push (s)", "within 3")):  # fmt: skip
+            cells = [" / ".join(q(f"envelope, {w} controller: {m} min / median / max", i)
+                                for i in range(3)) for w in whos]  # fmt: skip
+            lines.append(f"| {label} | " + " | ".join(cells) + f" | {paper} |")
+        met = "points in the circle band / ratio band / both / recoveries"
+        for i, label in enumerate(("points in the circle band (2.5..6.5 cm)",
+                                   "points in the ratio band (1.5..2.5)", "**points in both**",
+                                   "points with both recoveries within 3 s")):  # fmt: skip
+            cells = [q(f"envelope, {w} controller: {met}", i) for w in whos]
+            lines.append(f"| {label} | " + " | ".join(cells) + " | |")
+        for w in whos:
+            for m in ("circle_cm", "frequency_ratio"):
+                met = f"envelope, {w} controller: Morris mu* of {m}, largest three"
+                names = rows[met][3][0].split(", ")
+                tops = ", ".join(f"{n} {q(met, i)}" for i, n in enumerate(names))
+                lines.append(f"| Morris mu* of {m}, {w} controller | {tops} |" + " |" * len(whos))
+        out["envelope"] = "\n".join(lines)
+    fid = _load("fidelity")
+    if fid is not None:
+        lines = ["| experiment | measure | paper | this project's firmware |", "|---|---|---|---|"]
+        for r in fid["experiments"]:
+            met = f"fidelity, ours: {r['experiment']} {r['metric']}"
+            unit = rows[met][1][0]
+            lines.append(f"| {r['experiment']} | {r['metric']} | {rows[met][2][0]} | {q(met)}"
+                         f"{'' if unit == '-' else ' ' + unit} |")  # fmt: skip
+        out["fidelity"] = "\n".join(lines)
+        lines = ["| imperfection | alone: circle (cm), ratio | all but it: circle (cm), ratio |",
+                 "|---|---|---|"]  # fmt: skip
+        for name in dict.fromkeys(a["imperfection"] for a in fid["ablation"]):
+            met = f"ablation, ours, {name}: alone circle / ratio / all but it circle / ratio"
+            lines.append(f"| {name} | {q(met, 0)}, {q(met, 1)} | {q(met, 2)}, {q(met, 3)} |")
+        out["ablation"] = "\n".join(lines)
+    cmp = _load("compare")
+    if cmp is not None:
+        labels = [fw["label"] for fw in cmp["firmwares"]]
+        lines = ["| experiment | metric | " + " | ".join(labels) + " | paper |",
+                 "|---|---|" + "---|" * len(labels) + "---|"]  # fmt: skip
+        for e in cmp["experiments"]:
+            for metric, _, paper in e["rows"]:
+                cells = []
+                for label in labels:
+                    met = f"compare, {label}: {e['experiment']} {metric}"
+                    nums = rows[met][0]
+                    cells.append(", ".join(q(met, i) for i in range(len(nums)))
+                                 if nums != ["-"] else rows[met][3][0])  # fmt: skip
+                lines.append(f"| {e['experiment']} | {metric} | " + " | ".join(cells)
+                             + f" | {paper} |")  # fmt: skip
+        out["compare"] = "\n".join(lines)
+    return out
+
+
+def write_tables(text: str) -> None:
+    """docs/fidelity.md's table blocks from ``tables`` (a block without its runs says how
+    to make them)."""
+    made = tables(text)
+
+    def swap(m: re.Match[str]) -> str:
+        body = made.get(m.group(2))
+        if body is None:
+            body = (
+                f"(not run yet: `python tests/bench/bench_fidelity.py --run {m.group(2)} --write`)"
+            )
+        return f"{m.group(1)}{body}\n{m.group(3)}"
+
+    PAGE.write_text(BLOCK.sub(swap, PAGE.read_text()))
+
+
 def write_section(text: str) -> None:
     """Replace this section of docs/benchmarks.md (or append it)."""
     doc = BENCH.read_text()
@@ -293,6 +394,7 @@ def main() -> int:
     text = section()
     if args.write:
         write_section(text)
+        write_tables(text)
     else:
         print(text)
     return 0
