@@ -296,7 +296,8 @@ def tables(text: str) -> dict[str, str]:
     if env is not None:
         whos = sorted(("ours" if str(r["controller"]).startswith("this project") else "paper's")
                       for r in env["envelopes"])[::-1]  # fmt: skip
-        lines = ["| measure | " + " | ".join(f"{w} controller" for w in whos) + " | paper |",
+        shown = {"paper's": "the paper's controller", "ours": "this project's firmware"}
+        lines = ["| measure | " + " | ".join(shown[w] for w in whos) + " | paper |",
                  "|---|" + "---|" * len(whos) + "---|"]  # fmt: skip
         for m, label, paper in (("circle_cm", "circle (cm), min / median / max", "about 4.5"),
                                 ("frequency_ratio", "theta2 / theta1, min / median / max", "2"),
@@ -316,7 +317,7 @@ def tables(text: str) -> dict[str, str]:
                 met = f"envelope, {w} controller: Morris mu* of {m}, largest three"
                 names = rows[met][3][0].split(", ")
                 tops = ", ".join(f"{n} {q(met, i)}" for i, n in enumerate(names))
-                lines.append(f"| Morris mu* of {m}, {w} controller | {tops} |" + " |" * len(whos))
+                lines.append(f"| Morris mu* of {m}, {shown[w]} | {tops} |" + " |" * len(whos))
         out["envelope"] = "\n".join(lines)
     fid = _load("fidelity")
     if fid is not None:
