@@ -109,6 +109,8 @@ def run_part(part: str) -> None:
             raise SystemExit(f"bench_fidelity: {part}: {' '.join(cmd)}: {out.stderr[-2000:]}")
         result = json.loads(out.stdout)
         result["command"] = " ".join(["omburo", *cmd[len(OMBURO) :]])
+        if "written" in result:  # no path of this machine in a tracked file
+            result["written"] = str(Path(result["written"]).resolve().relative_to(ROOT))
     tmp = DATA / f"{part}.json.tmp"
     tmp.write_text(json.dumps(result, indent=1, default=_finite) + "\n")
     tmp.replace(DATA / f"{part}.json")  # atomically: a full disk leaves the old one
