@@ -274,20 +274,12 @@ PAGE = ROOT / "docs" / "fidelity.md"
 BLOCK = re.compile(r"(<!-- table: (\w+) -->\n).*?(<!-- /table -->)", re.S)
 
 
-def _rows_of(text: str) -> dict[str, list[list[str]]]:
-    """Metric -> its cells after the first, each split at ' / ' (as tests/test_docs.py)."""
-    out = {}
-    for line in text.splitlines():
-        if line.startswith("|") and not line.startswith("|---"):
-            cells = [c.strip() for c in line.strip().strip("|").split("|")]
-            out[cells[0]] = [[p.strip() for p in c.split(" / ")] for c in cells[1:]]
-    return out
-
-
 def tables(text: str) -> dict[str, str]:
     """The tables docs/fidelity.md shows whole (``<!-- table: NAME -->`` blocks), each
     figure quoted from the section ``text`` (``VALUE<!-- bench: METRIC -->``)."""
-    rows = _rows_of(text)
+    from requote import rows as rows_of  # beside this script: the same reading of a row
+
+    rows = rows_of(text)
 
     def q(metric: str, i: int = 0) -> str:
         v = rows[metric][0][i]
