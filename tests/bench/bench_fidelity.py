@@ -334,13 +334,13 @@ def tables(text: str) -> dict[str, str]:
         lines = ["| experiment | metric | " + " | ".join(labels) + " | paper |",
                  "|---|---|" + "---|" * len(labels) + "---|"]  # fmt: skip
         for e in cmp["experiments"]:
-            for metric, _, paper in e["rows"]:
+            for metric, values, paper in e["rows"]:
                 cells = []
                 for label in labels:
                     met = f"compare, {label}: {e['experiment']} {metric}"
-                    nums = rows[met][0]
-                    cells.append(", ".join(q(met, i) for i in range(len(nums)))
-                                 if nums != ["-"] else rows[met][3][0])  # fmt: skip
+                    at = iter(range(len(rows[met][0])))  # the cell's text, its figures quoted
+                    text = str(values.get(label, "")).replace("|", "/")
+                    cells.append(NUMBER.sub(lambda _m, met=met, at=at: q(met, next(at)), text))
                 lines.append(f"| {e['experiment']} | {metric} | " + " | ".join(cells)
                              + f" | {paper} |")  # fmt: skip
         out["compare"] = "\n".join(lines)
