@@ -71,6 +71,7 @@ def identify(
     executor: Any = None,
     progress: bool | None = None,
     validate: bool = True,
+    hold_s: float = 0.0,
 ) -> dict[str, Any]:
     """Fit, then validate (module docstring).
 
@@ -90,6 +91,8 @@ def identify(
         Progress bars on stderr.
     validate : bool
         Run the held-out experiments with the fitted values.
+    hold_s : float
+        A held start for every run (Scenario.hold_s; the paper's sketch boots for 0.26 s).
 
     Returns
     -------
@@ -117,7 +120,8 @@ def identify(
         for u in us:
             spec, plant = point_run(_values(unc, u))
             specs.append(FidelityRun("station-keeping", 0, spec, seed, duration, target,
-                                     plant=plant, elf=elf, robot=robot))  # fmt: skip
+                                     hold_s=hold_s, plant=plant, elf=elf,
+                                     robot=robot))  # fmt: skip
         return run_campaign(_measure, specs, ex, progress=progress, desc=desc)
 
     try:
@@ -138,8 +142,8 @@ def identify(
             specs = []
             for e in VALIDATION:
                 for i in range(len(experiment(e))):
-                    specs.append(FidelityRun(e, i, spec, seed, None, target, plant=plant,
-                                             elf=elf, robot=robot))  # fmt: skip
+                    specs.append(FidelityRun(e, i, spec, seed, None, target, hold_s=hold_s,
+                                             plant=plant, elf=elf, robot=robot))  # fmt: skip
             done = run_campaign(_guarded, specs, ex, progress=progress, desc="identify: validate")
             ok = []
             for s, r in zip(specs, done, strict=True):
@@ -176,6 +180,7 @@ def identify(
         "not_validated": list(dedup.values()),
         "seed": seed,
         "station_keeping_s": duration or 30.0,
+        "hold_s": hold_s,
     }
 
 
@@ -205,7 +210,7 @@ def write_identified(result: dict[str, Any], path: Any) -> None:
         elif key == "gear_friction.breakaway_excess_Nm":
             coulomb = result["values"]["gear_friction.coulomb_Nm"]
             values["gear_friction.static_Nm"] = float(coulomb + v)
-    fit = {k: result[k] for k in ("controller", "fitted_to", "seed", "station_keeping_s")}
+    fit = {k: result[k] for k in ("controller", "fitted_to", "seed", "station_keeping_s", "hold_s")}
     fit["result"] = {k: result["fit"][k] for k in ("circle_cm", "frequency_ratio", "cost")}
     fit["validation"] = [
         {k: r[k] for k in ("experiment", "metric", "paper", "sim")} for r in result["validation"]
