@@ -94,8 +94,8 @@ class SimulatedRobot:
     device_faults: tuple[DeviceFault, ...]
     byte_faults: dict[str, ByteFaults]
     byte_fault_specs: tuple[tuple[str, str], ...]
-    profile: Profile = dataclasses.field(default_factory=Profile.ideal)
-    hold_s: float = 0.0
+    profile: Profile
+    hold_s: float
 
     @property
     def initial_state(self) -> tuple[float, ...]:

@@ -10,7 +10,8 @@ import math
 import pytest
 
 from omburo.host.experiments.scenarios import Push, Scenario
-from omburo.host.targets.robot import engine_config, robot_for, sim_hw_args
+from omburo.host.firmware.core import Core
+from omburo.host.targets.robot import engine_config, robot_for, sim_hw_args, switch_off_pi
 from omburo.sim_hw.params import PAPER
 from omburo.sim_hw.plant import Incline
 
@@ -111,3 +112,17 @@ def test_defaults_and_the_records_own_rules() -> None:
     with pytest.raises(ValueError) as bad:
         robot_for(SC.with_(byte_faults=(("nowhere", "drop=0.1"),)))
     assert str(bad.value) == "byte_faults: link 'nowhere': one of dxl_rx, dxl_tx, imu_rx, imu_tx"
+
+
+def test_switch_off_pi_zeroes_both_gains_of_both_axes_and_keeps_the_rest() -> None:
+    core = Core()
+    cfg = core.raw.cfg
+    assert any(cfg.pi_kp) and any(
+        cfg.pi_ki
+    )  # the compiled-in PI is on: there is something to switch off
+    gain = [list(row) for row in cfg.gain]
+    switch_off_pi(core.raw)
+    # exactly zero: a gain of one LSB left on still integrates (the host run cannot tell it
+    # from zero over a run's drift, so it is read back here)
+    assert (list(cfg.pi_kp), list(cfg.pi_ki)) == ([0, 0], [0, 0]), "the PI is not off"
+    assert [list(row) for row in cfg.gain] == gain, "switching off the PI changed the LQR gain"
