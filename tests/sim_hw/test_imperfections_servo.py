@@ -148,17 +148,39 @@ def test_wheel_mode_speed_loop_step_response() -> None:
 
 
 def test_present_speed_is_the_servos_filtered_difference() -> None:
-    """With quantisation and the speed filter, Present Speed (38) at a steady speed settles
-    to it (to one 0.114 rpm unit and the quantisation's ripple), and reads 0 at rest."""
+    """With quantisation and the speed filter, Present Speed (38) at a steady speed stays
+    within the filter's ripple of it at every read, is the speed on average, and reads 0 at
+    rest.
+
+    The tolerances, from the model's two stated parts, not from a run: the position is
+    rounded to one encoder count q = 2 pi / 4096 (e_k, the rounding error, in [-q/2, q/2]),
+    the raw speed is its difference over a step, (q_k - q_(k-1)) / DT = w + (e_k - e_(k-1)) /
+    DT, and a first-order lag of 10 ms sampled at DT = 1 ms, gain a = 1 - exp(-DT / 10 ms)
+    per step, smooths it. Summed by parts, the filter's error at steady state is a / DT
+    times e_k less a weighted mean (weights summing to 1) of the earlier e's: at most
+    a q / DT = 0.146 rad/s. The register rounds to its unit (0.114 rpm, the e-manual's;
+    to_sign_magnitude), half a unit more: 0.152 rad/s at every read. On average over N
+    reads the differences telescope: the filter's mean error is (e_last - e_first) / (N DT)
+    plus (1 - a) / (a N) times the difference of two errors of at most a q / DT each, less
+    than 3 q / (N DT) = 4.6 mrad/s over N = 1000; the register's rounding adds at most half
+    a unit (it need not average out). A speed estimate 8 % off (0.16
+    rad/s at 2 rad/s) fails both; 1 % off (20 mrad/s) fails the mean (planted, both ways)."""
     imp = ServoImperfections(encoder_step_rad=REAL.encoder_step_rad, speed_filter_s=0.01)
     s = servo(imp, torque_control_mode_enable=1)
     w = 2.0
-    for k in range(300):
+    q = 2.0 * math.pi / MX64.encoder_counts_per_rev  # the AS5045's 4096 counts (e-manual)
+    a = 1.0 - math.exp(-DT / imp.speed_filter_s)
+    reads = []
+    for k in range(1300):  # 300 ms to settle: the start's lag decays as (1 - a)^300 < 1e-12
         s.step(Measured(w * k * DT, w), DT)
-    s.refresh(Measured(w * 300 * DT, w), 0.3)
-    # ripple: one count per step through a 10 ms filter: about 1.5 rad/s x 0.1 at worst
-    reported = from_sign_magnitude(s.get("present_speed")) * SPEED_UNIT_RAD_S
-    assert reported == pytest.approx(w, abs=0.2)
+        if k >= 300:
+            s.refresh(Measured(w * k * DT, w), k * DT)
+            reads.append(from_sign_magnitude(s.get("present_speed")) * SPEED_UNIT_RAD_S)
+    worst = max(abs(r - w) for r in reads)
+    assert worst <= a * q / DT + SPEED_UNIT_RAD_S / 2, f"Present Speed {worst:.4f} rad/s off"
+    mean = sum(reads) / len(reads)
+    limit = 3 * q / (len(reads) * DT) + SPEED_UNIT_RAD_S / 2
+    assert abs(mean - w) <= limit, f"Present Speed's mean {mean:.4f} rad/s is not {w} rad/s"
     alone = ServoImperfections(encoder_step_rad=REAL.encoder_step_rad)
     assert alone.drive(roller=False, dt=DT) is None  # seen only through the speed estimate
     rest = servo(imp, torque_control_mode_enable=1)

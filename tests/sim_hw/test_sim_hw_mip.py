@@ -117,7 +117,11 @@ def test_stream_rates_idle_and_resume() -> None:
     v = got[0x80][0].values()
     assert set(v) == {"scaled_accel_g", "scaled_gyro_rad_s", "euler_rpy_rad"}
     assert got[0x82][0].values()["filter_euler_valid"] == 1
-    assert v["scaled_accel_g"][2] == pytest.approx(-1.0, abs=0.02)  # upright, z down: -1 g
+    # upright, z down: -1 g; the default IMU adds white noise of accel_noise_g (2e-3 g) per
+    # sample and no bias, so ten sigma (a false alarm about once in 1e23 runs): a sign
+    # flip, gravity in m/s^2 or a scale error of 3 % or more fail it
+    ten_sigma = 10 * ImuModel().accel_noise_g
+    assert v["scaled_accel_g"][2] == pytest.approx(-1.0, abs=ten_sigma), "accel z at rest"
     replies(e, mip.stream_enable(mip.StreamDevice.IMU, False))
     e.take_imu()
     got = count_packets(e, 0.1)

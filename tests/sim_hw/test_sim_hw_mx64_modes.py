@@ -15,8 +15,14 @@ import pytest
 from omburo.protocol import dynamixel as dxl
 from omburo.protocol import mx64
 from omburo.sim_hw.devices.engine import Engine, EngineConfig
-from omburo.sim_hw.devices.motor import CW_BIT, SPEED_UNIT_RAD_S, from_sign_magnitude
+from omburo.sim_hw.devices.motor import (
+    CW_BIT,
+    GOAL_TORQUE_UNIT_A,
+    SPEED_UNIT_RAD_S,
+    from_sign_magnitude,
+)
 from omburo.sim_hw.devices.mx64 import Measured, Mx64Servo
+from omburo.sim_hw.params import MX64
 
 RANGE = dxl.ErrorFlags.RANGE
 
@@ -233,9 +239,12 @@ def test_present_load_carries_the_direction_in_bit_10() -> None:
         tau = e.servos[0].tau  # the torque the last step applied
         assert math.copysign(1, tau) == sign
         assert bool(load & CW_BIT) == (sign < 0)  # e-manual: CCW load 0, CW load 1
-        # 0.1 % of the stall torque per unit (motor.LOAD_FULL_SCALE); the torque changes a
-        # little between the step and the read: within 2 % of full scale
-        assert from_sign_magnitude(load) == pytest.approx(tau / stall * 1000, abs=20)
+        # Goal Torque 300 is 300 x 4.5 mA (e-manual); the default (ideal) motor gives k_t I
+        # at once and holds it, so the read sees that torque: Load = 1000 tau / stall (0.1 %
+        # of the stall torque per unit, motor.LOAD_FULL_SCALE), rounded to the unit
+        want = sign * 300 * GOAL_TORQUE_UNIT_A * MX64.torque_per_amp_Nm_per_A / stall * 1000
+        assert tau / stall * 1000 == pytest.approx(want, rel=1e-12), "torque is not k_t I"
+        assert from_sign_magnitude(load) == pytest.approx(want, abs=0.5), "Present Load"
 
 
 def test_joint_mode_moving_speed_limits_the_speed() -> None:
