@@ -222,6 +222,17 @@ def _plot_path(plot: Path | None, name: str) -> Path | None:
     return plot if _is_figure_file(plot) else figure_path(plot, name)
 
 
+def _log_path(log: Path | None, out_dir: Path, name: str, every: bool) -> Path | None:
+    """``--log``'s file for experiment ``name``: FILE itself for one experiment; for `all`
+    one file per experiment, FILE's name with the experiment's (``run-incline.csv`` of
+    ``--log run.csv``), or ``out/NAME.csv`` without the option."""
+    if not every:
+        return log
+    if log is None:
+        return out_dir / f"{name}.csv"
+    return log.with_name(f"{log.stem}-{name}{log.suffix}")
+
+
 def _cmd_run(args: argparse.Namespace) -> int:
     if args.experiment is None:
         if args.scenario is None:
@@ -257,7 +268,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
     for name in names:
         every = args.experiment == "all"
         plot = _plot_path(args.plot or (out_dir if every else None), name)
-        log = args.log or (out_dir / f"{name}.csv" if every else None)
+        log = _log_path(args.log, out_dir, name, every)
         if bar is not None:
             bar.set_postfix_str(name)
         results.append(
@@ -413,7 +424,8 @@ def add_run_arguments(p: argparse.ArgumentParser) -> None:
         "--log",
         type=Path,
         metavar="FILE.csv|FILE.mcap",
-        help="log per run (NAME-RUN.csv when several; columns in docs/logs.md)",
+        help="log per run (FILE-RUN.csv when several; with `all`, FILE-EXPERIMENT.csv per "
+        "experiment; columns in docs/logs.md)",
     )
     p.add_argument(
         "--animate",

@@ -64,6 +64,26 @@ def test_sil_takes_runs_names_only(capsys) -> None:
     assert "velocity-tracking" in capsys.readouterr().err
 
 
+def test_run_all_with_one_log_file_writes_one_per_experiment(capsys, tmp_path: Path) -> None:
+    """`run all --log run.csv` once overwrote run.csv with each experiment in turn: each
+    experiment now has its own file, run-NAME.csv (run-NAME-RUN.csv for several runs), and
+    the JSON names them all, none twice."""
+    from omburo.host.experiments.scenarios import EXPERIMENTS
+
+    log = tmp_path / "run.csv"
+    argv = ("run", "all", "--target", "sil", "--duration", "1", "--log", str(log))
+    code, out, _ = _run(capsys, *argv, "--out", str(tmp_path / "out"), "--json")
+    assert code in (0, 1), out  # 1 s is too short for some criteria: the files matter here
+    named = []
+    for r in json.loads(out)["experiments"]:
+        named += [r["log"]] if "log" in r else [run["log"] for run in r["runs"]]
+    assert len(named) == len(set(named)), f"one log file written twice: {named}"
+    assert not log.exists(), "the bare --log file was written: one experiment over another"
+    for name in EXPERIMENTS:
+        mine = [p for p in named if Path(p).name.startswith(f"run-{name}")]
+        assert mine and all(Path(p).is_file() for p in mine), (name, named)
+
+
 @pytest.mark.parametrize("suffix", [".png", ".pdf", ".svg"])
 def test_plot_takes_a_figure_file(capsys, tmp_path: Path, suffix: str) -> None:
     fig = tmp_path / "out" / f"fig{suffix}"
