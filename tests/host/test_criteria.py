@@ -296,6 +296,11 @@ def test_incline_lean_is_the_true_pitch_of_the_centre_of_mass_line() -> None:
     assert m["lean_eq13_deg"] == pytest.approx(math.degrees(eq13_lean(PARAMS, sc.incline.gamma)))
     steady = t >= t[-1] - 3.0
     assert incline_lean(pitch[steady] + offset, offset, 0.0) == pytest.approx(lean_true, abs=2e-5)
+    # the bias and the CoM line's offset apart, each with its own sign: the IMU reads the
+    # body axis plus its bias, and the axis lies atan(d / l) off the CoM line
+    bias, com = math.radians(0.4), com_offset_tilt_rad(0.003, PARAMS.l)
+    lean = incline_lean(pitch[steady] + bias + com, bias, com)
+    assert lean == pytest.approx(lean_true, abs=2e-5), "the bias or the CoM offset taken wrongly"
 
 
 def test_a_2cm_limit_cycle_on_flat_ground_is_held() -> None:

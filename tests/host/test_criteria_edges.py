@@ -122,3 +122,20 @@ def test_incline_records_after_an_unjudged_slope_and_their_limits() -> None:
     assert got["incline-10: lean_error_deg (eq. 13)"]["held"] is True  # 1.0 deg: the limit
     assert not any(name.startswith("incline-30") for name in got)
     assert {"incline-10: max_tilt_deg", "incline-10: firmware_faults"} <= set(got)
+
+
+def test_a_run_cut_short_fails_with_when_it_ended() -> None:
+    """A run that stopped early (``Run.cut_short``: the firmware or the link gave out, issue
+    27) never passes: its record names the run, gives when it ended against the duration
+    asked, and fails; a run that lasted has no such record."""
+    from omburo.host.experiments.criteria import criteria
+    from omburo.host.targets.scenario import Scenario
+
+    ok = {"max_tilt_deg": 5.0, "fell": False, "faults": []}
+    two = [Scenario("a", 20.0), Scenario("b", 20.0)]
+    runs = [ok | {"cut_short": False, "ended_s": 20.0}, ok | {"cut_short": True, "ended_s": 7.2}]
+    got = {c["name"]: c for c in criteria("path-following", runs, two)}
+    assert got["b: ended_s"] == {"name": "b: ended_s", "value": 7.2, "limit": 20.0, "held": False}
+    assert "a: ended_s" not in got, "a run that lasted its duration judged as cut short"
+    alone = criteria("station-keeping", [runs[1]], [Scenario("station-keeping", 10.0)])
+    assert {"name": "ended_s", "value": 7.2, "limit": 10.0, "held": False} in alone
