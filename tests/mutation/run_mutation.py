@@ -3,10 +3,16 @@ them (tests/README.md, "Mutation testing").
 
 Python: every mutant that mutmut's operators (its library: ``list_mutations``, ``mutate``)
 make of each module of ``PYTHON``, written in place (the editable install runs it) and run
-against the tests beside it. C: each patch of ``C_MUTANTS`` applied
-to the firmware core, a parser or a device model; the extension is rebuilt on import (a
-changed source stamp, sim_hw/extensions.py), the tests run, the file is restored. Prints every
-survivor (a mutant no test failed on); exit 1 when one is not in ``EXPLAINED``.
+against the tests beside it. To make a full pass fit in minutes, not hours: one traced run
+of those tests first (tests/mutation/linemap.py) says which test executes which line, and
+each mutant runs only the tests that execute its statement, fastest first, stopping at the
+first failure (``-x``); a mutant at a line run only at import runs them all. Each run is a
+fork of this process, which has imported pytest, numpy, hypothesis and the simulator once
+(never ``omburo.host``, which the mutants change), so a run costs the tests, not the
+interpreter's start. C: each patch of ``C_MUTANTS`` applied to the firmware core, a parser
+or a device model; the extension is rebuilt on import (a changed source stamp,
+sim_hw/extensions.py), the tests named run in a new interpreter, the file is restored.
+Prints every survivor (a mutant no test failed on); exit 1 when one is not in ``EXPLAINED``.
 
 Usage: python tests/mutation/run_mutation.py [--python-only | --c-only] [MODULE ...]
 """
@@ -14,19 +20,25 @@ Usage: python tests/mutation/run_mutation.py [--python-only | --c-only] [MODULE 
 from __future__ import annotations
 
 import argparse
+import ast
+import contextlib
+import gc
+import importlib
+import json
 import os
+import signal
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[2]
+HERE = Path(__file__).resolve().parent
+ROOT = HERE.parents[1]
 PYTEST = [sys.executable, "-m", "pytest", "-x", "-q", "-p", "no:cacheprovider", "-p", "no:randomly"]
 
-# module -> the tests that judge it (fast ones: each mutant runs them), and the line from
-# which on its mutants are made (None: all of it). metrics.py from its criteria on: the
-# smallest enclosing circle above them is checked against a brute force by hypothesis
-# (tests/host/test_metrics.py), and its ~100 mutants would double the run.
+# module -> the tests that judge it (each mutant runs those of them that execute its
+# statement), and the line from which on its mutants are made (None: all of it).
 PYTHON: dict[str, tuple[list[str], str | None]] = {
     "host/targets/metrics.py": (
         [
@@ -34,7 +46,7 @@ PYTHON: dict[str, tuple[list[str], str | None]] = {
             "tests/host/test_criteria_edges.py",
             "tests/host/test_metrics.py",
         ],
-        "def circle_diameter(",
+        None,
     ),
     "host/experiments/criteria.py": (
         [
@@ -124,24 +136,16 @@ EXPLAINED: dict[str, str] = {
     _M + "circle = circle_diameter(np.asarray(xy)[t > t[-1] - CIRCLE_WINDOW_S])": _EDGE,
     _M + "circle = circle_diameter(np.asarray(xy)[t >= t[-2] - CIRCLE_WINDOW_S])": _EDGE,
     _M + "up = not bool(np.any(np.asarray(tilt_deg) >= fell_deg))": _EQUAL,
+    _M + "(cx, cy), rad, tilt_limit = xy[max(k0 - 2, 0)], 0.0, RECOVERY_TILT_FLOOR_DEG": (
+        "pushed before it stood 3 s, the anchor one sample (8 ms) earlier: it moves by the"
+        " robot's speed x 8 ms (< 1 mm at 0.1 m/s) in a band of 2.25 cm"
+    ),
+    _M + "(cx, cy), rad, tilt_limit = xy[max(k0 - 1, 1)], 0.0, RECOVERY_TILT_FLOOR_DEG": (
+        "differs only for a push at the run's second sample (k0 = 1): no scenario has one"
+    ),
     "host/experiments/criteria.py: for r, sc in zip(runs, scenarios, strict=False):": (
         "the first loop over the same two lists is strict and raises first"
     ),
-    "host/targets/robot.py: profile: Profile = None": "robot_for always passes the profile",
-    "host/targets/robot.py: " + 'sid = "XXXX" if f.servo_id is None else f":{f.servo_id}"': (
-        "no scenario here has a device fault without a servo ID (not tested)"
-    ),
-    **{
-        f"host/targets/robot.py: configure(core, pi_kp={kp}, pi_ki={ki})": (
-            "a PI gain of one LSB leaves the drift the host run without PI shows (not told apart)"
-        )
-        for kp, ki in (
-            ("(1, 0)", "(0, 0)"),
-            ("(0, 1)", "(0, 0)"),
-            ("(0, 0)", "(1, 0)"),
-            ("(0, 0)", "(0, 1)"),
-        )
-    },
 }
 
 
@@ -155,12 +159,32 @@ def say(line: str) -> None:
     REPORT.append(line)
 
 
-def write_section(doc: Path) -> None:
-    """This run's result as docs/benchmarks.md's mutation section (replaced, or added)."""
+# one row of docs/benchmarks.md per part: (part, mutants, survived, unexplained, wall s)
+ROWS: list[tuple[str, int, int, int, float]] = []
+
+
+def write_section(doc: Path, wall_s: float, load: float) -> None:
+    """This run's result as docs/benchmarks.md's mutation section (replaced, or added), in
+    the bench's layout (tests/bench/run_all.py keeps the section when it rewrites the file)."""
+    sys.path.insert(0, str(ROOT / "tests" / "bench"))
+    from run_all import machine
+
     stamp = time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())
+    rows = [
+        f"| {part}: mutants / survived | {n} / {alive} | mutants | 0 unexplained | "
+        f"{alive - bad} explained, {bad} not; {wall:.0f} s wall |"
+        for part, n, alive, bad, wall in ROWS
+    ]
+    total = [sum(r[k] for r in ROWS) for k in (1, 2, 3)]
     section = (
         f"{HEADING} (`make mutation`, tests/mutation/run_mutation.py)\n\n"
-        f"- date: {stamp}; survivors are explained in tests/README.md\n\n"
+        f"- machine: {machine()}; load average {load:.1f} at the start (a shared machine)\n"
+        f"- date: {stamp}; command: `make mutation` (niced), one pass, {wall_s:.0f} s wall\n"
+        "- each survivor is explained in `EXPLAINED` (run_mutation.py) and tests/README.md\n\n"
+        "| metric | value | unit | target | note |\n|---|---|---|---|---|\n"
+        + "\n".join(rows)
+        + f"\n| all parts: mutants / survived | {total[0]} / {total[1]} | mutants | "
+        f"0 unexplained | {total[2]} unexplained |\n\n"
         "```\n" + "\n".join(REPORT) + "\n```\n"
     )
     text = doc.read_text()
@@ -173,23 +197,162 @@ def write_section(doc: Path) -> None:
     doc.write_text(text)
 
 
+def _env() -> dict[str, str]:
+    """The environment of every test run: "mutation" (tests/hypothesis_budget.py), the ci
+    budget derandomised and without the example database, so that a mutant's verdict is the
+    same on every pass."""
+    return {**os.environ, "HYPOTHESIS_PROFILE": "mutation"}
+
+
 def _run_tests(tests: list[str], timeout: float) -> bool:
-    """True when the tests pass (the mutant survived)."""
+    """True when the tests pass (the mutant survived); in a new interpreter (a C mutant)."""
     try:
-        proc = subprocess.run([*PYTEST, *tests], cwd=ROOT, capture_output=True, timeout=timeout)
+        proc = subprocess.run(
+            [*PYTEST, *tests], cwd=ROOT, capture_output=True, timeout=timeout, env=_env()
+        )
     except subprocess.TimeoutExpired:
         return False  # a hang is caught: the tests did not pass
     return proc.returncode == 0
 
 
+def line_map(module: str, tests: list[str]) -> dict:
+    """One traced run of ``tests``: the tests that execute each line of ``module``.
+
+    Returns linemap.py's record (``lines``: 1-based line -> test ids, ``durations``,
+    ``modules``). Raises SystemExit when a test fails on the unmutated module.
+    """
+    with tempfile.TemporaryDirectory() as tmp:
+        out = Path(tmp) / "lines.json"
+        env = {
+            **_env(),
+            "PYTHONPATH": os.pathsep.join(filter(None, [str(HERE), os.environ.get("PYTHONPATH")])),
+            "MUTATION_TRACE_FILE": str(ROOT / module),
+            "MUTATION_TRACE_OUT": str(out),
+        }
+        proc = subprocess.run(
+            [*PYTEST, "-p", "linemap", *tests], cwd=ROOT, env=env, capture_output=True, text=True
+        )
+        if proc.returncode != 0 or not out.exists():
+            raise SystemExit(
+                f"{module}: its tests fail before any mutant (exit {proc.returncode}):\n"
+                + proc.stdout[-3000:]
+            )
+        return json.loads(out.read_text())
+
+
+def statement_lines(source: str) -> dict[int, range]:
+    """Each line (1-based) of a statement -> the lines of its innermost statement.
+
+    A compound statement (``if``, ``for``, ``def`` ...) owns its header only, up to its first
+    inner statement. A mutant's tests are those that execute any line of its statement: a
+    continuation line, or the far side of a short-circuit ``and``, may report no line event.
+    """
+    own: dict[int, range] = {}
+    for node in ast.walk(ast.parse(source)):
+        if not isinstance(node, ast.stmt):
+            continue
+        end = node.end_lineno or node.lineno
+        inner = [c.lineno for c in ast.iter_child_nodes(node) if isinstance(c, ast.stmt)]
+        if inner:
+            end = min(end, min(inner) - 1)
+        lines = range(node.lineno, max(end, node.lineno) + 1)
+        for line in lines:
+            if line not in own or len(lines) < len(own[line]):
+                own[line] = lines
+    return own
+
+
+def tests_for(line: int, lines: dict, own: dict[int, range], order: list[str]) -> list[str]:
+    """The tests a mutant at ``line`` (1-based) runs, fastest first: those that execute its
+    statement, or all of them when none does (a line run at import, or by no test)."""
+    hit = {t for n in own.get(line, range(line, line + 1)) for t in lines.get(str(n), ())}
+    return [t for t in order if t in hit] or order
+
+
+def preload(modules: list[str], mutated: str) -> None:
+    """Import, once in this process, what the tests imported that no mutant changes: the
+    third-party libraries, the simulator and the protocol (``omburo.sim_hw``,
+    ``omburo.protocol``) and the firmware's C extension (its check hashes the C sources at
+    each import: 2 s of a 3 s run), so that each forked run starts with them in memory."""
+    mine = ("omburo.sim_hw", "omburo.protocol")
+    for name in modules:
+        top = name.split(".")[0]
+        if name.startswith("omburo.") and not name.startswith(mine):
+            continue
+        ours = ("omburo", "__main__", "__mp_main__", "conftest", "linemap", "hypothesis_budget")
+        if top in ours or top.startswith("test_") or name in sys.modules:
+            continue
+        with contextlib.suppress(Exception):
+            importlib.import_module(name)
+    for name in modules:
+        if name.startswith(mine):
+            with contextlib.suppress(Exception):
+                importlib.import_module(name)
+    if "omburo.host._firmware" in modules:
+        from omburo.sim_hw import extensions
+
+        extensions.load("omburo.host._firmware", "omburo.host.firmware.build")
+    name = "omburo." + mutated.removesuffix(".py").replace("/", ".")
+    if name in sys.modules:
+        raise SystemExit(f"preloading imported {name}: its mutants would not be seen")
+
+
+def _fork_pytest(args: list[str], timeout: float) -> int:
+    """pytest's exit code for ``args``, run in a fork of this process (its own session: a
+    hang is killed with the processes it started, and counts as a failure, 1)."""
+    import pytest
+
+    pid = os.fork()
+    if pid == 0:  # the child: its own process group, quiet, exits with pytest's code
+        code = 99
+        try:
+            os.setsid()
+            null = os.open(os.devnull, os.O_RDWR)
+            for fd in (0, 1, 2):
+                os.dup2(null, fd)
+            code = int(pytest.main([*PYTEST[3:], *args]))
+        finally:
+            os._exit(code)
+    deadline = time.monotonic() + timeout
+    try:
+        while time.monotonic() < deadline:
+            done, status = os.waitpid(pid, os.WNOHANG)
+            if done:
+                pid = 0
+                return os.waitstatus_to_exitcode(status)
+            time.sleep(0.01)
+        return 1
+    finally:  # a hang, or this runner interrupted: the run ends with what it started
+        if pid:
+            with contextlib.suppress(ProcessLookupError):
+                os.killpg(pid, signal.SIGKILL)
+            os.waitpid(pid, 0)
+
+
+def run_forked(tests: list[str], timeout: float) -> bool:
+    """True when ``tests`` pass (the mutant survived). A failure (1) or an error while
+    collecting them (2: the mutant breaks an import) kills it. When a test id is not found
+    (4, or 5: none collected; a mutant of a constant a test is parametrised with changes
+    the ids), the files that hold them run instead."""
+    code = _fork_pytest(tests, timeout)
+    if code in (4, 5):
+        code = _fork_pytest(list(dict.fromkeys(t.split("::")[0] for t in tests)), timeout)
+    if code not in (0, 1, 2):
+        raise SystemExit(f"pytest could not run {tests[:3]}... (exit {code})")
+    return code == 0
+
+
 def python_mutants(modules: list[str]) -> list[str]:
-    """Every mutant mutmut's operators make of each module, run against its tests."""
+    """Every mutant mutmut's operators make of each module, run against the tests that
+    execute its statement."""
     from mutmut import Context, list_mutations, mutate
 
+    os.environ.update(_env())
     survivors = []
     for module in modules:
         path = ROOT / module
         source = path.read_text()
+        stat = path.stat()
         tests, marker = PYTHON[module]
         first = source[: source.index(marker)].count("\n") if marker else 0
         ids = [
@@ -198,33 +361,63 @@ def python_mutants(modules: list[str]) -> list[str]:
             if m.line_number >= first
         ]
         start = time.perf_counter()
-        alive = []
+        record = line_map(module, tests)
+        preload(record["modules"], module)
+        gc.freeze()  # what the forks share is not walked by each one's collections
+        order = sorted(record["durations"], key=record["durations"].get)
+        own = statement_lines(source)
+        alive, runs = [], 0
         try:
-            for mid in ids:
+            for k, mid in enumerate(ids):
                 mutant, n = mutate(Context(source=source, filename=module, mutation_id=mid))
                 if n == 0:
                     continue
                 path.write_text(mutant)
-                if _run_tests(tests, timeout=300):
+                # a modification time of its own: no compiled file of another version matches
+                os.utime(path, ns=(stat.st_atime_ns, stat.st_mtime_ns + (k + 1) * 10**9))
+                chosen = tests_for(mid.line_number + 1, record["lines"], own, order)
+                runs += len(chosen)
+                # a hang is cut at ten times the tests' traced time (tracing slows them) + 60 s
+                limit = 60.0 + 10.0 * sum(record["durations"][t] for t in chosen)
+                if run_forked(chosen, timeout=limit):
                     alive.append(mid)
         finally:
             path.write_text(source)
+            os.utime(path, ns=(stat.st_atime_ns, stat.st_mtime_ns))
+            for compiled in path.parent.glob(f"__pycache__/{path.stem}.*.pyc"):
+                compiled.unlink()  # a mutant's: compiled again from the source at next import
+        wall = time.perf_counter() - start
+        unexplained = sum(1 for mid in alive if _key(module, source, mid) not in EXPLAINED)
+        ROWS.append((module, len(ids), len(alive), unexplained, wall))
         say(f"{module}: {len(ids)} mutants, {len(alive)} survived "
-            f"({time.perf_counter() - start:.0f} s)")  # fmt: skip
+            f"({time.perf_counter() - start:.0f} s; {len(order)} tests, "
+            f"{runs / max(len(ids), 1):.1f} chosen per mutant)")  # fmt: skip
         for mid in alive:
-            mutant, _ = mutate(Context(source=source, filename=module, mutation_id=mid))
-            line = mutant.splitlines()[mid.line_number].strip()
-            key = f"{module}: {line}"
+            key = _key(module, source, mid)
             why = EXPLAINED.get(key)
-            say(f"  survived line {mid.line_number + 1}: {line}"
+            SEEN.add(key)
+            say(f"  survived line {mid.line_number + 1}: {key.split(': ', 1)[1]}"
                   + (f"  [explained: {why}]" if why else ""))  # fmt: skip
             if why is None:
                 survivors.append(key)
     return survivors
 
 
+def _key(module: str, source: str, mid: object) -> str:
+    """A mutant's name in ``EXPLAINED``: the module and its changed line."""
+    from mutmut import Context, mutate
+
+    mutant, _ = mutate(Context(source=source, filename=module, mutation_id=mid))
+    return f"{module}: {mutant.splitlines()[mid.line_number].strip()}"  # type: ignore[attr-defined]
+
+
+SEEN: set[str] = set()  # the survivors of this run that EXPLAINED names
+
+
 def c_mutants() -> list[str]:
+    """Each planted C mutant, its tests run in a new interpreter (the extension rebuilt)."""
     survivors = []
+    begin, alive = time.perf_counter(), 0
     for name, rel, text, mutant, tests in C_MUTANTS:
         path = ROOT / rel
         source = path.read_text()
@@ -239,8 +432,15 @@ def c_mutants() -> list[str]:
         verdict = "SURVIVED" if survived else "killed"
         say(f"C {name} ({rel}): {verdict} ({time.perf_counter() - start:.0f} s)")
         key = f"{rel}: {mutant}"
-        if survived and key not in EXPLAINED:
+        alive += survived
+        if survived and key in EXPLAINED:
+            SEEN.add(key)
+        elif survived:
             survivors.append(key)
+    wall = time.perf_counter() - begin
+    ROWS.append(
+        ("C: firmware core, parsers, device models", len(C_MUTANTS), alive, len(survivors), wall)
+    )
     return survivors
 
 
@@ -254,8 +454,10 @@ def main() -> int:
     unknown = sorted(set(args.modules) - set(PYTHON))
     if unknown:
         ap.error(f"unknown module {unknown[0]!r}; known: {', '.join(PYTHON)}")
-    os.environ.setdefault("HYPOTHESIS_PROFILE", "ci")
+    # SIGTERM as an exception, as SIGINT is: the mutated file is restored on either
+    signal.signal(signal.SIGTERM, lambda signum, frame: sys.exit(128 + signum))
     survivors = []
+    load, begin = os.getloadavg()[0], time.perf_counter()
     if not args.c_only:
         survivors += python_mutants(args.modules or list(PYTHON))
     if not args.python_only and not args.modules:
@@ -263,8 +465,14 @@ def main() -> int:
     say(f"unexplained survivors: {len(survivors)}")
     for s in survivors:
         say(f"  {s}")
-    if not args.modules and not args.python_only and not args.c_only:
-        write_section(ROOT / "docs" / "benchmarks.md")
+    full = not args.modules and not args.python_only and not args.c_only
+    if full:
+        # an explanation of a mutant that no longer survives (or exists) goes, not kept
+        stale = sorted(set(EXPLAINED) - SEEN)
+        say(f"explained but not surviving (remove from EXPLAINED): {len(stale)}")
+        for s in stale:
+            say(f"  {s}")
+        write_section(ROOT / "docs" / "benchmarks.md", time.perf_counter() - begin, load)
     return 1 if survivors else 0
 
 
