@@ -33,6 +33,8 @@ import tempfile
 import time
 from pathlib import Path
 
+from pytest import hookimpl as pytest_hookimpl
+
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parents[1]
 PYTEST = [sys.executable, "-m", "pytest", "-x", "-q", "-p", "no:cacheprovider", "-p", "no:randomly"]
@@ -297,7 +299,29 @@ def preload(modules: list[str], mutated: str) -> None:
         raise SystemExit(f"preloading imported {name}: its mutants would not be seen")
 
 
-def _fork_pytest(args: list[str], timeout: float) -> int:
+class TimeLimit:
+    """A pytest plugin for the forked runs: a test slower than its limit fails (SIGALRM), so
+    a mutant that makes one test crawl (a broken geometric test: the circle's search no
+    longer prunes) is killed in seconds, not at the run's limit."""
+
+    def __init__(self, limits: dict[str, float]) -> None:
+        self.limits = limits
+
+    @staticmethod
+    def _alarm(signum: int, frame: object) -> None:
+        raise TimeoutError("slower than ten times its traced run: the mutant is killed")
+
+    @pytest_hookimpl(hookwrapper=True)
+    def pytest_runtest_protocol(self, item: object, nextitem: object) -> object:
+        signal.signal(signal.SIGALRM, self._alarm)
+        signal.setitimer(signal.ITIMER_REAL, self.limits.get(item.nodeid, 60.0))  # type: ignore[attr-defined]
+        try:
+            yield
+        finally:
+            signal.setitimer(signal.ITIMER_REAL, 0)
+
+
+def _fork_pytest(args: list[str], timeout: float, plugins: tuple[object, ...] = ()) -> int:
     """pytest's exit code for ``args``, run in a fork of this process (its own session: a
     hang is killed with the processes it started, and counts as a failure, 1)."""
     import pytest
@@ -310,7 +334,7 @@ def _fork_pytest(args: list[str], timeout: float) -> int:
             null = os.open(os.devnull, os.O_RDWR)
             for fd in (0, 1, 2):
                 os.dup2(null, fd)
-            code = int(pytest.main([*PYTEST[3:], *args]))
+            code = int(pytest.main([*PYTEST[3:], *args], plugins=list(plugins)))
         finally:
             os._exit(code)
     deadline = time.monotonic() + timeout
@@ -329,14 +353,16 @@ def _fork_pytest(args: list[str], timeout: float) -> int:
             os.waitpid(pid, 0)
 
 
-def run_forked(tests: list[str], timeout: float) -> bool:
+def run_forked(tests: list[str], timeout: float, limits: dict[str, float] | None = None) -> bool:
     """True when ``tests`` pass (the mutant survived). A failure (1) or an error while
     collecting them (2: the mutant breaks an import) kills it. When a test id is not found
     (4, or 5: none collected; a mutant of a constant a test is parametrised with changes
     the ids), the files that hold them run instead."""
-    code = _fork_pytest(tests, timeout)
+    plugins = (TimeLimit(limits or {}),)
+    code = _fork_pytest(tests, timeout, plugins)
     if code in (4, 5):
-        code = _fork_pytest(list(dict.fromkeys(t.split("::")[0] for t in tests)), timeout)
+        files = list(dict.fromkeys(t.split("::")[0] for t in tests))
+        code = _fork_pytest(files, timeout, plugins)
     if code not in (0, 1, 2):
         raise SystemExit(f"pytest could not run {tests[:3]}... (exit {code})")
     return code == 0
@@ -365,6 +391,7 @@ def python_mutants(modules: list[str]) -> list[str]:
         preload(record["modules"], module)
         gc.freeze()  # what the forks share is not walked by each one's collections
         order = sorted(record["durations"], key=record["durations"].get)
+        limits = {t: 2.0 + 10.0 * d for t, d in record["durations"].items()}
         own = statement_lines(source)
         alive, runs = [], 0
         try:
@@ -377,9 +404,10 @@ def python_mutants(modules: list[str]) -> list[str]:
                 os.utime(path, ns=(stat.st_atime_ns, stat.st_mtime_ns + (k + 1) * 10**9))
                 chosen = tests_for(mid.line_number + 1, record["lines"], own, order)
                 runs += len(chosen)
-                # a hang is cut at ten times the tests' traced time (tracing slows them) + 60 s
+                # a hang is cut: each test at 2 s + ten times its traced time (tracing slows
+                # it), the run at 60 s + ten times theirs
                 limit = 60.0 + 10.0 * sum(record["durations"][t] for t in chosen)
-                if run_forked(chosen, timeout=limit):
+                if run_forked(chosen, limit, limits):
                     alive.append(mid)
         finally:
             path.write_text(source)
