@@ -94,8 +94,8 @@ def _angles(ax: plt.Axes, run: Run, pushes: bool = True) -> None:
     ax.plot(t, np.degrees(angles[:, 0]), lw=0.8, label=rf"pitch $\theta_1$ ({source})")
     ax.plot(t, np.degrees(angles[:, 1]), lw=0.8, label=rf"roll $\theta_2$ ({source})")
     if pushes:
-        for push in run.scenario.pushes:
-            ax.axvline(push.t, color="grey", ls=":", lw=0.8)
+        for k, push in enumerate(run.scenario.pushes):
+            ax.axvline(push.t, color="grey", ls=":", lw=0.8, label="push" if k == 0 else None)
     ax.set_xlabel("time (s)")
     ax.set_ylabel("body angle (deg)")
     ax.grid(True, alpha=0.3)
@@ -336,7 +336,8 @@ def plot_run(
         window = min(circle_window_s, float(run.t[-1] - run.t[0]))
         if window > 0:
             d = _circle(axes[0], run, window)
-            words = f"circle {d * 100:.1f} cm over the last {window:g} s"
+            # the window as the legend gives it: a 3 s run spans 2.992 s of 8 ms samples
+            words = f"circle {d * 100:.1f} cm over the last {round(window, 1):g} s"
     axes[0].legend(loc="upper right", fontsize=8)
     _angles(axes[1], run)
     if has_v:
