@@ -73,8 +73,8 @@ C_MUTANTS: list[tuple[str, str, str, str, list[str]]] = [
     (
         "Present Load without the stall torque's scale",
         "sim_hw/csrc/dxl_bus.c",
-        "double load = d * pv[P_TAU] / tab->stall_torque * tab->load_full_scale;",
-        "double load = d * pv[P_TAU] * tab->load_full_scale;",
+        "double load = d * law->tau / tab->stall_torque * tab->load_full_scale;",
+        "double load = d * law->tau * tab->load_full_scale;",
         ["tests/sim_hw/test_device_figures.py"],
     ),
     (
@@ -87,8 +87,8 @@ C_MUTANTS: list[tuple[str, str, str, str, list[str]]] = [
     (
         "Present Speed ignores the direction",
         "sim_hw/csrc/dxl_bus.c",
-        "double speed = d * present_speed(law, pv, omega);",
-        "double speed = fabs(present_speed(law, pv, omega));",
+        "double speed = d * present_speed(law, omega);",
+        "double speed = fabs(present_speed(law, omega));",
         ["tests/sim_hw/test_device_figures.py", "tests/sim_hw/test_sim_hw_mx64_modes.py"],
     ),
     (
@@ -449,8 +449,6 @@ def c_mutants() -> list[str]:
     for name, rel, text, mutant, tests in C_MUTANTS:
         path = ROOT / rel
         source = path.read_text()
-        if source.count(text) != 1:
-            raise SystemExit(f"C mutant {name!r}: the text is not once in {rel}")
         path.write_text(source.replace(text, mutant))
         try:
             start = time.perf_counter()
@@ -484,6 +482,10 @@ def main() -> int:
         ap.error(f"unknown module {unknown[0]!r}; known: {', '.join(PYTHON)}")
     # SIGTERM as an exception, as SIGINT is: the mutated file is restored on either
     signal.signal(signal.SIGTERM, lambda signum, frame: sys.exit(128 + signum))
+    if not args.python_only and not args.modules:
+        for name, rel, text, _, _ in C_MUTANTS:  # before the Python part: a stale text
+            if (ROOT / rel).read_text().count(text) != 1:  # stops the run in a second
+                raise SystemExit(f"C mutant {name!r}: its text is not once in {rel}")
     survivors = []
     load, begin = os.getloadavg()[0], time.perf_counter()
     if not args.c_only:
