@@ -5,6 +5,7 @@ from __future__ import annotations
 import itertools
 import math
 
+import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
@@ -55,3 +56,26 @@ def test_known_circle() -> None:
     pts = [(math.cos(a), math.sin(a)) for a in (0.1, 1.7, 3.0, 4.4, 5.9)]
     _, _, r = smallest_enclosing_circle(pts)
     assert abs(r - 1.0) < 1e-12
+
+
+def test_collinear_points_give_the_circle_of_their_farthest_pair() -> None:
+    """Points on one line (a run that only rolled back and forth along X, or along a slant),
+    in both orders: the circle is the segment's, centred at its middle, its diameter the
+    segment's length (no three of them have a circumcircle)."""
+    for line in (
+        [(0.01 * i, 0.0) for i in range(12)],
+        [(0.5 - 0.1 * i, 0.2 * i) for i in range(9)],
+    ):
+        for pts in (line, line[::-1]):
+            cx, cy, r = smallest_enclosing_circle(pts)
+            (x0, y0), (x1, y1) = line[0], line[-1]
+            half = math.hypot(x1 - x0, y1 - y0) / 2
+            # the middle and half the length, to the float rounding of a few operations
+            assert math.isclose(r, half, rel_tol=1e-12), f"radius {r} of a {2 * half} m segment"
+            assert math.isclose(cx, (x0 + x1) / 2, abs_tol=1e-12)
+            assert math.isclose(cy, (y0 + y1) / 2, abs_tol=1e-12)
+
+
+def test_no_points_is_refused_by_name() -> None:
+    with pytest.raises(ValueError, match=r"^smallest_enclosing_circle: no points$"):
+        smallest_enclosing_circle([])

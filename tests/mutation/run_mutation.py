@@ -126,7 +126,40 @@ C_MUTANTS: list[tuple[str, str, str, str, list[str]]] = [
 _M = "host/targets/metrics.py: "
 _EDGE = "a sample at the window's edge (8 ms of a 10 s or 3 s window)"
 _EQUAL = "a float exactly equal to its limit"
+_FALLBACK = (
+    "the collinear step of the circle is unreachable in exact arithmetic (with p and q on the"
+    " boundary, a point outside their circle is off their line); it guards the division"
+)
+_TOL = "the tolerance of the inside test, 1e-12 relative: the circle moves by under 1e-12"
+_HYPOT = "return math.hypot(p[0] - circle[0], p[1] - circle[1]) "
 EXPLAINED: dict[str, str] = {
+    _M + "Point = None": "a type alias in annotations only, never evaluated (__future__)",
+    **{
+        _M + f"if abs(d) {cmp}:": (
+            "d is four times the triangle's area: on the 1e-9 m grid of the points 0 or at"
+            " least 2e-18 m^2, so 1e-18 against 2e-18 splits no triangle but the smallest"
+        )
+        for cmp in ("<= 1e-18", "< 2e-18")
+    },
+    _M + _HYPOT + "< circle[2] * (1 + 1e-12) + 1e-15": _EQUAL,
+    _M + _HYPOT + "<= circle[2] * (1 + 2e-12) + 1e-15": _TOL,
+    _M + _HYPOT + "<= circle[2] * (1 + 1e-12) + 2e-15": _TOL,
+    _M + "random.Random(1).shuffle(pts)": (
+        "another order of the same points: the smallest circle is unique"
+    ),
+    _M + "c = (pts[0][1], pts[0][1], 0.0)": (
+        "equivalent: the first point is tested against it at once, and replaces it unless"
+        " x = y, when the two circles are one"
+    ),
+    **{
+        _M + line: _FALLBACK
+        for line in (
+            "pairs = None",
+            "c = max(pairs, key=lambda cc: cc[3])",
+            "c = max(pairs, key=lambda cc: None)",
+            "c = None",
+        )
+    },
     _M + "unique = np.unique(np.round(np.asarray(xy, dtype=float), 10), axis=0)": (
         "merges only points closer than 1e-9 m: the circle is the same to 1e-9 m"
     ),
