@@ -234,9 +234,28 @@ def test_station_keeping_on_the_virtual_board_in_real_time(bench_elf: Path, tmp_
     # kept near where it started (a wide bound: real time on a loaded machine is noisy)
     assert not r["fell"] and r["max_tilt_deg"] < 15.0 and r["faults"] == []
     assert r["final_distance_m"] < 0.5
-    assert r["firmware"]["telemetry_frames"] > 0.9 * 20 * 125  # one frame a period for 20 s
     rows = list(csv.DictReader(log.open()))
-    assert len(rows) > 2000 and float(rows[-1]["t_s"]) > 19.0
+    assert len(rows) == r["firmware"]["telemetry_frames"]
+    # Frames, judged on the board's own clock (t_s is the frame's t_us), which simavr keeps
+    # cycle-exact whatever the machine's load, not on the wall clock's 20 s. Built (seq, +1
+    # per frame): one per control step, a step per 8 ms period of board time, but for the
+    # periods whose IMU packet came less than half a period after the last step (sim-hw
+    # paces the IMU by the wall clock; on a loaded machine packets bunch): the firmware
+    # skips that step and counts it, imu_early (app_config.h). So the periods without a
+    # frame are at most imu_early, and the first and last periods cut by the log's ends.
+    board_s = float(rows[-1]["t_s"]) - float(rows[0]["t_s"])
+    built = (int(rows[-1]["seq_count"]) - int(rows[0]["seq_count"])) % 65536 + 1
+    periods, early = board_s * 125, r["firmware"]["counters"]["imu_early"]
+    assert built >= periods - early - 2, f"{built} frames in {periods:.0f} periods, {early} early"
+    # Received: the reader shares the machine; the board drops what its pty cannot take, as
+    # a Mega's USB bridge drops what the PC does not read. Measured: at a load of 9.5 on 2
+    # cores (the run niced) 253 of 2483 frames lost (10 %), the reader at 0.81 of real
+    # time. A fifth allowed: a link that loses every other frame, or a decoder that refuses
+    # frames, still fails.
+    assert len(rows) >= 0.8 * built, f"{len(rows)} of {built} frames received"
+    # and paced: the chip ran at least half of the 20 s of wall clock (19.99 s of it at load
+    # 9.5: the virtual board runs at real-time priority where permitted)
+    assert board_s > 10.0, f"the board ran {board_s:.1f} s of its time in 20 s of wall clock"
     from test_first_hour import documented_columns  # tests/host is on sys.path (pytest)
 
     assert list(rows[0]) == documented_columns("board")  # docs/logs.md's board column
