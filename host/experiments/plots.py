@@ -171,7 +171,6 @@ def plot_disturbance(path: Path, runs: Sequence[Run], where: str) -> Path:
         [], [], color="tab:green", alpha=0.3, lw=6, label=f"paper: recovered within {limit:g} s"
     )
     ax_th.plot([], [], color="tab:green", lw=1.0, label="recovered here")
-    ax_th.plot([], [], color="grey", ls=":", lw=0.8, label="push")
     _legend_outside(ax_th)
     ax_th.set_title("(a) " + ax_th.get_title(), fontsize=9)
     mark_hold(ax_p, run.scenario.hold_s)

@@ -212,6 +212,8 @@ def test_fig6_legend_is_off_the_traces(drawn, two_runs, tmp_path: Path) -> None:
     for ax in fig.axes:
         legend = ax.get_legend().get_window_extent()
         assert legend.x0 >= ax.get_window_extent().x1, "the legend covers the axes"
+        labels = [t.get_text() for t in ax.get_legend().get_texts()]
+        assert len(labels) == len(set(labels)), f"an entry twice in the legend: {labels}"
 
 
 def test_montecarlo_figure_is_a_page_and_names_only_what_happened(tmp_path: Path) -> None:
