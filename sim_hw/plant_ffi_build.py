@@ -4,10 +4,11 @@ Sources: sim_hw/csrc/plant.c (integrator, Cholesky, the engine's grid step),
 plant_generated.c (written by codegen.py from the symbolic derivation), drivetrain.c
 (the servo's drive train, sim_hw/devices/drivetrain.py), imu_error.c (the IMU's data-sheet
 errors), omniwheel.c (the discrete rollers) and dxl_bus.c (the MX-64 bus: framing,
-instructions, control table, statuses; sim_hw/devices/mx64.py is its reference), link.c (a
+instructions, control table, statuses, power-on and factory reset; sim_hw/devices/mx64.py
+configures it), link.c (a
 serial link's queues, sim_hw/devices/wire.py) and engine.c (the engine's advance loop and
 the GX4's streamed packets, sim_hw/devices/engine.py and gx4.py).
-Declarations: plant.h, dxl_bus.h, link.h and engine.h between the cffi markers.
+Declarations: plant.h, link.h, dxl_bus.h and engine.h between the cffi markers.
 Out of tree: ``python sim_hw/plant_ffi_build.py --outdir DIR [--sanitize]`` builds the same
 sources (with ``--sanitize``: ASan and UBSan, extensions.SANITIZE) into ``DIR/_plant*.so``,
 which the import uses when ``OMBURO_FFI_DIR=DIR`` (``make test-sanitized``).
@@ -53,7 +54,7 @@ def source_stamp() -> str:
 
 
 # What the extension's own C includes (the declarations cdef'd below)
-HEADERS = '#include "plant.h"\n#include "dxl_bus.h"\n#include "link.h"\n#include "engine.h"'
+HEADERS = '#include "plant.h"\n#include "link.h"\n#include "dxl_bus.h"\n#include "engine.h"'
 
 # The C files of the extension, in csrc/
 SOURCES = (
@@ -80,8 +81,8 @@ def make_builder(
     ext = _extensions()
     ffi = cffi.FFI()
     ffi.cdef(_cdef(CSRC / "plant.h"))
+    ffi.cdef(_cdef(CSRC / "link.h"))  # before dxl_bus.h: the bus holds its link
     ffi.cdef(_cdef(CSRC / "dxl_bus.h"))
-    ffi.cdef(_cdef(CSRC / "link.h"))
     ffi.cdef(_cdef(CSRC / "engine.h"))
     ffi.cdef(ext.STAMP_CDEF)
     ffi.set_source(

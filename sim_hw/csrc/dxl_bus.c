@@ -1,15 +1,13 @@
-/* The MX-64 bus in C (dxl_bus.h): sim_hw/devices/mx64.py's Mx64Bus and Mx64Servo, step by
- * step in the same order with the same floating-point operations, so that the output is
- * the same to the byte and to the last bit of its times. Each function names the Python
- * it stands for. */
+/* The MX-64 bus (dxl_bus.h): the servos' behaviour on the bus, with the sources of its rules
+ * (docs/reference/dynamixel-mx64.md, the ROBOTIS e-manual, Protocol 1.0). */
 #include "dxl_bus.h"
 #include "dxl_frame.h"
 
 #include <math.h>
 #include <string.h>
 
-/* The MX-64's Protocol 1.0 write rules, as the Python model (the reference,
- * sim_hw/devices/mx64.py) has them, with their sources in docs/foreign-firmware.md:
+/* The MX-64's Protocol 1.0 write rules; their sources are in sim_hw/devices/mx64.py's
+ * module docstring and docs/foreign-firmware.md:
  * (a) a write of Goal Position (30) or Moving Speed (32), not covering Torque Enable (24),
  *     while the torque is off turns it on (servo_write);
  * (b) EEPROM (0..23) is writable with the torque on; only Lock (47) refuses it (check_write);
@@ -50,12 +48,13 @@ static void measure(const sim_grid_t *g, int k, double *beta, double *omega) {
 }
 
 
-/* The servo's present speed as the registers show it (Mx64Servo.refresh) */
+/* The servo's present speed as the registers show it */
 static double present_speed(const servo_law_t *law, double omega) {
     return law->drive && law->measures_speed ? law->speed_est : omega;
 }
 
-/* Mx64Servo.steady_alarm_bits + alarm_bits (the forced ones: a fault's, engine.py) */
+/* The alarm bits a servo raises by itself (input voltage, overheating) and the forced ones
+ * (a fault's, engine.py) */
 static int alarm_bits(const dxl_table_t *tab, const dxl_servo_t *s, const servo_law_t *law) {
     int bits = s->forced_alarm;
     double v10 = py_round(law->voltage * 10.0);
@@ -65,7 +64,7 @@ static int alarm_bits(const dxl_table_t *tab, const dxl_servo_t *s, const servo_
     return bits & tab->alarm_bits;
 }
 
-/* Mx64Servo.refresh */
+/* The present values from the plant and the motor model */
 static void refresh(const dxl_table_t *tab, dxl_servo_t *s, const servo_law_t *law,
                     const sim_grid_t *g, int k, double t) {
     double beta, omega;
@@ -95,8 +94,7 @@ static void refresh(const dxl_table_t *tab, dxl_servo_t *s, const servo_law_t *l
     }
 }
 
-/* What refresh needs is finite (else Python's round raises: the packet goes to Python),
- * and Present Voltage fits its byte (struct "B"). */
+/* What refresh needs is finite, and Present Voltage fits its byte. */
 static int refresh_ok(const sim_grid_t *g, const servo_law_t laws[2], double t) {
     for (int k = 0; k < 2; k++) {
         double beta, omega;
@@ -112,13 +110,13 @@ static int refresh_ok(const sim_grid_t *g, const servo_law_t laws[2], double t) 
     return 1;
 }
 
-/* Mx64Bus._hears */
+/* A servo at another baud than the line's (3 % apart) sees garbage: it does not take part */
 static int hears(const dxl_table_t *tab, const dxl_bus_t *bus, const dxl_servo_t *s) {
     double bps = tab->baud_bps[s->image[tab->a_baud]];
-    return fabs(bps - bus->link_baud) <= 0.03 * bus->link_baud;
+    return fabs(bps - bus->link->baud) <= 0.03 * bus->link->baud;
 }
 
-/* Mx64Bus.by_id: a muted servo (a fault) neither hears nor answers */
+/* The servo with this ID on the line: a muted servo (a fault) neither hears nor answers */
 static int by_id(const dxl_table_t *tab, const dxl_bus_t *bus, int sid) {
     for (int k = 0; k < 2; k++) {
         const dxl_servo_t *s = &bus->servo[k];
@@ -127,7 +125,7 @@ static int by_id(const dxl_table_t *tab, const dxl_bus_t *bus, int sid) {
     return -1;
 }
 
-/* Mx64Bus._answers */
+/* Status Return Level (16): 0 answers only PING, 1 also READ and BULK_READ, 2 all */
 static int answers(const dxl_table_t *tab, const dxl_servo_t *s, int code) {
     int level = s->image[tab->a_status_level];
     if (code == tab->i_ping) return 1;
@@ -135,23 +133,8 @@ static int answers(const dxl_table_t *tab, const dxl_servo_t *s, int code) {
     return level >= 2;
 }
 
-/* Link.send without transmit faults: the bytes one byte time apart from
- * max(earliest, tx_free), as a running sum. */
-static void link_send(dxl_bus_t *bus, const unsigned char *frame, int n, double earliest) {
-    double bt = bus->byte_time;
-    double t0 = earliest > bus->tx_free ? earliest : bus->tx_free;
-    double t = t0;
-    for (int i = 0; i < n; i++) {
-        t = t + (0.0 + bt);
-        bus->out_t[bus->out_n] = t;
-        bus->out_b[bus->out_n] = frame[i];
-        bus->out_n++;
-    }
-    double busy = t0 + (double)n * bt;
-    bus->tx_free = t > busy ? t : busy;
-}
-
-/* Mx64Bus._status with build_status_fast */
+/* A status packet (FF FF ID LEN ERR P.. CHK) after the servo's Return Delay Time (5) and
+ * after what the line still sends */
 static void status(const dxl_table_t *tab, dxl_bus_t *bus, const servo_law_t laws[2], int k,
                    double t_req, int error, const unsigned char *params, int n_params) {
     dxl_servo_t *s = &bus->servo[k];
@@ -169,12 +152,11 @@ static void status(const dxl_table_t *tab, dxl_bus_t *bus, const servo_law_t law
     }
     frame[5 + n_params] = (unsigned char)(~sum & 0xFF);
     double start = t_req + delay;
-    if (bus->tx_free > start) start = bus->tx_free;
-    link_send(bus, frame, n_params + 6, start);
+    link_send(bus->link, frame, n_params + 6, start);
     bus->statuses++;
 }
 
-/* Mx64Servo.read: error bits; the data at image + address */
+/* READ: error bits; the data at image + address */
 static int servo_read(const dxl_table_t *tab, int address, int length) {
     return address + length > tab->table_size ? tab->e_range : 0;
 }
@@ -188,7 +170,7 @@ static long reg_value(const dxl_table_t *tab, const unsigned char *img, int a) {
     return (long)v;
 }
 
-/* Mx64Servo.check_write */
+/* Whether a write may be stored (write rules (b), (c); ranges, access): its error bits */
 static int check_write(const dxl_table_t *tab, const dxl_servo_t *s, int address,
                        const unsigned char *data, int len) {
     int end = address + len;
@@ -218,7 +200,7 @@ static int check_write(const dxl_table_t *tab, const dxl_servo_t *s, int address
     return 0;
 }
 
-/* Mx64Servo.write */
+/* A write: stored (rule (a)), Goal Position clipped to the Angle Limits (Angle Limit Error) */
 static int servo_write(const dxl_table_t *tab, dxl_servo_t *s, int address,
                        const unsigned char *data, int len) {
     int err = check_write(tab, s, address, data, len);
@@ -244,6 +226,12 @@ static int servo_write(const dxl_table_t *tab, dxl_servo_t *s, int address,
     return 0;
 }
 
+static void set_link_baud(const dxl_table_t *tab, dxl_bus_t *bus, int value) {
+    link_t *l = bus->link;
+    l->baud = tab->baud_bps[value];
+    l->byte_time = (double)tab->bits_per_byte / l->baud; /* wire.byte_time */
+}
+
 static int touches_id_or_baud(const dxl_table_t *tab, int address, int len) {
     return (address <= tab->a_id && tab->a_id < address + len) ||
            (address <= tab->a_baud && tab->a_baud < address + len);
@@ -260,27 +248,36 @@ static int params_ok(const dxl_table_t *tab, int code, const unsigned char *p, i
     return 0; /* unknown instruction */
 }
 
-/* Whether Python has to handle this (well-formed) packet: a write to ID or Baud Rate
- * through WRITE or ACTION (it takes effect after the status and moves the link's baud),
- * a factory reset. */
-static int needs_python(const dxl_table_t *tab, const dxl_bus_t *bus, int sid, int code,
-                        const unsigned char *p, int m) {
-    if (code == tab->i_reset) return 1;
-    if (code == tab->i_write) return touches_id_or_baud(tab, p[0], m - 1);
-    if (code == tab->i_action) {
-        for (int k = 0; k < 2; k++) {
-            const dxl_servo_t *s = &bus->servo[k];
-            if ((sid == tab->broadcast || s->image[tab->a_id] == sid) && s->registered &&
-                touches_id_or_baud(tab, s->reg_address, s->reg_len))
-                return 1;
-        }
-    }
-    return 0;
+/* The e-manual's "Factory Reset": the control table's factory values (ID 1, Baud Rate 34:
+ * 57,600 bps); the line follows the servo's new baud (the host reconfigured it) */
+static void factory_reset(const dxl_table_t *tab, dxl_bus_t *bus, int k, servo_law_t *law) {
+    dxl_servo_t *s = &bus->servo[k];
+    dxl_servo_power_on(tab, s, law);
+    s->image[tab->a_id] = (unsigned char)tab->factory_id;
+    s->image[tab->a_baud] = (unsigned char)tab->factory_baud;
+    set_link_baud(tab, bus, s->image[tab->a_baud]);
 }
 
-/* Mx64Bus.handle for a packet the C takes (needs_python is false). */
+/* A WRITE or ACTION's write, for servo k. ID (3) and Baud Rate (4) take effect after the
+ * status (the old ID answers): their new values go to *new_id, *new_baud (-1: unchanged,
+ * or not written). */
+static int write_deferred(const dxl_table_t *tab, dxl_servo_t *s, int address,
+                          const unsigned char *data, int len, int *new_id, int *new_baud) {
+    *new_id = *new_baud = -1;
+    if (!touches_id_or_baud(tab, address, len)) return servo_write(tab, s, address, data, len);
+    int old_id = s->image[tab->a_id], old_baud = s->image[tab->a_baud];
+    int err = servo_write(tab, s, address, data, len);
+    if (err & tab->e_range) return err;
+    *new_id = s->image[tab->a_id];
+    *new_baud = s->image[tab->a_baud];
+    s->image[tab->a_id] = (unsigned char)old_id;
+    s->image[tab->a_baud] = (unsigned char)old_baud;
+    return err;
+}
+
+/* One framed instruction packet that arrived at t: the servos act and answer. */
 static void handle(const dxl_table_t *tab, dxl_bus_t *bus, const unsigned char *pk, int n,
-                   double t, const sim_grid_t *g, const servo_law_t laws[2]) {
+                   double t, const sim_grid_t *g, servo_law_t laws[2]) {
     bus->packets++;
     int sid = pk[2], code = pk[4];
     int target = sid != tab->broadcast ? by_id(tab, bus, sid) : -1;
@@ -331,17 +328,19 @@ static void handle(const dxl_table_t *tab, dxl_bus_t *bus, const unsigned char *
             continue;
         dxl_servo_t *s = &bus->servo[k];
         refresh(tab, s, &laws[k], g, k, t);
-        int err = 0;
+        int err = 0, new_id = -1, new_baud = -1, reset = 0;
         const unsigned char *data = NULL;
         int n_data = 0;
-        if (code == tab->i_read) {
+        if (code == tab->i_reset) {
+            reset = 1;
+        } else if (code == tab->i_read) {
             err = servo_read(tab, p[0], p[1]);
             if (!err) {
                 data = s->image + p[0];
                 n_data = p[1];
             }
         } else if (code == tab->i_write) {
-            err = servo_write(tab, s, p[0], p + 1, m - 1);
+            err = write_deferred(tab, s, p[0], p + 1, m - 1, &new_id, &new_baud);
         } else if (code == tab->i_reg_write) {
             err = check_write(tab, s, p[0], p + 1, m - 1);
             if (!err) {
@@ -355,56 +354,54 @@ static void handle(const dxl_table_t *tab, dxl_bus_t *bus, const unsigned char *
                 err = tab->e_instruction;
             } else {
                 s->registered = 0;
-                err = servo_write(tab, s, s->reg_address, s->reg_data, s->reg_len);
+                err = write_deferred(tab, s, s->reg_address, s->reg_data, s->reg_len, &new_id,
+                                     &new_baud);
             }
         } /* else PING */
         if (!broadcast && answers(tab, s, code))
             status(tab, bus, laws, k, t, err, data, n_data);
+        if (reset) factory_reset(tab, bus, k, &laws[k]);
+        if (new_id >= 0) { /* after the status */
+            int old_baud = s->image[tab->a_baud];
+            s->image[tab->a_id] = (unsigned char)new_id;
+            s->image[tab->a_baud] = (unsigned char)new_baud;
+            if (new_baud != old_baud) set_link_baud(tab, bus, new_baud); /* the host follows */
+        }
     }
 }
 
-/* Framer.feed (omburo.protocol.dynamixel): a whole packet in bus->buf (returns its
- * length) or 0; a gap over INTER_BYTE_TIMEOUT_S (100 ms, the e-manual) drops a partial
- * packet */
+/* The servos' receiver: a whole packet in bus->buf (returns its length) or 0; a gap over
+ * INTER_BYTE_TIMEOUT_S (100 ms, the e-manual) drops a partial packet */
 static int frame_byte(const dxl_table_t *tab, dxl_bus_t *bus, double t, unsigned char b) {
     if (bus->n && t - bus->last_t > tab->gap_s) bus->n = 0;
     bus->last_t = t;
     return dxl_frame_byte(bus->buf, &bus->n, b);
 }
 
-int dxl_bus_take(const dxl_table_t *tab, dxl_bus_t *bus, const double *ts,
-                 const unsigned char *bs, int n, double hard, double bound, int check,
-                 double next_out, const sim_grid_t *grid, const servo_law_t laws[2],
-                 int *taken) {
-    int i = 0, rc = DXL_DONE;
-    while (i < n) {
-        double t = ts[i];
+int dxl_bus_take(const dxl_table_t *tab, dxl_bus_t *bus, double hard, double bound, int check,
+                 double other_out, const sim_grid_t *grid, servo_law_t laws[2]) {
+    link_t *l = bus->link;
+    int rc = DXL_DONE;
+    while (l->rx.head < l->rx.tail) {
+        double t = l->rx.t[l->rx.head];
         if (!(t < hard && t <= bound)) break;
-        int at_start = bus->n == 0;
-        if (at_start && bus->out_n > DXL_OUT_MAX - DXL_OUT_ROOM) {
+        if (bus->n == 0 && !(l->tx.cap - l->tx.tail >= link_room_needed(DXL_OUT_ROOM) &&
+                             link_faults_room(&l->tx_faults, DXL_OUT_ROOM))) {
             rc = DXL_FULL;
             break;
         }
-        int len = frame_byte(tab, bus, t, bs[i]);
-        i++;
+        int len = frame_byte(tab, bus, t, l->rx.b[l->rx.head]);
+        l->rx.head++;
         bus->t = t;
         if (!len) continue;
-        const unsigned char *pk = bus->buf;
-        int m = len - 6, code = pk[4];
-        unsigned sum = 0;
-        for (int j = 2; j < len - 1; j++) sum += pk[j];
-        int good = pk[len - 1] == (unsigned char)(~sum & 0xFF) && params_ok(tab, code, pk + 5, m);
-        if ((good && needs_python(tab, bus, pk[2], code, pk + 5, m)) ||
-            !refresh_ok(grid, laws, t)) {
-            memcpy(bus->fallback, pk, (size_t)len);
-            bus->fallback_at = len;
-            rc = DXL_FALLBACK;
+        if (!refresh_ok(grid, laws, t)) {
+            rc = DXL_NONFINITE;
             break;
         }
-        handle(tab, bus, pk, len, t, grid, laws);
+        handle(tab, bus, bus->buf, len, t, grid, laws);
         if (check) {
-            double out = bus->out_n ? bus->out_t[0] : INFINITY;
-            if (next_out < out) out = next_out;
+            double out = link_next_output_time(l);
+            if (other_out < out) out = other_out;
             if (out <= t) {
                 rc = DXL_OUTPUT;
                 break;
@@ -413,11 +410,40 @@ int dxl_bus_take(const dxl_table_t *tab, dxl_bus_t *bus, const double *ts,
         }
     }
     bus->bound = bound;
-    *taken = i;
     return rc;
 }
 
-/* Mx64Servo.law_inputs (its last byte: the forced alarm bits) */
+void dxl_servo_power_on(const dxl_table_t *tab, dxl_servo_t *s, servo_law_t *law) {
+    memcpy(s->image, tab->initial, sizeof s->image);
+    s->image[tab->a_id] = (unsigned char)s->servo_id;
+    s->image[tab->a_baud] = (unsigned char)s->baud_value;
+    put_u16(s, tab->a_torque_limit, get_u(s, tab->a_max_torque, 2));
+    s->image[tab->a_present_voltage] = (unsigned char)py_round(law->voltage * 10.0);
+    law->temperature = law->ambient;
+    s->image[tab->a_present_temperature] = (unsigned char)py_round(law->temperature);
+    put_u16(s, tab->a_current, (unsigned)tab->current_offset);
+    law->tau = 0.0;
+    law->current = 0.0;
+    s->registered = 0;
+    s->forced_alarm = 0;
+    s->muted = 0;
+    s->goal_initialised = 0;
+    s->locked = 0;
+}
+
+void dxl_servo_refresh(const dxl_table_t *tab, dxl_bus_t *bus, int k, const sim_grid_t *g,
+                       const servo_law_t laws[2], double t) {
+    refresh(tab, &bus->servo[k], &laws[k], g, k, t);
+}
+
+int dxl_servo_alarm_bits(const dxl_table_t *tab, const dxl_bus_t *bus, int k,
+                         const servo_law_t laws[2]) {
+    return alarm_bits(tab, &bus->servo[k], &laws[k]);
+}
+
+/* What the torque law and the steady alarms depend on: the table below Present Position
+ * (EEPROM, Torque Enable, goals, Torque Limit), Torque Control Mode and Goal Torque, the
+ * forced alarm bits (the present values do not enter) */
 static int law_inputs(const dxl_table_t *tab, const dxl_servo_t *s, unsigned char *key) {
     int n = tab->a_present_position, m = tab->a_goal_acceleration - tab->a_torque_control_mode;
     memcpy(key, s->image, (size_t)n);
@@ -436,7 +462,7 @@ void dxl_servo_law(const dxl_table_t *tab, dxl_bus_t *bus, int k, servo_law_t *l
     unsigned char key[DXL_TABLE_MAX];
     int n = law_inputs(tab, s, key);
     if (n == s->law_key_len && !memcmp(key, s->law_key, (size_t)n)) return;
-    /* steady_alarm_bits & Shutdown: the torque off (as Mx64Servo.step does) */
+    /* the steady alarm bits (all but the temperature's) in Shutdown (18): the torque off */
     double v10 = py_round(law->voltage * 10.0);
     int steady = s->forced_alarm;
     if (!(s->image[tab->a_min_voltage] <= v10 && v10 <= s->image[tab->a_max_voltage]))
@@ -445,7 +471,10 @@ void dxl_servo_law(const dxl_table_t *tab, dxl_bus_t *bus, int k, servo_law_t *l
         s->image[tab->a_torque_enable] = 0;
         n = law_inputs(tab, s, key);
     }
-    /* Mx64Servo.law */
+    /* the law the table sets: torque off; Torque Control Mode (70): Goal Torque (71) as a
+     * current, capped by Torque Limit (34); both Angle Limits 0: wheel mode, Moving Speed
+     * (32) as the speed goal; else joint mode: Goal Position (30), the PD stand-in's gain
+     * from P Gain (28), Moving Speed 0..1023 as the speed limit (0: none) */
     int mode = SERVO_OFF, goal_counts = 0, p_gain = 0;
     double tau_goal = 0.0, w_goal = 0.0, kp = 0.0, cap = 0.0, w_max = 0.0;
     if (s->image[tab->a_torque_enable]) {
@@ -472,7 +501,7 @@ void dxl_servo_law(const dxl_table_t *tab, dxl_bus_t *bus, int k, servo_law_t *l
             unsigned speed = get_u(s, tab->a_moving_speed, 2); /* joint mode: the limit */
             w_max = (double)(speed < 1023 ? speed : 1023) * tab->speed_unit;
         }
-        if (s->direction != 1) { /* Mx64Servo.law: mirrored, in the robot's frame */
+        if (s->direction != 1) { /* mounted mirrored: in the robot's frame (odd laws) */
             tau_goal = -tau_goal;
             w_goal = -w_goal;
             int n = (int)tab->counts_per_rev;

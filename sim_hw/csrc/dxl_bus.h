@@ -1,25 +1,24 @@
-/* The MX-64 servos' bus in C: Dynamixel Protocol 1.0 framing as a servo hears it, the
- * instructions, the control table and the status packets with their wire times. The same
- * behaviour as sim_hw/devices/mx64.py (Mx64Bus, Mx64Servo), which stays the reference:
- * tests/sim_hw/test_dxl_bus_c.py feeds both the same stamped bytes and wants the same
- * output bytes, times and control tables. Used by sim_hw/devices/engine.py (_CBus).
+/* The MX-64 servos' bus: Dynamixel Protocol 1.0 framing as a servo hears it, the
+ * instructions, the control table, the status packets with their wire times, the servos'
+ * power-on and factory reset. The one implementation of the servos' behaviour on the bus;
+ * sim_hw/devices/mx64.py configures it and reads its state (Mx64Bus, Mx64Servo), and
+ * tests/sim_hw/test_sim_hw_dynamixel.py checks it against the ROBOTIS e-manual.
  *
- * Every fact (the control table's layout, ranges and addresses, the instruction codes, the
- * error bits, the register units) is filled in from Python at start-up (_CBus in
- * engine.py, from omburo.protocol.mx64 and sim_hw/devices/motor.py): nothing here repeats
- * them. What the C does not do it leaves untouched and says so (DXL_FALLBACK): the Python
- * bus then handles that packet (an ID or Baud Rate write, a factory reset).
+ * Every fact (the control table's layout, ranges, initial values and addresses, the
+ * instruction codes, the error bits, the register units) is filled in from Python at
+ * start-up (mx64.dxl_table, from omburo.protocol.mx64 and sim_hw/devices/motor.py):
+ * nothing here repeats them.
  */
 #ifndef OMBURO_DXL_BUS_H
 #define OMBURO_DXL_BUS_H
 
+#include "link.h"
 #include "plant.h"
 
 // @cffi-begin
 #define DXL_TABLE_MAX 128  /* bytes of a control table image (the MX-64's is 74) */
-#define DXL_OUT_MAX 16384  /* staged output bytes between two hand-overs to Python */
-#define DXL_OUT_ROOM 8192  /* a packet is started only with this much room (one BULK_READ
-                              answers at most 84 statuses of at most 80 bytes) */
+#define DXL_OUT_ROOM 8192  /* a packet is started only with this much room on the link (one
+                              BULK_READ answers at most 84 statuses of at most 80 bytes) */
 
 typedef struct {
     int table_size;                   /* TABLE_SIZE */
@@ -47,6 +46,11 @@ typedef struct {
     double zero_counts, counts_per_rev, speed_unit, load_full_scale, current_offset;
     double current_unit, stall_torque, return_delay_unit;
     double two_pi;                    /* 2.0 * math.pi, as position_counts divides */
+    /* power-on and factory reset (mx64.initial_image, the e-manual's factory values) */
+    unsigned char initial[DXL_TABLE_MAX];
+    int a_max_torque, a_present_voltage, a_present_temperature;
+    int factory_id, factory_baud;
+    int bits_per_byte;                /* wire.BITS_PER_BYTE: the link's byte time */
     int magnitude_mask, cw_bit;
     /* the torque law (Mx64Servo.law, Mx64Servo.law_inputs) */
     int a_shutdown, a_torque_control_mode, a_goal_torque, a_moving_speed, a_torque_limit;
@@ -65,6 +69,7 @@ typedef struct {
     int direction;                    /* Mx64Servo.direction: 1, or -1 mounted mirrored */
     int muted;                        /* a fault: the servo neither hears nor answers */
     int forced_alarm;                 /* a fault: alarm bits held high */
+    int servo_id, baud_value;         /* ID (3) and Baud Rate (4) at power-on */
 } dxl_servo_t;
 
 typedef struct {
@@ -72,33 +77,37 @@ typedef struct {
     unsigned char buf[260];           /* the framer */
     int n;
     double last_t;
-    double link_baud, byte_time, tx_free; /* the link (sim_hw/devices/wire.py Link) */
+    link_t *link;                     /* the bus's link: host bytes in, statuses out; Baud
+                                         Rate writes move its baud */
     long packets, checksum_errors, instruction_errors, statuses; /* BusStats */
-    unsigned char out_b[DXL_OUT_MAX]; /* output queued since the last hand-over */
-    double out_t[DXL_OUT_MAX];
-    int out_n;
     double t;                         /* out: the arrival time of the last byte taken */
     double bound;                     /* out: bound, lowered by the output queued */
-    int fallback_at;                  /* out: with DXL_FALLBACK, the packet's length */
-    unsigned char fallback[260];      /* out: with DXL_FALLBACK, the packet (not handled) */
 } dxl_bus_t;
 
-enum { DXL_DONE = 0, DXL_OUTPUT = 1, DXL_FALLBACK = 2, DXL_FULL = 3, DXL_NONFINITE = 4 };
+enum { DXL_DONE = 0, DXL_OUTPUT = 1, DXL_FULL = 3, DXL_NONFINITE = 4 };
 
-/* Take stamped host bytes in order while t < hard and t <= bound. With check: after each
- * packet, stop once output (queued before, first byte at next_out, or just now) has
- * arrived by that byte's time, and lower bound to the output's arrival. Returns DXL_* and
- * sets *taken to the bytes consumed (a DXL_FALLBACK or DXL_NONFINITE packet's bytes are
- * consumed, the packet left in fallback for Python; DXL_NONFINITE: a measured value is
- * not finite, as the Python refresh would raise). */
-int dxl_bus_take(const dxl_table_t *tab, dxl_bus_t *bus, const double *ts,
-                 const unsigned char *bs, int n, double hard, double bound, int check,
-                 double next_out, const sim_grid_t *grid, const servo_law_t laws[2],
-                 int *taken);
-/* Engine._steps's law for servo k: worked out again (Mx64Servo.law, with the torque cut
- * by Shutdown first) only when law_inputs changed since the last time. */
+/* Take the link's stamped host bytes in order while t < hard and t <= bound. With check:
+ * after each packet, stop once output (on the link, or first byte at other_out) has
+ * arrived by that byte's time, and lower bound to the output's arrival. Returns DXL_*:
+ * DXL_FULL: too little room on the link for the next packet's answers (nothing taken of
+ * it); DXL_NONFINITE: a measured value is not finite (the packet's bytes are taken, the
+ * packet not handled: the run cannot go on). */
+int dxl_bus_take(const dxl_table_t *tab, dxl_bus_t *bus, double hard, double bound, int check,
+                 double other_out, const sim_grid_t *grid, servo_law_t laws[2]);
+/* Mx64Servo's power-on: the control table's initial image with the servo's ID and baud,
+ * the motor at ambient temperature with no torque, no fault (the gears keep their state). */
+void dxl_servo_power_on(const dxl_table_t *tab, dxl_servo_t *s, servo_law_t *law);
+/* Present Position .. Current from the grid's state and servo k's motor (at t). */
+void dxl_servo_refresh(const dxl_table_t *tab, dxl_bus_t *bus, int k, const sim_grid_t *g,
+                       const servo_law_t laws[2], double t);
+/* The alarm bits servo k's statuses carry now. */
+int dxl_servo_alarm_bits(const dxl_table_t *tab, const dxl_bus_t *bus, int k,
+                         const servo_law_t laws[2]);
+/* The torque law servo k's control table sets (plant.h servo_law_t), worked out again
+ * (with the torque cut by Shutdown first) only when its inputs changed since the last
+ * time. */
 void dxl_servo_law(const dxl_table_t *tab, dxl_bus_t *bus, int k, servo_law_t *law);
-/* Engine._steps's overheating cut: Torque Enable 0, the key taken again. */
+/* The overheating cut of a grid step: Torque Enable 0, the key taken again. */
 void dxl_servo_cut(const dxl_table_t *tab, dxl_bus_t *bus, int k);
 // @cffi-end
 

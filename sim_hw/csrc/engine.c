@@ -1,6 +1,5 @@
-/* The device engine's advance in C (engine.h): sim_hw/devices/engine.py's loop and
- * sim_hw/devices/gx4.py's streaming, step by step in the same order with the same
- * floating-point operations. Each function names the Python it stands for. */
+/* The device engine's advance (engine.h): the clock, the hops, the grid stretches and the
+ * GX4's streamed packets. */
 #include "engine.h"
 
 #include <float.h>
@@ -63,8 +62,11 @@ double eng_next_output_start(const engine_t *e, double bus_packet_end) {
     return t;
 }
 
-/* Room for what an iteration may queue (the arrays are compacted first) */
-static int room(link_t *l, long need) {
+/* Room for what an iteration may queue: output entries (the arrays are compacted first)
+ * and the transmit faults' uniforms */
+static int room(link_t *l, long bytes) {
+    if (!link_faults_room(&l->tx_faults, bytes)) return 0;
+    long need = link_room_needed(bytes);
     if (l->tx.cap - l->tx.tail >= need) return 1;
     link_compact(&l->tx, NULL, NULL, 0);
     return l->tx.cap - l->tx.tail >= need;
@@ -76,45 +78,18 @@ static int iteration_start(engine_t *e) {
     return ENG_DONE;
 }
 
-/* _CBus.take: host bytes of the bus link to the C bus while t < hard and t <= *bound;
- * *result: DXL_DONE or DXL_OUTPUT. Returns ENG_DONE, or ENG_FINISH with a packet for
- * Python (e->fallback) or too little room. */
+/* The bus's host bytes to the C bus while t < hard and t <= *bound; *result: DXL_DONE or
+ * DXL_OUTPUT. Returns ENG_DONE, ENG_ROOM (too little room on the link: Python makes it,
+ * the iteration starts again), or ENG_NONFINITE. */
 static int take(engine_t *e, double hard, double *bound, int check, int *result) {
-    dxl_bus_t *c = e->bus;
-    link_t *l = e->dxl;
-    for (;;) {
-        if (!room(l, DXL_OUT_MAX)) return ENG_FINISH;
-        c->tx_free = l->tx_free;
-        c->link_baud = l->baud;
-        c->byte_time = l->byte_time;
-        c->out_n = 0;
-        double next_out = py_min(link_next_output_time(l), link_next_output_time(e->imu_link));
-        int taken = 0;
-        int rc = dxl_bus_take(e->tab, c, l->rx.t + l->rx.head, l->rx.b + l->rx.head,
-                              (int)(l->rx.tail - l->rx.head), hard, *bound, check, next_out,
-                              e->grid, e->laws, &taken);
-        l->rx.head += taken;
-        if (c->out_n) link_append(l, c->out_t, c->out_b, c->out_n);
-        l->tx_free = c->tx_free;
-        if (taken) e->t = c->t;
-        *bound = c->bound;
-        if (rc == DXL_FALLBACK) {
-            e->fallback = 1;
-            return ENG_FINISH;
-        }
-        if (rc == DXL_FULL) continue;
-        *result = rc;
-        return ENG_DONE;
-    }
-}
-
-/* Engine._events_until(limit) with no fault and no IMU host byte at or before limit (the
- * caller checks): the bus's bytes up to limit. */
-static int events_until(engine_t *e, double limit) {
-    if (link_next_input_time(e->dxl) <= limit) {
-        int result;
-        return take(e, INFINITY, &limit, 0, &result);
-    }
+    long head = e->dxl->rx.head;
+    int rc = dxl_bus_take(e->tab, e->bus, hard, *bound, check,
+                          link_next_output_time(e->imu_link), e->grid, e->laws);
+    if (e->dxl->rx.head != head) e->t = e->bus->t; /* the last byte taken */
+    *bound = e->bus->bound;
+    if (rc == DXL_FULL) return ENG_ROOM;
+    if (rc == DXL_NONFINITE) return ENG_NONFINITE;
+    *result = rc;
     return ENG_DONE;
 }
 
@@ -207,7 +182,7 @@ static void emit(engine_t *e, int set, const unsigned char *pk, int n, double t)
         e->overruns++;
         return;
     }
-    link_send(l, pk, NULL, n, n, t);
+    link_send(l, pk, n, t);
     if (set == e->imu_set)
         e->imu_packets++;
     else
@@ -240,7 +215,8 @@ static int gx4_tick(engine_t *e, long long k) {
     return ENG_DONE;
 }
 
-/* Engine._steps(n) with the C bus (the caller has checked that noise is left) */
+/* n grid steps (a stretch with nothing due between them, see stretch; the caller has
+ * checked that noise is left) */
 static int steps(engine_t *e, long long n) {
     sim_grid_t *g = e->grid;
     int per_step = g->noise_per_step;
@@ -252,7 +228,7 @@ static int steps(engine_t *e, long long n) {
         e->laws[i].cut = 0;
     }
     force(e, (double)e->k * e->dt, e->f_body);
-    e->plant->held = (double)e->k * e->dt < e->hold_s; /* Engine._hold */
+    e->plant->held = (double)e->k * e->dt < e->hold_s; /* the body held before hold_s */
     sim_grid_steps(e->plant, g, e->laws, e->imu, e->f_body, e->noise + e->noise_at, e->dt,
                    (int)n);
     e->noise_at += per_step * (long)n;
@@ -268,32 +244,62 @@ static int steps(engine_t *e, long long n) {
     return ENG_DONE;
 }
 
-/* Engine._input_hops: ENG_PYTHON when an IMU byte or a fault comes first */
-static int input_hops(engine_t *e, double g_next, double bound) {
+/* The events at or before limit, in order: the device faults (ENG_FAULT: Python applies
+ * them), the bus's host bytes, the IMU's host bytes (ENG_IMU: Python's GX4 reads them). */
+static int events_until(engine_t *e, double limit) {
+    e->limit = limit;
+    if (e->t_fault <= limit) return ENG_FAULT;
+    if (link_next_input_time(e->dxl) <= limit) {
+        int result;
+        int rc = take(e, INFINITY, &limit, 0, &result);
+        if (rc) return rc;
+    }
+    if (link_next_input_time(e->imu_link) <= limit) return ENG_IMU;
+    return ENG_DONE;
+}
+
+/* advance_until_output's hops to host bytes, one after another, while each next byte comes
+ * before the next grid point (g_next) and no later than bound (the first output's arrival,
+ * t_max) and no output has arrived: a run of bus bytes with nothing else due before them
+ * goes straight to the bus, checking for output after each packet; an IMU byte or a fault
+ * first is an event hop. Resumable (e->resume) after a return for Python. */
+static int input_hops(engine_t *e) {
+    double g_next = e->g_next;
     for (;;) {
+        if (e->resume == ENG_R_HOP_EVENTS) { /* the events at t_in, then the hop */
+            double t_in = e->hop;
+            int rc = events_until(e, t_in);
+            if (rc) return rc;
+            e->t = t_in;
+            double out = py_min(link_next_output_time(e->dxl), link_next_output_time(e->imu_link));
+            if (out <= t_in) return ENG_DONE;
+            e->bound = py_min(e->bound, out);
+            e->resume = ENG_R_HOPS;
+        }
         double t_dxl = link_next_input_time(e->dxl), t_imu = link_next_input_time(e->imu_link);
         double t_in = py_min(t_dxl, t_imu);
-        if (!(t_in < g_next && t_in <= bound)) return ENG_DONE;
+        if (!(t_in < g_next && t_in <= e->bound)) return ENG_DONE;
         double t_fault = e->t_fault;
-        if (!(t_dxl < t_imu && t_dxl < t_fault)) return ENG_PYTHON;
+        if (!(t_dxl < t_imu && t_dxl < t_fault)) {
+            e->hop = t_in;
+            e->resume = ENG_R_HOP_EVENTS;
+            continue;
+        }
         int result = DXL_DONE;
-        int rc = take(e, py_min(py_min(g_next, t_imu), t_fault), &bound, 1, &result);
+        int rc = take(e, py_min(py_min(g_next, t_imu), t_fault), &e->bound, 1, &result);
         if (rc) return rc;
         if (result == DXL_OUTPUT) return ENG_DONE;
     }
 }
 
-/* Engine.advance_to's loop (t >= e->t checked by the caller) */
+/* advance_to's loop (t >= e->t checked by the caller); each iteration can start again
+ * after a return for Python (what it did is done and not done twice). */
 static int advance(engine_t *e, double t) {
     for (;;) {
         int rc = iteration_start(e);
         if (rc) return rc;
         double g_next = (double)(e->k + 1) * e->dt;
-        double limit = py_min(t, g_next);
-        e->phase = ENG_PH_ADVANCE;
-        if (e->t_fault <= limit || link_next_input_time(e->imu_link) <= limit)
-            return ENG_PYTHON;
-        rc = events_until(e, limit);
+        rc = events_until(e, py_min(t, g_next));
         if (rc) return rc;
         if (g_next > t) break;
         rc = steps(e, stretch(e, t));
@@ -304,20 +310,52 @@ static int advance(engine_t *e, double t) {
 }
 
 int eng_advance_to(engine_t *e, double t) {
-    e->final = 0;
-    e->fallback = 0;
+    e->resume = ENG_R_NONE;
     return advance(e, t);
 }
 
+/* The rest of an iteration of advance_until_output from its events (hop, out, g_next
+ * saved in e): the events up to hop, the stretch, the time. */
+static int until_events(engine_t *e, double t_max) {
+    int rc = events_until(e, e->hop);
+    if (rc) return rc;
+    e->resume = ENG_R_NONE;
+    double hop = e->hop;
+    if (e->g_next <= hop) {
+        rc = steps(e, stretch(e, py_min(e->out, t_max)));
+        hop = (double)e->k * e->dt;
+    }
+    e->t = hop;
+    return rc;
+}
+
 int eng_until_output(engine_t *e, double t_max) {
-    e->final = 0;
-    e->fallback = 0;
+    int rc;
+    switch (e->resume) {
+    case ENG_R_FINAL:
+        rc = advance(e, e->target);
+        if (rc) return rc;
+        e->resume = ENG_R_NONE;
+        return ENG_DONE;
+    case ENG_R_HOPS:
+    case ENG_R_HOP_EVENTS:
+        rc = input_hops(e);
+        if (rc) return rc;
+        e->resume = ENG_R_NONE;
+        break;
+    case ENG_R_UNTIL:
+        rc = until_events(e, t_max);
+        if (rc) return rc;
+        break;
+    default:
+        break;
+    }
     while (e->t < t_max) {
-        int rc = iteration_start(e);
+        rc = iteration_start(e);
         if (rc) return rc;
         double o_dxl = link_next_output_time(e->dxl);
         double o_imu = link_next_output_time(e->imu_link);
-        if (o_dxl <= e->t || o_imu <= e->t) { /* output has arrived */
+        if (o_dxl <= e->t || o_imu <= e->t) { /* output has arrived: to its burst's end */
             double end = -INFINITY;
             int first = 1;
             if (o_dxl <= e->t) {
@@ -329,34 +367,30 @@ int eng_until_output(engine_t *e, double t_max) {
                 end = first ? b : py_max(end, b);
             }
             e->target = py_min(py_max(end, e->t), t_max);
+            e->resume = ENG_R_FINAL;
             rc = advance(e, e->target);
-            e->final = rc != ENG_DONE;
-            return rc;
+            if (rc) return rc;
+            e->resume = ENG_R_NONE;
+            return ENG_DONE;
         }
         double out = py_min(o_dxl, o_imu);
         double g_next = (double)(e->k + 1) * e->dt;
         double t_in =
             py_min(link_next_input_time(e->dxl), link_next_input_time(e->imu_link));
         if (t_in < g_next && t_in <= out && t_in <= t_max) {
-            e->phase = ENG_PH_HOPS;
-            rc = input_hops(e, g_next, py_min(out, t_max));
-            if (rc == ENG_PYTHON) e->phase = ENG_PH_UNTIL; /* from the iteration's start */
+            e->g_next = g_next;
+            e->bound = py_min(out, t_max);
+            e->resume = ENG_R_HOPS;
+            rc = input_hops(e);
             if (rc) return rc;
+            e->resume = ENG_R_NONE;
             continue;
         }
-        double hop = py_min(py_min(py_min(g_next, out), t_in), t_max);
-        e->phase = ENG_PH_UNTIL;
-        if (e->t_fault <= hop || link_next_input_time(e->imu_link) <= hop) return ENG_PYTHON;
-        e->hop = hop;
+        e->hop = py_min(py_min(py_min(g_next, out), t_in), t_max);
         e->out = out;
         e->g_next = g_next;
-        rc = events_until(e, hop);
-        if (rc) return rc;
-        if (g_next <= hop) {
-            rc = steps(e, stretch(e, py_min(out, t_max)));
-            hop = (double)e->k * e->dt;
-        }
-        e->t = hop;
+        e->resume = ENG_R_UNTIL;
+        rc = until_events(e, t_max);
         if (rc) return rc;
     }
     return ENG_DONE;

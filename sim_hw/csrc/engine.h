@@ -1,14 +1,12 @@
-/* The device engine's advance in C: sim_hw/devices/engine.py's Engine.advance_until_output
- * and advance_to (their hops, _input_hops, _stretch, _events_until, _steps) and the GX4's
- * streamed data packets (sim_hw/devices/gx4.py Gx4.next_emission, tick, _emit), on the
- * links' C queues (link.h), the C bus (dxl_bus.h) and the C grid (plant.h).
- *
- * It runs while what it does not model cannot happen: any step that needs Python (a host
- * byte on the IMU link: a MIP command; a device fault; a bus packet the C bus leaves to
- * Python; a new block of sensor noise; more room in a link's arrays; a streamed packet the
- * C does not pack) makes it return with a code (ENG_*) at a point where the Python loop
- * takes over for one iteration and then calls it again. The Python loop stays the
- * reference (Engine(loop="python")); tests/sim_hw/test_engine_c.py runs both. */
+/* The device engine's advance: sim_hw/devices/engine.py's Engine.advance_until_output and
+ * advance_to (the hops to host bytes, the grid stretches, the events), and the GX4's
+ * streamed data packets, on the links' queues (link.h), the bus (dxl_bus.h) and the grid
+ * (plant.h). The one implementation of the engine's clock: Python configures it and
+ * serves what stays in Python, which the C asks for by returning a code (ENG_*) and then
+ * goes on where it stopped when called again (e->resume): a new block of sensor noise or
+ * of fault uniforms, more room in a link's arrays, the device faults due (their table is
+ * Python's), the IMU's host bytes (the GX4's command parser, sim_hw/devices/gx4.py), a
+ * streamed packet the C does not pack (a remounted IMU's readings). */
 #ifndef OMBURO_ENGINE_H
 #define OMBURO_ENGINE_H
 
@@ -24,15 +22,18 @@
 #define ENG_ROOM_DXL 32768
 #define ENG_ROOM_IMU 1024
 
+/* What the C asks Python for; after it, the same call again goes on. */
 enum {
     ENG_DONE = 0,
-    ENG_PYTHON = 1, /* Python runs one iteration of the loop (phase), from its start */
-    ENG_FINISH = 2, /* Python ends the iteration begun (phase; the fallback packet first) */
-    ENG_NOISE = 3,  /* a new block of sensor noise, then call again */
-    ENG_ROOM = 4,   /* more output room in the links' arrays, then call again */
-    ENG_EMIT = 5    /* Python sends what the GX4 streams at tick k, then call again */
+    ENG_NOISE = 3,    /* a new block of sensor noise */
+    ENG_ROOM = 4,     /* more output room in the links' arrays, fault uniforms */
+    ENG_EMIT = 5,     /* Python sends what the GX4 streams at tick k */
+    ENG_FAULT = 6,    /* Python applies the device faults due at or before limit */
+    ENG_IMU = 7,      /* Python's GX4 reads the IMU's host bytes at or before limit */
+    ENG_NONFINITE = 8 /* a servo's measured value is not finite: the run cannot go on */
 };
-enum { ENG_PH_HOPS = 0, ENG_PH_UNTIL = 1, ENG_PH_ADVANCE = 2 };
+/* Where a call of eng_until_output goes on */
+enum { ENG_R_NONE = 0, ENG_R_FINAL = 1, ENG_R_HOPS = 2, ENG_R_HOP_EVENTS = 3, ENG_R_UNTIL = 4 };
 
 typedef struct {
     /* the grid (Engine._steps) */
@@ -70,10 +71,11 @@ typedef struct {
     long long periods[2 * ENG_FMT_MAX]; /* the packet periods in ticks, sorted, distinct */
     double max_backlog;       /* MAX_BACKLOG_S */
     long long imu_packets, filter_packets, overruns; /* Gx4Stats, added since the last sync */
-    /* out, with ENG_PYTHON / ENG_FINISH: the iteration's hop, first output, next grid
-     * point; final: the return came from advance_until_output's last advance_to(target) */
-    int phase, fallback, final;
-    double hop, out, g_next, target;
+    double limit;             /* out, with ENG_FAULT and ENG_IMU: up to when */
+    /* eng_until_output's place (ENG_R_*) and the iteration's hop (or an event hop's
+     * time), first output, next grid point, bound of the input hops, final target */
+    int resume;
+    double hop, out, g_next, bound, target;
 } engine_t;
 
 int eng_until_output(engine_t *e, double t_max);

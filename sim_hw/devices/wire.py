@@ -87,38 +87,39 @@ class ByteFaults:
         return cls(**values)
 
 
-class FaultInjector:
-    """Applies ``ByteFaults`` to a stamped byte sequence; counts what it did."""
+FAULT_KINDS = ("corrupt", "drop", "insert", "delay")  # link_faults_t.counts' order
+# Uniforms drawn at a time for a direction's faults (each byte takes LINK_FAULT_DRAWS of
+# them): the same numbers however they are batched, as a numpy Generator's draws are.
+FAULT_BLOCK_BYTES = 1 << 16
 
-    def __init__(self, faults: ByteFaults, rng: np.random.Generator) -> None:
+
+class FaultInjector:
+    """One direction's byte faults: their rates and counts in the C link (link_faults_t,
+    sim_hw/csrc/link.c applies them), the uniforms drawn here in blocks from ``rng``."""
+
+    def __init__(self, faults: ByteFaults, rng: np.random.Generator, c: Any) -> None:
         self.faults = faults
         self.rng = rng
-        self.counts = {"corrupt": 0, "drop": 0, "insert": 0, "delay": 0}
+        self.c = c
+        c.active = int(faults.active)
+        c.corrupt, c.drop, c.insert = faults.corrupt, faults.drop, faults.insert
+        c.delay, c.delay_s = faults.delay, faults.delay_s
+        self._u = np.empty(0)
 
-    def apply(self, data: bytes) -> list[tuple[int, float]]:
-        """(byte, extra gap before it in s) for each byte that goes on (after drops)."""
-        f = self.faults
-        if not f.active:
-            return [(b, 0.0) for b in data]
-        out: list[tuple[int, float]] = []
-        for b in data:
-            r = self.rng.random(4)
-            gap = 0.0
-            if r[3] < f.delay:
-                gap = f.delay_s
-                self.counts["delay"] += 1
-            if r[2] < f.insert:
-                out.append((int(self.rng.integers(0, 256)), gap))
-                gap = 0.0
-                self.counts["insert"] += 1
-            if r[1] < f.drop:
-                self.counts["drop"] += 1
-                continue
-            if r[0] < f.corrupt:
-                b ^= 1 << int(self.rng.integers(0, 8))
-                self.counts["corrupt"] += 1
-            out.append((b, gap))
-        return out
+    @property
+    def counts(self) -> dict[str, int]:
+        """What the faults did so far: bytes corrupted, dropped, inserted, delayed."""
+        return dict(zip(FAULT_KINDS, self.c.counts, strict=True))
+
+    def make_room(self, n: int) -> None:
+        """Uniforms for n more bytes in the C's block (the unused ones kept first)."""
+        c = self.c
+        if lib.link_faults_room(c, n):
+            return
+        need = lib.LINK_FAULT_DRAWS * max(n, FAULT_BLOCK_BYTES)
+        left = self._u[c.u_at : c.u_len]
+        self._u = np.concatenate((left, self.rng.random(need)))
+        c.u, c.u_len, c.u_at = ffi.from_buffer("double[]", self._u), len(self._u), 0
 
 
 def _room(q: Any, n: int) -> tuple[Any, Any] | None:
@@ -144,8 +145,8 @@ class Link:
     ``take_output(t)`` hands over the output bytes that have fully arrived by ``t``.
 
     The queues live in C (``link_t``, sim_hw/csrc/link.c) so that the engine's C loop
-    (sim_hw/csrc/engine.c) works on them directly; this class is their Python view, and
-    the faults are drawn here and handed to the C as per-byte gaps.
+    (sim_hw/csrc/engine.c) works on them directly; this class is their Python view. The
+    faults are the C's too; their uniforms are drawn here (``FaultInjector``).
     """
 
     def __init__(
@@ -165,9 +166,13 @@ class Link:
         self.rx_capacity = rx_capacity
         rng = rng if rng is not None else np.random.default_rng(0)
         rx_rng, tx_rng = rng.spawn(2)
-        self.rx_faults = FaultInjector(rx_faults or ByteFaults(), rx_rng)
-        self.tx_faults = FaultInjector(tx_faults or ByteFaults(), tx_rng)
         self.c = c = ffi.new("link_t *")
+        self.rx_faults = FaultInjector(
+            rx_faults or ByteFaults(), rx_rng, ffi.addressof(c, "rx_faults")
+        )
+        self.tx_faults = FaultInjector(
+            tx_faults or ByteFaults(), tx_rng, ffi.addressof(c, "tx_faults")
+        )
         c.rx_capacity = rx_capacity
         c.in_end = -math.inf
         self._in_arrays = (ffi.new("double[]", _IN_START), ffi.new("unsigned char[]", _IN_START))
@@ -223,9 +228,10 @@ class Link:
             self._in_arrays = arrays
 
     def make_out_room(self, n: int) -> None:
-        """Room for n more output bytes behind the output queue's tail."""
-        if (arrays := _room(self.c.tx, n)) is not None:
+        """Room for n more output bytes (and their faults) behind the output queue's tail."""
+        if (arrays := _room(self.c.tx, lib.link_room_needed(n))) is not None:
             self._out_arrays = arrays
+        self.tx_faults.make_room(n)
 
     # -- host -> device
     def receive(self, data: bytes, start: float | None = None, end: float | None = None) -> None:
@@ -240,19 +246,13 @@ class Link:
         ``rx_capacity`` byte times."""
         if not data:
             return
-        if self.rx_faults.faults.active:
-            items = self.rx_faults.apply(bytes(data))
-            data_b = bytes(b for b, _ in items)
-            gaps = ffi.new("double[]", [g for _, g in items])
-        else:
-            data_b, gaps = bytes(data), ffi.NULL
-        n = len(data_b)
-        if start is None:
-            if end is None:
-                raise ValueError("receive needs start or end")
-            start = end - n * self.c.byte_time
-        self.make_in_room(n)
-        lib.link_receive(self.c, data_b, gaps, n, len(data), start)
+        if start is None and end is None:
+            raise ValueError("receive needs start or end")
+        n = len(data)
+        self.make_in_room(lib.link_room_needed(n))
+        self.rx_faults.make_room(n)
+        lib.link_receive(self.c, bytes(data), n, math.nan if start is None else start,
+                         math.nan if end is None else end)  # fmt: skip
 
     def next_input_time(self) -> float:
         return lib.link_next_input_time(self.c)
@@ -288,15 +288,9 @@ class Link:
     # -- device -> host
     def send(self, data: bytes, earliest: float) -> float:
         """Queue ``data`` to start no earlier than ``earliest``; returns its end time."""
-        if self.tx_faults.faults.active:
-            items = self.tx_faults.apply(bytes(data))
-            out = bytes(b for b, _ in items)
-            gaps = ffi.new("double[]", [g for _, g in items])
-        else:
-            out, gaps = bytes(data), ffi.NULL
-        self.make_out_room(len(out))
+        self.make_out_room(len(data))
         # the transmitter is busy for the bytes it meant to send (drops are line losses)
-        return lib.link_send(self.c, out, gaps, len(out), len(data), earliest)
+        return lib.link_send(self.c, bytes(data), len(data), earliest)
 
     def backlog(self, now: float) -> float:
         """Seconds of output still to go out after ``now``."""
