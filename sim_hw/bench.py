@@ -7,8 +7,8 @@ disc) makes the speed loop's time constant (J + J_L) / (stall (1 / w_noload + ga
 60 ms: long enough for the loop's gain to show apart from the friction (with 0.01 kg m^2,
 13 ms, the fit traded the gain against the Coulomb term by 12 %). The servo is the model of
 sim_hw/devices/drivetrain.py run by the wheel-mode law the simulated MX-64 runs
-(``TorqueLaw.drive_torque``, sim_hw/devices/mx64.py): the duty-cycle speed loop, friction,
-backlash, armature, gear compliance, the quantised and filtered speed estimate. The load
+(drive_torque in sim_hw/csrc/drivetrain.c, through mx64.ServoRig): the duty-cycle speed
+loop, friction, backlash, armature, gear compliance, the quantised and filtered speed estimate. The load
 integrates J_L domega/dt = the torque the gear transmits.
 
 The log (CSV, one row a millisecond; docs/model.md, "Calibrating the servo model from a
@@ -34,9 +34,10 @@ from typing import Any
 
 import numpy as np
 
-from .devices.drivetrain import SERVO_RANGES, DriveState, ServoImperfections
+from ._plant import lib
+from .devices.drivetrain import SERVO_RANGES, ServoImperfections
 from .devices.motor import MotorModel
-from .devices.mx64 import Measured, ServoMode, TorqueLaw
+from .devices.mx64 import ServoMode, ServoRig
 from .params import MX64
 
 COLUMNS = ("t_s", "goal_speed_rad_s", "present_position_count", "present_speed_rad_s")
@@ -112,23 +113,19 @@ def simulate(
     p = servo.drive(roller=False, dt=DT)
     if p is None:
         raise ValueError("bench: an ideal servo has no drive train to fit")
-    model = MotorModel()
-    st = DriveState()
+    rig = ServoRig(drive=p, dt=DT)
+    law = rig.laws[0]  # the goal set on the law itself: the bench's wheel mode
+    law.mode, law.cap, law.voltage = int(ServoMode.WHEEL), MotorModel().stall_torque, voltage_V
     beta = omega = 0.0
     counts = np.empty(n)
     speeds = np.empty(n)
     angles = np.empty(n)
-    laws: dict[float, TorqueLaw] = {}
-    cap = model.stall_torque
     for i in range(n):
-        w_goal = float(goals[i])
-        law = laws.get(w_goal)
-        if law is None:
-            law = laws[w_goal] = TorqueLaw(ServoMode.WHEEL, w_goal=w_goal, cap=cap)
+        law.w_goal = float(goals[i])
         angles[i] = beta
         counts[i] = round(beta / COUNT_RAD) % MX64.encoder_counts_per_rev
-        speeds[i] = st.speed_est if p.measures_speed else omega
-        _, out = law.drive_torque(model, p, st, Measured(beta, omega), voltage_V, DT)
+        speeds[i] = law.speed_est if p.measures_speed else omega
+        out = lib.sim_servo_step(rig.laws + 0, beta, omega, DT)
         omega = omega + out / load_inertia_kgm2 * DT
         beta = beta + omega * DT
     t = np.arange(n) * DT

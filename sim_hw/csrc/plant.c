@@ -169,9 +169,7 @@ static double position_error(const servo_law_t *s, double beta) {
     return (double)err_counts * 2.0 * SIM_PI / 4096;
 }
 
-/* sim_hw/devices/mx64.py: Mx64Servo.step with the law fixed at the stretch's start;
- * returns the torque the load receives. */
-static double servo_step(servo_law_t *s, double beta, double omega, double dt) {
+double sim_servo_step(servo_law_t *s, double beta, double omega, double dt) {
     if (s->overheat_cut && s->mode != SERVO_OFF && s->temperature > s->temperature_limit) {
         s->mode = SERVO_OFF; /* Shutdown: Torque Enable := 0 */
         s->cut = 1;
@@ -315,7 +313,7 @@ void sim_grid_steps(const plant_params_t *p, sim_grid_t *s, servo_law_t servo[2]
         double beta[2] = {x[2], x[3] / s->n - x[2]};
         double omega[2] = {x[6], x[7] / s->n - x[6]};
         if (servo[0].battery) drive_battery(servo);
-        for (int i = 0; i < 2; ++i) s->tau[i] = servo_step(&servo[i], beta[i], omega[i], dt);
+        for (int i = 0; i < 2; ++i) s->tau[i] = sim_servo_step(&servo[i], beta[i], omega[i], dt);
         /* kinematics.u_from_motor_torques: u = [tau1 - tau2, tau2 / n] */
         s->u[0] = s->tau[0] - s->tau[1];
         s->u[1] = s->tau[1] / s->n;

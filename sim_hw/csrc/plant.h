@@ -181,6 +181,10 @@ typedef struct {
     int noise_per_step;   /* standard normals per step: 12, then the imperfections' */
 } sim_grid_t;
 
+/* One servo over dt with its law fixed (the motor model, the drive train if any, the
+ * heating, the overheating cut): returns the torque its load receives. A grid step's, and
+ * a bench's (sim_hw/bench.py). */
+double sim_servo_step(servo_law_t *s, double beta, double omega, double dt);
 /* nsteps grid steps of dt with f_body held; noise: noise_per_step standard normals per step
  * (the IMU's 12 first). */
 void sim_grid_steps(const plant_params_t *p, sim_grid_t *s, servo_law_t servo[2],

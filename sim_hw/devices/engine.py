@@ -39,13 +39,7 @@ from . import gx4
 from .drivetrain import ServoImperfections
 from .gx4 import FACTORY, Gx4, Gx4Config, Gx4Settings
 from .motor import MotorModel
-from .mx64 import (
-    ALARM_BITS,
-    POSITION_KD_NM_S_PER_RAD,
-    WHEEL_MODE_K_NM_S_PER_RAD,
-    Mx64Bus,
-    Mx64Servo,
-)
+from .mx64 import ALARM_BITS, Mx64Bus, Mx64Servo, configure_law
 from .wire import ByteFaults, Link
 
 DeviceFaultKind = Literal[
@@ -586,15 +580,7 @@ class Engine:
         for k, v in enumerate(self._body_position()):
             g.body[0][k] = v
         for law, s in zip(self._laws, self.servos, strict=True):
-            m = s.model
-            th = m.thermal
-            law.stall, law.no_load_speed, law.k_t = m.stall_torque, m.no_load_speed, m.k_t
-            law.ambient, law.r_thermal = th.ambient_C, th.resistance_K_per_W
-            law.winding_r = m.winding_resistance
-            law.heat_decay = 1.0 - math.exp(-self.dt / th.time_constant_s)  # MotorModel.heat
-            law.k_wheel = WHEEL_MODE_K_NM_S_PER_RAD
-            law.kd = POSITION_KD_NM_S_PER_RAD
-            self._init_drive(law, s)
+            configure_law(law, s, self.dt, cfg.servo)
         self._laws[0].battery = int(cfg.servo.battery_resistance_ohm > 0.0)
         imu = self._imu_model = ffi.new("imu_model_t *")
         model = cfg.imu
@@ -629,25 +615,6 @@ class Engine:
             setattr(imu, f"k_{name}", 1.0 - math.exp(-self.dt / lag) if lag > 0.0 else 0.0)
         self._f_body = ffi.new("double[3]")
         self._noise = np.empty(0)  # the block of sensor noise (engine_t's noise points in)
-
-    def _init_drive(self, law: Any, s: Mx64Servo) -> None:
-        """servo_law_t's drive fields from the servo's DriveParams and state."""
-        imp, motor = self.config.servo, s.model.motor
-        law.battery_r, law.standby = imp.battery_resistance_ohm, imp.standby_current_A
-        law.v_nominal = motor.battery_V
-        law.stall_12, law.stall_14v8 = motor.stall_torque_12V_Nm, motor.stall_torque_14V8_Nm
-        law.rpm_12, law.rpm_14v8 = motor.no_load_rpm_12V, motor.no_load_rpm_14V8
-        p = s.drive
-        law.drive = int(p is not None)
-        if p is None:
-            return
-        law.motor_side, law.voltage_control = int(p.motor_side), int(p.voltage_control)
-        law.measures_speed = int(p.measures_speed)
-        law.inertia, law.half_gap, law.stiffness = p.inertia, p.half_gap, p.stiffness
-        law.damping, law.coulomb, law.stat = p.damping, p.coulomb, p.static
-        law.stribeck, law.alpha, law.viscous = p.stribeck, p.alpha, p.viscous
-        law.k_current, law.wheel_duty_gain = p.k_current, p.wheel_duty_gain
-        law.quantum, law.k_speed = p.quantum, p.k_speed
 
     @property
     def held(self) -> bool:

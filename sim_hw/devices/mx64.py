@@ -48,7 +48,7 @@ from omburo.protocol import dynamixel as dxl
 from omburo.protocol import mx64
 
 from .._plant import ffi, lib
-from .drivetrain import DriveParams, DriveState, view_field
+from .drivetrain import DriveParams, DriveState, ServoImperfections, view_field
 from .motor import (
     COUNTS_PER_REV,
     CURRENT_OFFSET,
@@ -61,6 +61,8 @@ from .motor import (
     position_counts,
 )
 from .wire import BITS_PER_BYTE, Link
+
+INF = math.inf
 
 E = dxl.ErrorFlags
 REG = mx64.BY_KEY
@@ -254,6 +256,11 @@ class Mx64Servo:
     def torque_on(self) -> bool:
         return bool(self.get("torque_enable"))
 
+    @property
+    def mode(self) -> ServoMode:
+        """What drives the motor, as the last step worked it out from the control table."""
+        return ServoMode(self.law_state.mode)
+
 
 # -- the bus
 
@@ -373,3 +380,99 @@ class Mx64Bus:
     def alarm_bits(self, k: int, laws: Any) -> int:
         """The alarm bits servo k's statuses carry now (its motor state in ``laws``)."""
         return lib.dxl_servo_alarm_bits(self.tab, self.c, k, laws)
+
+
+def configure_law(law: Any, s: Mx64Servo, dt: float, imp: ServoImperfections) -> None:
+    """A servo_law_t's fixed fields (sim_hw/csrc/plant.h): the servo's motor model, its drive
+    train (``s.drive``) and the battery's figures (``imp``), at grid step dt."""
+    m, th, motor = s.model, s.model.thermal, s.model.motor
+    law.stall, law.no_load_speed, law.k_t = m.stall_torque, m.no_load_speed, m.k_t
+    law.ambient, law.r_thermal = th.ambient_C, th.resistance_K_per_W
+    law.winding_r = m.winding_resistance
+    law.heat_decay = 1.0 - math.exp(-dt / th.time_constant_s)  # MotorModel.heat
+    law.k_wheel = WHEEL_MODE_K_NM_S_PER_RAD
+    law.kd = POSITION_KD_NM_S_PER_RAD
+    law.battery_r, law.standby = imp.battery_resistance_ohm, imp.standby_current_A
+    law.v_nominal = motor.battery_V
+    law.stall_12, law.stall_14v8 = motor.stall_torque_12V_Nm, motor.stall_torque_14V8_Nm
+    law.rpm_12, law.rpm_14v8 = motor.no_load_rpm_12V, motor.no_load_rpm_14V8
+    p = s.drive
+    law.drive = int(p is not None)
+    if p is None:
+        return
+    law.motor_side, law.voltage_control = int(p.motor_side), int(p.voltage_control)
+    law.measures_speed = int(p.measures_speed)
+    law.inertia, law.half_gap, law.stiffness = p.inertia, p.half_gap, p.stiffness
+    law.damping, law.coulomb, law.stat = p.damping, p.coulomb, p.static
+    law.stribeck, law.alpha, law.viscous = p.stribeck, p.alpha, p.viscous
+    law.k_current, law.wheel_duty_gain = p.k_current, p.wheel_duty_gain
+    law.quantum, law.k_speed = p.quantum, p.k_speed
+
+
+class ServoRig:
+    """One MX-64 alone on a bench, the C all the way: its bus (instruction packets in,
+    statuses out), its control table's law and its motor step, the shaft's angle and speed
+    given by the caller (a free inertia, a held output). For tests and the servo bench.
+
+    Parameters
+    ----------
+    servo_id : int
+        Its ID.
+    drive : DriveParams or None
+        The drive train's imperfections (None: ideal).
+    dt : float
+        The step (s), for the heating and the drive train.
+    """
+
+    def __init__(self, servo_id: int = 1, drive: DriveParams | None = None,
+                 dt: float = 1e-3) -> None:  # fmt: skip
+        model = MotorModel()
+        self.servo = Mx64Servo(servo_id, 1, model, model.motor.battery_V, drive)
+        other = Mx64Servo(servo_id + 1 if servo_id < 253 else 0, 1, model)
+        self.laws = ffi.new("servo_law_t[2]")
+        for k, s in enumerate((self.servo, other)):
+            s.bind(self.laws + k, self.laws)
+            configure_law(self.laws[k], s, dt, ServoImperfections())
+        self.servo.drive_state.theta_m = 0.0
+        self.link = Link("dxl", 1_000_000)
+        self.bus = Mx64Bus([self.servo, other], self.link)
+        other.muted = True  # the bus holds two servos: the second takes no part
+        self.grid = ffi.new("sim_grid_t *")
+        self.grid.n = 1.0
+        self.t = 0.0
+
+    def _measure(self, m: Measured) -> None:
+        self.grid.state[2], self.grid.state[6] = m.beta, m.omega  # servo 0's beta, omega
+
+    def exchange(self, packet: bytes, m: Measured | None = None) -> bytes:
+        """An instruction packet to the bus now (the shaft at ``m``): the servo's answer."""
+        if m is not None:
+            self._measure(m)
+        self.link.receive(packet, start=self.t)
+        self.link.make_out_room(lib.DXL_OUT_ROOM)
+        rc = lib.dxl_bus_take(self.bus.tab, self.bus.c, INF, INF, 0, INF, self.grid, self.laws)
+        if rc == lib.DXL_NONFINITE:
+            raise ArithmeticError("the servo's measured values are not finite")
+        return self.link.take_output(INF)[0]
+
+    def write(self, address: int, data: bytes, m: Measured | None = None) -> int:
+        """WRITE at address: the status's instruction error bits (0: written)."""
+        out = self.exchange(dxl.write(self.servo.id, address, data), m)
+        return dxl.decode_status(out).error & ~ALARM_BITS if out else 0
+
+    def refresh(self, m: Measured, t: float) -> None:
+        """The present registers as the servo reads them with its shaft at ``m`` at t."""
+        self._measure(m)
+        lib.dxl_servo_refresh(self.bus.tab, self.bus.c, 0, self.grid, self.laws, t)
+
+    def step(self, m: Measured, dt: float) -> float:
+        """The motor over dt with the present commands; returns the output torque."""
+        lib.dxl_servo_law(self.bus.tab, self.bus.c, 0, self.laws + 0)
+        law = self.laws[0]
+        law.cut = 0
+        out = lib.sim_servo_step(self.laws + 0, m.beta, m.omega, dt)
+        if law.cut:
+            law.mode = int(ServoMode.OFF)
+            lib.dxl_servo_cut(self.bus.tab, self.bus.c, 0)
+        self.t += dt
+        return float(out)

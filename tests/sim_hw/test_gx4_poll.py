@@ -17,15 +17,15 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from omburo.protocol import mip
-from omburo.sim_hw.devices.engine import Engine, EngineConfig, ReferenceEngine
+from omburo.sim_hw.devices.engine import Engine, EngineConfig
 from omburo.sim_hw.sensors import ImuModel
 
 THETA = (0.03, -0.02)  # rad: the body's initial pitch, roll (so the angles are not zero)
 
 
-def _engine(cls: type[Engine] = Engine) -> Engine:
+def _engine() -> Engine:
     state = (THETA[0], THETA[1], 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
-    e = cls(EngineConfig(seed=5, imu=ImuModel.ideal(), initial_state=state))
+    e = Engine(EngineConfig(seed=5, imu=ImuModel.ideal(), initial_state=state))
     e.feed_imu(mip.set_idle(), start=0.0)  # as a polling firmware starts: nothing streams
     e.advance_to(0.02)
     e.take_imu()
@@ -104,18 +104,22 @@ def test_polls_are_answered_while_idle_and_nothing_streams_between() -> None:
 
 
 @pytest.mark.parametrize("suppress", [False, True])
-def test_the_c_grid_and_the_python_reference_answer_polls_byte_for_byte(suppress: bool) -> None:
-    """The poll reports the sample at the last grid point; both engines hold the same one."""
-    outs = []
-    for cls in (Engine, ReferenceEngine):
-        e = _engine(cls)
-        out = b""
-        for k in range(20):  # a poll every 8 ms, as a 125 Hz firmware would
-            e.feed_imu(mip.poll_filter_data([0x05, 0x0E], suppress_ack=suppress), start=e.t)
-            e.advance_to(0.02 + 0.008 * (k + 1))
-            out += e.take_imu()
-        outs.append(out)
-    assert outs[0] == outs[1] and len(outs[0]) > 20 * 30
+def test_each_poll_is_answered_with_the_sample_at_the_last_grid_point(suppress: bool) -> None:
+    """DCP manual, "Poll Estimation Filter Data" (0x0C, 0x03): each poll is answered at
+    once with one 0x82 packet of the asked fields (after an ACK unless suppressed); the
+    attitude reported is the grid's last sample (Engine.imu_reading)."""
+    e = _engine()
+    for k in range(20):  # a poll every 8 ms, as a 125 Hz firmware would
+        e.feed_imu(mip.poll_filter_data([0x05, 0x0E], suppress_ack=suppress), start=e.t)
+        e.advance_to(0.02 + 0.008 * (k + 1))
+        packets = mip.StreamDecoder().feed(e.take_imu())
+        assert [p.descriptor_set for p in packets] == [0x0C] * (not suppress) + [0x82]
+        fields = {f.descriptor: f for f in packets[-1].fields}
+        assert sorted(fields) == [0x05, 0x0E]
+        # the reply was packed at the poll's arrival: the grid has moved on by at most the
+        # 8 ms since, so the roll read back (float32) is within 1e-3 rad of the latest
+        roll = struct.unpack(">f", fields[0x05].data[:4])[0]
+        assert abs(roll - e.imu_reading().filter_euler_rpy_rad[0]) < 1e-3
 
 
 # -- what real firmware sends (sim_hw/devices/gx4.py complete_field, rules P1, P2, S1, B1)

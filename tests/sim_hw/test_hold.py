@@ -1,26 +1,24 @@
 """A held start (EngineConfig.hold_s; plant_params_t.held in sim_hw/csrc/plant.c): until
 the release a hand holds the body at its initial attitude, the wheel free to turn under
-its motor; then the body is free. Both engines (the C loop and the Python reference) take
-the hold from the same plant, so they agree step for step."""
+its motor; then the body is free."""
 
 from __future__ import annotations
 
 import math
 
-import numpy as np
 import pytest
 
 from omburo.protocol import dynamixel as dxl
-from omburo.sim_hw.devices.engine import Engine, EngineConfig, ReferenceEngine
+from omburo.sim_hw.devices.engine import Engine, EngineConfig
 
 THETA0 = (math.radians(3.0), math.radians(-3.0))
 HOLD_S = 0.3
 WHEEL_MODE = (("cw_angle_limit", 0), ("ccw_angle_limit", 0))
 
 
-def _engine(cls: type[Engine] = Engine, hold_s: float = HOLD_S) -> Engine:
+def _engine(hold_s: float = HOLD_S) -> Engine:
     state = (*THETA0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
-    return cls(EngineConfig(initial_state=state, hold_s=hold_s, servo_eeprom=WHEEL_MODE))
+    return Engine(EngineConfig(initial_state=state, hold_s=hold_s, servo_eeprom=WHEEL_MODE))
 
 
 def _spin_wheel(e: Engine) -> None:
@@ -28,9 +26,8 @@ def _spin_wheel(e: Engine) -> None:
     e.feed_dxl(dxl.write(1, 32, (300).to_bytes(2, "little")), start=e.t)
 
 
-@pytest.mark.parametrize("cls", [Engine, ReferenceEngine])
-def test_a_held_body_keeps_its_attitude_while_its_wheel_turns(cls: type[Engine]) -> None:
-    e = _engine(cls)
+def test_a_held_body_keeps_its_attitude_while_its_wheel_turns() -> None:
+    e = _engine()
     _spin_wheel(e)
     e.advance_to(HOLD_S - 0.01)
     assert e.held
@@ -41,9 +38,8 @@ def test_a_held_body_keeps_its_attitude_while_its_wheel_turns(cls: type[Engine])
     assert e.state[6] > 1.0
 
 
-@pytest.mark.parametrize("cls", [Engine, ReferenceEngine])
-def test_the_body_is_released_at_the_hold_time(cls: type[Engine]) -> None:
-    e = _engine(cls)
+def test_the_body_is_released_at_the_hold_time() -> None:
+    e = _engine()
     e.advance_to(HOLD_S)
     assert tuple(e.state[:2]) == THETA0  # the step that ends at the release was held
     e.advance_to(HOLD_S + 0.1)
@@ -51,16 +47,6 @@ def test_the_body_is_released_at_the_hold_time(cls: type[Engine]) -> None:
     # released unpowered 3 degrees off: it starts to fall (0.1 s of a fall from 3 deg
     # moves it by far more than 1e-4 rad)
     assert abs(e.state[0] - THETA0[0]) > 1e-4 and abs(e.state[1] - THETA0[1]) > 1e-4
-
-
-def test_both_engines_hold_and_release_alike() -> None:
-    states = []
-    for cls in (Engine, ReferenceEngine):
-        e = _engine(cls)
-        _spin_wheel(e)
-        e.advance_to(HOLD_S + 0.2)
-        states.append(np.array(e.state))
-    assert np.array_equal(states[0], states[1])
 
 
 def test_no_hold_is_the_free_start() -> None:

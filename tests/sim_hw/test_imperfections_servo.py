@@ -13,12 +13,13 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
+from omburo.protocol import dynamixel as dxl
 from omburo.protocol import mx64
 from omburo.sim_hw.devices import drivetrain as dtr
-from omburo.sim_hw.devices.drivetrain import ServoImperfections
-from omburo.sim_hw.devices.engine import Engine, EngineConfig, ReferenceEngine
+from omburo.sim_hw.devices.drivetrain import DriveState, ServoImperfections
+from omburo.sim_hw.devices.engine import Engine, EngineConfig
 from omburo.sim_hw.devices.motor import GOAL_TORQUE_UNIT_A, SPEED_UNIT_RAD_S, from_sign_magnitude
-from omburo.sim_hw.devices.mx64 import Measured, Mx64Servo
+from omburo.sim_hw.devices.mx64 import Measured, ServoRig
 from omburo.sim_hw.params import MX64
 from omburo.sim_hw.profile import SERVO_SIDE, Profile, Setting, apply_profile
 
@@ -28,8 +29,27 @@ DT = 1e-3
 K_T = MX64.torque_per_amp_Nm_per_A
 
 
-def servo(imp: ServoImperfections, **registers: int) -> Mx64Servo:
-    s = Mx64Servo(1, drive=imp.drive(roller=False, dt=DT))
+class Servo(ServoRig):
+    """The bench servo with the old shorthands: its motor's state read through."""
+
+    @property
+    def drive_state(self) -> DriveState:
+        return self.servo.drive_state
+
+    @property
+    def tau(self) -> float:
+        return self.servo.tau
+
+    @property
+    def current_A(self) -> float:
+        return self.servo.current_A
+
+    def get(self, key: str) -> int:
+        return self.servo.get(key)
+
+
+def servo(imp: ServoImperfections, **registers: int) -> Servo:
+    s = Servo(drive=imp.drive(roller=False, dt=DT), dt=DT)
     for key, value in registers.items():
         reg = REG[key]
         assert s.write(reg.address, value.to_bytes(reg.size, "little")) == 0, key
@@ -43,14 +63,14 @@ class Load:
     def __init__(self, inertia: float) -> None:
         self.inertia, self.beta, self.omega = inertia, 0.0, 0.0
 
-    def step(self, s: Mx64Servo) -> float:
+    def step(self, s: Servo) -> float:
         tau = s.step(Measured(self.beta, self.omega), DT)
         self.omega += tau / self.inertia * DT
         self.beta += self.omega * DT
         return tau
 
 
-def goal_torque(s: Mx64Servo, units: int) -> None:
+def goal_torque(s: Servo, units: int) -> None:
     """Goal Torque (71): magnitude in 4.5 mA units, bit 10 = CW (negative)."""
     raw = abs(units) | (0x400 if units < 0 else 0)
     s.write(REG["goal_torque"].address, raw.to_bytes(2, "little"))
@@ -168,21 +188,21 @@ def test_present_speed_is_the_servos_filtered_difference() -> None:
     assert rest.get("present_speed") == 0
 
 
-@pytest.mark.parametrize("cls", [Engine, ReferenceEngine])
-def test_battery_sags_under_a_stall_current(cls: type[Engine]) -> None:
+def test_battery_sags_under_a_stall_current() -> None:
     """Both servos in wheel mode with full duty against the robot's inertia (5 ms: hardly
     moving): each draws close to its stall current; the 4S pack's 0.08 ohm drops the
     voltage by R (I1 + I2 + 2 x 0.1 A standby), Present Voltage (42) reads it, and the
     torque available is the e-manual's figure at the sagged voltage."""
     imp = ServoImperfections(battery_resistance_ohm=REAL.battery_resistance_ohm,
                              voltage_control=True)  # fmt: skip
-    e = cls(EngineConfig(servo=imp))
-    for s in e.servos:
-        for key, value in (("cw_angle_limit", 0), ("ccw_angle_limit", 0), ("moving_speed", 1023)):
+    e = Engine(EngineConfig(servo=imp))
+    for sid in (1, 2):
+        for key, value in (("cw_angle_limit", 0), ("ccw_angle_limit", 0), ("moving_speed", 1023),
+                           ("torque_enable", 1)):  # fmt: skip
             reg = REG[key]
-            s.write(reg.address, value.to_bytes(reg.size, "little"))
-        s.write(REG["torque_enable"].address, b"\x01")
-    e.advance_to(0.005)
+            e.feed_dxl(dxl.write(sid, reg.address, value.to_bytes(reg.size, "little")), start=e.t)
+    e.advance_to(0.001)  # the writes (0.16 ms of bytes) are in before the first step ends
+    e.advance_to(0.006)
     currents = [s.current_A for s in e.servos]
     v = e.servos[0].voltage_V
     # the voltage is one step behind the currents; over 1 ms they change by < 1 %
@@ -191,8 +211,9 @@ def test_battery_sags_under_a_stall_current(cls: type[Engine]) -> None:
     assert 13.3 < v < 13.9  # about 2 x 4.9 A through 0.08 ohm
     s = e.servos[0]
     assert abs(s.tau) <= dtr.DUTY_MAX * dtr.stall_at(v) + 1e-9 < dtr.stall_at(MX64.battery_V)
-    s.refresh(Measured(0.0, 0.0), e.t)
-    assert s.get("present_voltage") == round(v * 10)
+    e.feed_dxl(dxl.read(1, REG["present_voltage"].address, 1), start=e.t)
+    e.advance_to(e.t + 0.001)
+    assert dxl.decode_status(e.take_dxl()[-7:]).params[0] == round(e.servos[0].voltage_V * 10)
 
 
 def test_ideal_profile_is_the_default_config() -> None:

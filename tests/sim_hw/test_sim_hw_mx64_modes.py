@@ -16,7 +16,7 @@ from omburo.protocol import dynamixel as dxl
 from omburo.protocol import mx64
 from omburo.sim_hw.devices.engine import Engine, EngineConfig
 from omburo.sim_hw.devices.motor import CW_BIT, SPEED_UNIT_RAD_S, from_sign_magnitude
-from omburo.sim_hw.devices.mx64 import Measured, Mx64Servo
+from omburo.sim_hw.devices.mx64 import Measured, ServoRig
 
 RANGE = dxl.ErrorFlags.RANGE
 
@@ -93,7 +93,7 @@ def test_eeprom_is_written_with_the_torque_on(eng: Engine) -> None:
     assert read(eng, 1, 5, 1) == 0x10
     # the mode follows the Angle Limits at once: both 0 is wheel mode, torque still on
     assert status(eng, dxl.write(1, 6, u16(0) + u16(0))).error == 0
-    assert eng.servos[0].law().mode.name == "WHEEL" and read(eng, 1, 24, 1) == 1
+    assert eng.servos[0].mode.name == "WHEEL" and read(eng, 1, 24, 1) == 1
 
 
 def test_lock_refuses_eeprom_with_range_error_until_power_off(eng: Engine) -> None:
@@ -133,7 +133,8 @@ class Rig:
     step): its modes without the robot's body, which would tip over and pull back."""
 
     def __init__(self, **eeprom: int) -> None:
-        self.s = Mx64Servo(1)
+        self.rig = ServoRig()
+        self.s = self.rig.servo
         self.beta = self.omega = self.t = 0.0
         for key, value in eeprom.items():
             self.write(key, value)
@@ -141,16 +142,16 @@ class Rig:
 
     def write(self, key: str, value: int) -> int:
         reg = mx64.BY_KEY[key]
-        self.s.refresh(Measured(self.beta, self.omega), self.t)
-        return self.s.write(reg.address, value.to_bytes(reg.size, "little"))
+        data = value.to_bytes(reg.size, "little")
+        return self.rig.write(reg.address, data, Measured(self.beta, self.omega))
 
     def get(self, key: str) -> int:
-        self.s.refresh(Measured(self.beta, self.omega), self.t)
+        self.rig.refresh(Measured(self.beta, self.omega), self.t)
         return self.s.get(key)
 
     def run(self, seconds: float) -> None:
         for _ in range(round(seconds / DT)):
-            tau = self.s.step(Measured(self.beta, self.omega), DT)
+            tau = self.rig.step(Measured(self.beta, self.omega), DT)
             self.omega += tau / WHEEL_INERTIA * DT
             self.beta += self.omega * DT
             self.t += DT
@@ -257,35 +258,3 @@ def test_joint_mode_moving_speed_limits_the_speed() -> None:
     for limit in (100, 300):
         assert 0.9 * limit * SPEED_UNIT_RAD_S < peaks[limit] <= 1.02 * limit * SPEED_UNIT_RAD_S
     assert peaks[0] > 2 * peaks[300]  # 0: no speed control, much faster
-
-
-def test_the_c_grid_runs_the_new_behaviours_as_the_python_reference() -> None:
-    """Engine (C grid steps) against ReferenceEngine (Python step by step): joint mode with
-    a speed limit, a mirrored servo, the goal write that arms it, on the realistic servo
-    side (duty-cycle position law) and the ideal one; bit for bit."""
-    from omburo.sim_hw.devices.drivetrain import ServoImperfections
-    from omburo.sim_hw.devices.engine import ReferenceEngine
-
-    script = {
-        0: dxl.write(1, 32, u16(150)) + dxl.write(2, 32, u16(60)),  # speed limits
-        2: dxl.write(1, 30, u16(2048 + 900)) + dxl.write(2, 30, u16(1500)),  # arms both
-        40: dxl.write(1, 32, u16(0)),  # no limit from here
-    }
-    for servo in (ServoImperfections(), ServoImperfections.realistic()):
-        cfg = EngineConfig(seed=2, servo=servo, servo_directions=(-1, 1),
-                           initial_state=(0.02, 0.01, 0, 0, 0, 0, 0, 0))  # fmt: skip
-        runs = []
-        for cls in (Engine, ReferenceEngine):
-            e = cls(cfg)
-            out = []
-            for k in range(60):
-                if k in script:
-                    e.feed_dxl(script[k], start=e.t)
-                e.advance_to((k + 1) * 0.008)
-                out.append(e.take_dxl())
-            runs.append((out, e))
-        (out_c, c), (out_py, py) = runs
-        assert out_c == out_py
-        assert np.array_equal(c.state, py.state)
-        assert [s.image for s in c.servos] == [s.image for s in py.servos]
-        assert c.servos[0].torque_on and c.servos[0].law().w_max == 0.0
