@@ -20,9 +20,8 @@ settings.load_profile(PROFILE)
 SIM_C_TESTS = (
     "sim_hw/test_plant.py",
     "sim_hw/test_plant_slip.py",
-    "sim_hw/test_dxl_bus_c.py",  # the C bus against the Python one (hypothesis)
-    "sim_hw/test_engine_c.py",  # the engine's C loop against its Python loop (hypothesis)
-    "sim_hw/test_link_c.py",  # the links' C queues against the Python ones (hypothesis)
+    "sim_hw/test_engine_c.py",  # the engine against recorded sessions (bus, loop, links)
+    "sim_hw/test_link_c.py",  # the links' C queues and byte faults
     "sim_hw/test_lockstep_core.py",  # the in-process lockstep core against the server
     "sim_hw/test_sim_hw_batch.py",
     "sim_hw/test_imperfections_imu_wheel.py",

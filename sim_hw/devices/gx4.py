@@ -183,7 +183,6 @@ class Gx4:
         self.stats_source: Callable[[Gx4Stats], None] | None = None
         self._periods: list[int] = []  # next_emission's packet periods for _periods_of
         self._periods_of: Gx4Settings | None = None
-        self.on_packet: Callable[[int, float, float], None] | None = None  # set, start, end
         # What a poll reports: the sample at the last base-rate tick. The engine sets the
         # source (its grid holds the sample); standalone, the last tick's reading is kept.
         self.reading_source: Callable[[], ImuReading] | None = None
@@ -464,14 +463,11 @@ class Gx4:
             nan = np.full(3, np.nan)
             r = ImuReading(nan, nan, nan, nan, nan)
         fields = [(d, _vector(dset, d, r)) for d in due]
-        start = max(t, self.link.tx_free)
-        end = self.link.send(mip.vector_data_packet(dset, fields), t)
+        self.link.send(mip.vector_data_packet(dset, fields), t)
         if dset == 0x80:
             self.stats.imu_packets += 1
         else:
             self.stats.filter_packets += 1
-        if self.on_packet is not None:
-            self.on_packet(dset, start, end)
 
 
 # the ImuReading field a data field carries, by (descriptor set, descriptor)

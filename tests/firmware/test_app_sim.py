@@ -30,11 +30,27 @@ class Loop:
         self.imu_ends: list[float] = []  # end of each filter packet on the IMU wire (s)
         self.sync_starts: list[float] = []  # when each SYNC_WRITE was handed to the bus
         self.tilt: list[tuple[float, float, float]] = []
-        self.eng.imu.on_packet = lambda dset, start, end: (
-            self.imu_ends.append(end) if dset == 0x82 else None
-        )
+        self._imu: list[tuple[int, float]] = []  # IMU bytes not yet in a whole packet
         self.t_us = 0
         self.run(seconds)
+
+    def _imu_bytes(self, t: float) -> bytes:
+        """The IMU's bytes arrived by t; the arrival of each filter packet's last byte
+        noted (a MIP packet: 75 65, set, length, payload, two checksum bytes)."""
+        data, times = self.eng.imu_link.take_output(t)
+        buf = self._imu
+        buf += zip(data, times, strict=True)
+        while len(buf) >= 4:
+            if (buf[0][0], buf[1][0]) != (0x75, 0x65):
+                buf.pop(0)
+                continue
+            n = buf[3][0] + 6
+            if len(buf) < n:
+                break
+            if buf[2][0] == 0x82:
+                self.imu_ends.append(buf[n - 1][1])
+            del buf[:n]
+        return data
 
     def run(self, seconds: float) -> None:
         end = self.t_us + round(seconds * 1e6)
@@ -44,7 +60,7 @@ class Loop:
             t = self.t_us * 1e-6
             eng.advance_to(t)
             fw.push(PORT_DXL, eng.take_dxl())
-            fw.push(PORT_IMU, eng.take_imu())
+            fw.push(PORT_IMU, self._imu_bytes(t))
             fw.set_time_us(self.t_us)
             if self.t_us % PERIOD_US == 0:
                 fw.add_ticks(1)

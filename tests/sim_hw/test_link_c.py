@@ -1,152 +1,115 @@
-"""A link's queues in C (sim_hw/csrc/link.c, behind wire.Link) against the Python queues
-they replaced (``RefLink`` below: wire.Link's arithmetic as it was, deque and lists): the
-same random receives (by start or by end, floods past the line's capacity, faults drawn
-on the host's bytes), sends (with and without output faults), takes and pops must give
-the same arrival times to the bit, the same bytes, overruns, counters and free times.
-"""
+"""A serial link's queues and byte faults (sim_hw/csrc/link.c behind wire.Link) against
+what sim_hw/devices/wire.py documents: 8N1 bytes of 10 bit times, output queued behind
+output, a chunk stamped by its start or its end and never before the last byte received,
+the line's bounded capacity, take_output by arrival, bursts, and seeded per-byte faults
+whose draws do not depend on how the bytes are sliced."""
 
 from __future__ import annotations
 
-import bisect
-import itertools
 import math
-from collections import deque
 
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis_budget import examples
 
-from omburo.sim_hw.devices.wire import ByteFaults, FaultInjector, Link, byte_time
+from omburo.sim_hw.devices.wire import ByteFaults, Link, byte_time
 
 
-class RefLink:
-    """wire.Link's queues in Python (the code before link.c), the reference."""
-
-    def __init__(self, baud: float, rx: ByteFaults, tx: ByteFaults, seed: int, cap: int):
-        self.baud, self.rx_capacity, self.rx_overruns = float(baud), cap, 0
-        rx_rng, tx_rng = np.random.default_rng(seed).spawn(2)
-        self.rx_faults, self.tx_faults = FaultInjector(rx, rx_rng), FaultInjector(tx, tx_rng)
-        self._in: deque[tuple[float, int]] = deque()
-        self._in_end = -math.inf
-        self._out_t: list[float] = []
-        self._out_b = bytearray()
-        self.tx_free, self.bytes_in, self.bytes_out = 0.0, 0, 0
-
-    def receive(self, data: bytes, start: float | None = None, end: float | None = None):
-        bt = byte_time(self.baud)
-        items = self.rx_faults.apply(bytes(data))
-        n = len(items)
-        if start is None:
-            assert end is not None
-            start = end - n * bt
-        idle_end = start + n * bt
-        waiting = 0
-        for t_q, _ in reversed(self._in):
-            if t_q <= idle_end or waiting >= self.rx_capacity:
-                break
-            waiting += 1
-        t = max(start, self._in_end)
-        kept = 0
-        for b, gap in items:
-            t_b = t + (gap + bt)
-            if t_b > idle_end:
-                if waiting >= self.rx_capacity:
-                    break
-                waiting += 1
-            t = t_b
-            self._in.append((t, b))
-            kept += 1
-        self.rx_overruns += n - kept
-        if kept:
-            self._in_end = t
-        self.bytes_in += len(data)
-
-    def send(self, data: bytes, earliest: float) -> float:
-        bt = byte_time(self.baud)
-        t0 = max(earliest, self.tx_free)
-        t = t0
-        if self.tx_faults.faults.active:
-            for b, gap in self.tx_faults.apply(bytes(data)):
-                t += gap + bt
-                self._out_t.append(t)
-                self._out_b.append(b)
-        elif data:
-            times = list(itertools.accumulate(itertools.repeat(0.0 + bt, len(data)), initial=t))
-            del times[0]
-            self._out_t += times
-            self._out_b += data
-            t = times[-1]
-        self.tx_free = max(t, t0 + len(data) * bt)
-        self.bytes_out += len(data)
-        return self.tx_free
-
-    def burst_end(self) -> float:
-        if not self._out_t:
-            return math.inf
-        limit, end = 1.5 * byte_time(self.baud), self._out_t[0]
-        for t in self._out_t:
-            if t - end > limit:
-                break
-            end = t
-        return end
-
-    def take_output(self, until: float) -> tuple[bytes, list[float]]:
-        j = bisect.bisect_right(self._out_t, until)
-        data, times = bytes(self._out_b[:j]), self._out_t[:j]
-        del self._out_t[:j], self._out_b[:j]
-        return data, times
-
-    def pop_input(self, until: float) -> tuple[float, int] | None:
-        return self._in.popleft() if self._in and self._in[0][0] <= until else None
-
-    def look(self) -> tuple:
-        return (
-            list(self._in), self._in_end, self.rx_overruns, self.bytes_in, self.bytes_out,
-            self.tx_free, self._out_t[0] if self._out_t else math.inf,
-            self._in[0][0] if self._in else math.inf, self.burst_end(),
-        )  # fmt: skip
+@settings(max_examples=examples(50), deadline=None)
+@given(baud=st.sampled_from([9600.0, 115200.0, 1e6]), n=st.integers(1, 300),
+       start=st.floats(0.0, 1.0))  # fmt: skip
+def test_bytes_take_ten_bit_times_each_behind_the_previous(baud, n, start) -> None:
+    link = Link("x", baud)
+    bt = byte_time(baud)
+    assert bt == 10 / baud
+    end = link.send(bytes(n), start)
+    _, times = link.take_output(math.inf)
+    # the k-th byte ends (k + 1) byte times after the start (a running sum: within an ulp
+    # of the start's size per byte)
+    assert times == pytest.approx([start + (k + 1) * bt for k in range(n)], abs=1e-12 * n)
+    assert end == link.tx_free == pytest.approx(times[-1], abs=1e-12 * n)
+    # output handed over earlier queues behind: it starts when the line is free
+    link.send(b"\x01", start)
+    (_, (t,)) = link.take_output(math.inf)
+    assert t == end + (0.0 + bt)
 
 
-def look(link: Link) -> tuple:
-    return (
-        link.peek_input(1 << 30), link.last_input_time, link.rx_overruns, link.bytes_in,
-        link.bytes_out, link.tx_free, link.next_output_time(), link.next_input_time(),
-        link.burst_end(),
-    )  # fmt: skip
+def test_a_chunk_by_its_end_and_never_before_the_last_byte() -> None:
+    link = Link("x", 1e6)
+    link.receive(b"abc", end=0.01)
+    items = link.peek_input(10)
+    assert [b for _, b in items] == list(b"abc") and items[-1][0] == pytest.approx(0.01)
+    link.receive(b"d", start=0.0)  # asked to start before the last byte: after it
+    assert link.peek_input(10)[-1][0] == pytest.approx(0.01 + 1e-5)
+    assert link.last_input_time == link.peek_input(10)[-1][0]
 
 
-FAULTS = st.sampled_from([ByteFaults(), ByteFaults(drop=0.2, insert=0.1, delay=0.2),
-                          ByteFaults(corrupt=0.3, delay=0.5, delay_s=1e-4)])  # fmt: skip
-TIMES = st.floats(0.0, 0.05, allow_nan=False) | st.sampled_from([0.0, 1e-3, 0.0101])
-OPS = st.lists(
-    st.one_of(
-        st.tuples(st.just("rx"), st.binary(min_size=1, max_size=300), TIMES, st.booleans()),
-        st.tuples(st.just("tx"), st.binary(max_size=120), TIMES),
-        st.tuples(st.just("take"), TIMES),
-        st.tuples(st.just("pop"), TIMES),
-    ),
-    max_size=40,
-)
+def test_the_line_holds_its_capacity_and_loses_the_rest() -> None:
+    """A host writing faster than the line carries: what waits beyond an idle line's end
+    is at most rx_capacity bytes; the rest of the chunk is lost and counted."""
+    link = Link("x", 1310720.0, rx_capacity=8)  # a byte time of 2^-17 s: exact sums
+    link.receive(bytes(100), start=0.0)  # on an idle line: all in its own time
+    assert link.rx_overruns == 0
+    link.receive(bytes(100), start=0.0)  # behind the first: 8 wait, 92 are lost
+    assert link.rx_overruns == 92 and len(link.peek_input(1000)) == 108
+    assert link.bytes_in == 200
 
 
-@settings(max_examples=examples(200), deadline=None, database=None)
-@given(baud=st.sampled_from([9600.0, 115200.0, 1e6]), rx=FAULTS, tx=FAULTS,
-       cap=st.sampled_from([1, 8, 4096]), ops=OPS)  # fmt: skip
-def test_the_c_queues_are_the_python_queues(baud, rx, tx, cap, ops) -> None:
-    rng = np.random.default_rng(7)
-    c, ref = Link("x", baud, rx, tx, rng, rx_capacity=cap), RefLink(baud, rx, tx, 7, cap)
-    for op in ops:
-        match op:
-            case ("rx", data, t, by_end):
-                kw = {"end": t} if by_end else {"start": t}
-                c.receive(data, **kw)
-                ref.receive(data, **kw)
-            case ("tx", data, t):
-                assert c.send(data, t) == ref.send(data, t)
-            case ("take", t):
-                assert c.take_output(t) == ref.take_output(t)
-            case ("pop", t):
-                assert c.pop_input(t) == ref.pop_input(t)
-        assert look(c) == ref.look()
-    assert c.take_output(math.inf) == ref.take_output(math.inf)
+def test_take_output_and_bursts() -> None:
+    link = Link("x", 1e6)
+    link.send(b"ab", 0.0)
+    link.send(b"c", 1e-3)  # a gap: a second burst
+    assert link.burst_end() == pytest.approx(2e-5)
+    assert link.take_output(1e-5) == (b"a", [pytest.approx(1e-5)])
+    assert link.take_output(2e-5)[0] == b"b"  # arrived at 2e-5: taken at 2e-5
+    assert link.take_output(1e-3)[0] == b"" and link.next_output_time() == pytest.approx(1.01e-3)
+
+
+N = 20_000
+
+
+@pytest.mark.parametrize("kind", ["corrupt", "drop", "insert", "delay"])
+def test_each_fault_at_its_rate_and_counted(kind: str) -> None:
+    """20,000 bytes at a rate of 0.1: the count is binomial, mean 2,000, sd 42; 1,790 ..
+    2,210 is five sd either side. The bytes out show what the counts say."""
+    link = Link("x", 1e6, tx_faults=ByteFaults(**{kind: 0.1}), rng=np.random.default_rng(1))
+    data = bytes(range(256)) * (N // 256) + bytes(N % 256)
+    link.send(data, 0.0)
+    out, times = link.take_output(math.inf)
+    count = link.tx_faults.counts[kind]
+    assert 1790 <= count <= 2210 and sum(link.tx_faults.counts.values()) == count
+    match kind:
+        case "corrupt":  # one bit flipped in each
+            flips = [bin(a ^ b).count("1") for a, b in zip(data, out, strict=True)]
+            assert flips.count(1) == count and flips.count(0) == N - count
+        case "drop":
+            assert len(out) == N - count
+        case "insert":
+            assert len(out) == N + count
+        case "delay":  # the gap before a delayed byte: delay_s on top of its byte time
+            gaps = np.diff([0.0, *times])
+            assert int(np.sum(gaps > 1e-3)) == count
+
+
+def test_faults_are_seeded_and_do_not_depend_on_the_slicing() -> None:
+    """The same seed gives the same damage whether the bytes go at once or one by one (each
+    byte takes its own draws); another seed gives other damage."""
+    faults = ByteFaults(corrupt=0.05, insert=0.05, delay=0.05, delay_s=1e-4)
+    data = bytes(range(256)) * 8
+
+    def send(seed: int, sliced: bool) -> tuple[bytes, list[float]]:
+        link = Link("x", 1e6, tx_faults=faults, rng=np.random.default_rng(seed))
+        for chunk in ([data[i : i + 1] for i in range(len(data))] if sliced else [data]):
+            link.send(chunk, 0.0)
+        return link.take_output(math.inf)
+
+    whole, sliced = send(3, False), send(3, True)
+    assert whole[0] == sliced[0] and whole[1] == pytest.approx(sliced[1], abs=1e-12)
+    assert send(4, False)[0] != whole[0]
+    link = Link("x", 1e6, rx_faults=faults, rng=np.random.default_rng(3))
+    for i in range(len(data)):
+        link.receive(data[i : i + 1], start=0.0)
+    # the host's bytes take the other direction's draws: not the output's damage
+    assert bytes(b for _, b in link.peek_input(1 << 20)) != whole[0]

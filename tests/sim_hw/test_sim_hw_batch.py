@@ -1,7 +1,9 @@
 """The engine's grid steps in C (sim_grid_steps, run a stretch at a time between events)
-give the run the Python reference step gives (ReferenceEngine: Plant.advance,
-Mx64Servo.step and ImuSensor.sample one step at a time): the same bytes at the same
-times, the same plant state, bit for bit, in every servo mode and through faults."""
+give the run that stepping grid point by grid point gives (Engine's docstring: a run
+depends only on the configuration, the seed and the stamped input, never on how the calls
+to advance_to are sliced): the same bytes at the same times, the same plant state, bit for
+bit, in every servo mode and through faults. Planted bug: the push force taken at the
+end of a stretch's first step instead of its start (engine.c, force) fails the pushed run."""
 
 from __future__ import annotations
 
@@ -10,20 +12,11 @@ from collections.abc import Callable
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
-from hypothesis import strategies as st
-from hypothesis_budget import examples
 
 from omburo.protocol import dynamixel as dxl
 from omburo.protocol import mip, mx64
 from omburo.sim_hw.devices.drivetrain import ServoImperfections
-from omburo.sim_hw.devices.engine import (
-    DeviceFault,
-    Engine,
-    EngineConfig,
-    Push,
-    ReferenceEngine,
-)
+from omburo.sim_hw.devices.engine import DeviceFault, Engine, EngineConfig, Push
 from omburo.sim_hw.devices.wire import ByteFaults
 from omburo.sim_hw.plant import Incline
 from omburo.sim_hw.sensors import ImuModel
@@ -80,15 +73,15 @@ def position_mode(k: int) -> tuple[bytes, bytes]:
 
 
 def run(
-    cls: type[Engine], cfg: EngineConfig, script: Script, slots: int, slot_s: float, prepare=None
+    cfg: EngineConfig, script: Script, slots: int, slot_s: float, prepare=None, by_step=False
 ) -> tuple[list, Engine]:
     """Feed the script's bytes at the start of each slot; within it, advance as a lockstep
-    client does (until output, two slots in three) or straight to the slot's end; collect
-    the output each time."""
-    e = cls(cfg)
+    client does (until output, two slots in three) or straight to the slot's end, or
+    (``by_step``) to each grid point in turn; the output with its arrival times."""
+    e = Engine(cfg)
     if prepare is not None:
         prepare(e)
-    out = []
+    out: tuple[list, list] = ([], [])  # each link's bytes with their arrival times
     for k in range(slots):
         bus, imu = script(k)
         if bus:
@@ -97,19 +90,22 @@ def run(
             e.feed_imu(imu, start=e.t)
         end = (k + 1) * slot_s
         while e.t < end:
-            e.advance_until_output(end) if k % 3 else e.advance_to(end)
-            out.append((e.t, e.dxl_link.take_output(e.t), e.imu_link.take_output(e.t)))
+            if by_step:
+                e.advance_to(min(end, (e.k + 1) * e.dt))
+            else:
+                e.advance_until_output(end) if k % 3 else e.advance_to(end)
+            for got, link in zip(out, (e.dxl_link, e.imu_link), strict=True):  # arrived
+                data, times = link.take_output(e.t)
+                got += zip(data, times, strict=True)
     return out, e
 
 
 def assert_same_run(
     cfg: EngineConfig, script: Script, slots: int, slot_s: float, prepare=None
 ) -> Engine:
-    fast, e = run(Engine, cfg, script, slots, slot_s, prepare)
-    ref, r = run(ReferenceEngine, cfg, script, slots, slot_s, prepare)
-    assert len(fast) == len(ref)
-    for a, b in zip(fast, ref, strict=True):
-        assert a == b  # times, bytes and byte times
+    fast, e = run(cfg, script, slots, slot_s, prepare)
+    ref, r = run(cfg, script, slots, slot_s, prepare, by_step=True)
+    assert fast == ref  # bytes and their arrival times
     assert np.array_equal(e.state, r.state)
     assert e.snapshot() == r.snapshot()
     for s, t in zip(e.servos, r.servos, strict=True):
@@ -181,45 +177,6 @@ def test_a_fall_stops_the_body() -> None:
     assert e.fallen and not np.any(e.state[4:])
 
 
-@settings(max_examples=examples(60))
-@given(
-    st.lists(
-        st.one_of(
-            st.just(dxl.bulk_read([(1, 36, 4), (2, 36, 4)])),
-            st.just(dxl.sync_write(71, 2, {1: b"\x10\x00", 2: b"\x20\x04"})),
-            st.just(dxl.ping(2)),
-            st.binary(max_size=8),  # garbage, stray FF, partial headers
-        ),
-        min_size=1,
-        max_size=6,
-    ),
-    st.lists(st.sampled_from([0.0, 1e-5, 5e-4, 0.2]), min_size=6, max_size=6),
-    st.integers(0, 40),
-)
-def test_whole_packets_at_once_are_their_bytes_one_by_one(chunks, gaps, flip) -> None:
-    """Mx64Bus.take_packet (a waiting packet handled at once) gives what feeding its bytes
-    one hop at a time gives, through garbage, damage and 100 ms gaps."""
-
-    def run(whole: bool) -> list:
-        e = Engine(EngineConfig(seed=2))
-        if not whole:
-            e.bus.take_packet = lambda *a: None  # type: ignore[method-assign]
-        t = 0.0
-        for chunk, gap in zip(chunks, gaps, strict=False):
-            data = bytearray(chunk)
-            if data and flip < 8 * len(data) and flip % 3 == 0:
-                data[flip // 8] ^= 1 << (flip % 8)
-            e.feed_dxl(bytes(data), start=t)
-            t += len(data) * 1e-5 + gap
-        out = []
-        while e.t < t + 0.01:
-            e.advance_until_output(t + 0.01)
-            out.append((e.t, e.dxl_link.take_output(e.t)))
-        return [*out, e.bus.stats.as_dict()]
-
-    assert run(True) == run(False)
-
-
 REALISTIC = ServoImperfections.realistic()
 
 
@@ -227,7 +184,7 @@ REALISTIC = ServoImperfections.realistic()
 def test_servo_imperfections_in_every_mode(script: Script) -> None:
     """The drive train (backlash, friction, armature, compliance, the roller drive), the
     servo's own control (current loop, duty cycle, quantised and filtered speed) and the
-    battery: the C grid gives the reference's numbers bit for bit, in each mode."""
+    battery: stretches give the step-by-step numbers bit for bit, in each mode."""
     cfg = EngineConfig(seed=5, initial_state=(0.02, -0.01, 0.1, 0.3, 0, 0, 0, 0), servo=REALISTIC)
     e = assert_same_run(cfg, script, 60, 0.008)
     assert e.servos[0].voltage_V < 14.4  # the battery sags under the servos' current
@@ -254,7 +211,7 @@ def test_each_servo_imperfection_alone(servo: ServoImperfections) -> None:
 @pytest.mark.parametrize("script", [torque_loop, wheel_mode])
 def test_the_realistic_profile_whole(script: Script) -> None:
     """Every imperfection of the realistic profile at once (servo side, IMU, wheel: the
-    registry of sim_hw/profile.py): the C grid and the reference agree bit for bit."""
+    registry of sim_hw/profile.py): stretches and single steps agree bit for bit."""
     from omburo.sim_hw.profile import Profile, apply_profile
 
     base = EngineConfig(seed=6, initial_state=(0.02, -0.01, 0.1, 0.3, 0, 0, 0, 0))
