@@ -8,8 +8,8 @@ disc) makes the speed loop's time constant (J + J_L) / (stall (1 / w_noload + ga
 13 ms, the fit traded the gain against the Coulomb term by 12 %). The servo is the model of
 sim_hw/devices/drivetrain.py run by the wheel-mode law the simulated MX-64 runs
 (drive_torque in sim_hw/csrc/drivetrain.c, through mx64.ServoRig): the duty-cycle speed
-loop, friction, backlash, armature, gear compliance, the quantised and filtered speed estimate. The load
-integrates J_L domega/dt = the torque the gear transmits.
+loop, friction, backlash, armature, gear compliance, the quantised and filtered speed
+estimate. The load integrates J_L domega/dt = the torque the gear transmits.
 
 The log (CSV, one row a millisecond; docs/model.md, "Calibrating the servo model from a
 bench log")::

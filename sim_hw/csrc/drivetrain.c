@@ -1,8 +1,6 @@
 /* The servo side of the real robot's imperfections: the MX-64's drive train and control,
- * the roller drive, the battery. The model, its values and their sources are in
- * sim_hw/devices/drivetrain.py (the reference, run by ReferenceEngine); this is the same
- * model operation by operation (same order, same libm calls), so that the C grid and the
- * Python reference give the same numbers (tests/sim_hw/test_sim_hw_batch.py). */
+ * the roller drive, the battery; their one implementation. The model's description, its
+ * values and their sources are in sim_hw/devices/drivetrain.py (which configures it). */
 #include <math.h>
 
 #include "drivetrain.h"
@@ -78,7 +76,8 @@ static double couple(servo_law_t *s, double tau_m, double beta, double omega, do
     return total / DRIVE_SUBSTEPS;
 }
 
-/* mx64.TorqueLaw.drive_torque */
+/* The torque law of the servo's mode with its imperfections: the motor torque; *out the
+ * torque its load receives through the drive train */
 double drive_torque(servo_law_t *s, double beta, double omega, double err, double dt,
                     double *out) {
     double w_meas = measure(s, beta, omega, dt);

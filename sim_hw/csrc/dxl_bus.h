@@ -52,7 +52,7 @@ typedef struct {
     int factory_id, factory_baud;
     int bits_per_byte;                /* wire.BITS_PER_BYTE: the link's byte time */
     int magnitude_mask, cw_bit;
-    /* the torque law (Mx64Servo.law, Mx64Servo.law_inputs) */
+    /* the torque law (dxl_servo_law) */
     int a_shutdown, a_torque_control_mode, a_goal_torque, a_moving_speed, a_torque_limit;
     int a_p_gain, a_goal_acceleration;
     double position_kp, torque_limit_full_scale, k_t;
@@ -64,7 +64,7 @@ typedef struct {
     int reg_address, reg_len;
     unsigned char reg_data[256];
     int goal_initialised, locked;
-    unsigned char law_key[DXL_TABLE_MAX]; /* law_inputs when the law was last worked out */
+    unsigned char law_key[DXL_TABLE_MAX]; /* the law's inputs when last worked out */
     int law_key_len;                  /* 0: never */
     int direction;                    /* Mx64Servo.direction: 1, or -1 mounted mirrored */
     int muted;                        /* a fault: the servo neither hears nor answers */

@@ -12,7 +12,7 @@
 static double py_min(double a, double b) { return b < a ? b : a; }
 static double py_max(double a, double b) { return b > a ? b : a; }
 
-/* Engine._grid_index: the largest j with j dt <= t (j dt < t if strict) */
+/* The largest grid index j with j dt <= t (j dt < t if strict) */
 static long long grid_index(double t, double dt, int strict) {
     if (t == INFINITY || !(t / dt < 4.0e18)) return 1LL << 62; /* inf (and NaN, huge) */
     if (!(t / dt > -4.0e18)) return 0;
@@ -22,7 +22,7 @@ static long long grid_index(double t, double dt, int strict) {
     return j;
 }
 
-/* Gx4.next_emission: the first tick after k at which a packet is due (-1: none) */
+/* The GX4's first tick after k at which a packet is due (-1: none) */
 long long eng_next_emission(const engine_t *e, long long k) {
     if (!e->streaming || e->n_periods == 0) return -1;
     long long best = -1;
@@ -34,7 +34,7 @@ long long eng_next_emission(const engine_t *e, long long k) {
     return best;
 }
 
-/* Engine._unasked */
+/* The earliest time output can be queued without a new host byte */
 static double unasked(const engine_t *e) {
     double t = py_min(py_min(link_next_input_time(e->dxl), link_next_input_time(e->imu_link)),
                       e->t_fault);
@@ -93,7 +93,7 @@ static int take(engine_t *e, double hard, double *bound, int check, int *result)
     return ENG_DONE;
 }
 
-/* Engine._force: the push over the step that starts at t0 (the last one listed wins) */
+/* The push over the step that starts at t0 (the last one listed wins) */
 static void force(const engine_t *e, double t0, double f[3]) {
     f[0] = f[1] = f[2] = 0.0;
     for (int i = 0; i < e->n_push; i++) {
@@ -106,7 +106,9 @@ static void force(const engine_t *e, double t0, double f[3]) {
     }
 }
 
-/* Engine._stretch */
+/* How many grid steps from now run with nothing between them: the first is due; each
+ * further one needs its grid point at or before limit, no fault or host byte at or before
+ * it, the same push force over it, and no IMU packet due before it */
 static long long stretch(const engine_t *e, double limit) {
     long long k = e->k;
     double events = py_min(py_min(e->t_fault, link_next_input_time(e->dxl)),
@@ -174,7 +176,8 @@ static int data_packet(const engine_t *e, int set, const int *desc, const int *a
     return n + 2;
 }
 
-/* Gx4._emit of a built packet */
+/* A streamed packet on the IMU's link, unless the link's backlog is over MAX_BACKLOG_S
+ * (an overrun, counted) */
 static void emit(engine_t *e, int set, const unsigned char *pk, int n, double t) {
     link_t *l = e->imu_link;
     double backlog = py_max(0.0, l->tx_free - t); /* Link.backlog */
@@ -189,7 +192,8 @@ static void emit(engine_t *e, int set, const unsigned char *pk, int n, double t)
         e->filter_packets++;
 }
 
-/* Gx4.tick(k, k dt, the grid's reading): ENG_EMIT (nothing done) if Python has to */
+/* The GX4's base-rate tick k: the fields due, packed and sent (gx4.py has the rules);
+ * ENG_EMIT (nothing done) for a remounted IMU, whose readings Python turns */
 static int gx4_tick(engine_t *e, long long k) {
     if (!e->emit_c) return ENG_EMIT;
     double t = (double)k * e->dt;

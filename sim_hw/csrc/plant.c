@@ -303,7 +303,7 @@ static void imu_sample(imu_model_t *m, const double s[8], const double accel[3],
     }
 }
 
-/* sim_hw/devices/engine.py: Engine._step_reference, nsteps times. */
+/* nsteps grid steps (plant.h). */
 void sim_grid_steps(const plant_params_t *p, sim_grid_t *s, servo_law_t servo[2],
                     imu_model_t *imu, const double f_body[3], const double *noise, double dt,
                     int nsteps) {

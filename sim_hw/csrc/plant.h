@@ -95,13 +95,13 @@ int plant_accelerations(const plant_params_t *p, const double state[8], const do
  * hold, as the controller's output is). Fills report (may be NULL). Returns 0 or -1. */
 int plant_rk4(const plant_params_t *p, double state[8], const double u[2],
               const double f_body[3], double dt, int nsteps, plant_report_t *report);
-/* ---- The engine's 1 kHz grid step in C (sim_hw/devices/engine.py, Engine._step_batch).
- * Between two bus or IMU-command events nothing the devices hold changes but the motors'
- * state, so the engine runs that stretch of grid steps here in one call: each step takes
- * the servos' torques (servo_law_t, the torque law of Mx64Servo.step in
- * sim_hw/devices/mx64.py), integrates the plant one RK4 step, differentiates the body's
- * position and samples the IMU (imu_model_t, the ImuSensor of sim_hw/sensors.py). The
- * Python versions stay the reference: tests/sim_hw/test_sim_hw_batch.py runs both. */
+/* ---- The engine's 1 kHz grid step (engine.c's steps). Between two bus or IMU-command
+ * events nothing the devices hold changes but the motors' state, so the engine runs that
+ * stretch of grid steps here in one call: each step takes the servos' torques
+ * (servo_law_t: the torque law the control table sets, dxl_bus.c), integrates the plant one
+ * RK4 step, differentiates the body's position and samples the IMU (imu_model_t, the
+ * model of sim_hw/sensors.py). tests/sim_hw/test_sim_hw_batch.py checks that a stretch
+ * gives what single steps give. */
 
 enum { SERVO_OFF = 0, SERVO_TORQUE = 1, SERVO_WHEEL = 2, SERVO_POSITION = 3 };
 

@@ -5,8 +5,8 @@ Every value carries its source or is marked as an assumption with a plausible ra
 sections of docs/model.md ("Imperfections (servo side)") say the same at more length.
 ``ServoImperfections()`` is the ideal servo (everything off, today's torque source);
 ``ServoImperfections.realistic()`` holds every value. sim_hw/csrc/drivetrain.c runs the
-same model in C, operation by operation; this module is the reference
-(tests/sim_hw/test_sim_hw_batch.py compares the two bit for bit).
+model (its one implementation); this module holds its parameters (``DriveParams``, what
+the C's servo_law_t is given) and gives typed views of its state (``DriveState``).
 
 Model (all quantities at the servo's output shaft, 200:1 gear reflected):
 
@@ -284,18 +284,6 @@ class DriveState:
         return f"DriveState({', '.join(f'{k}={v!r}' for k, v in self.as_dict().items())})"
 
 
-def measure(p: DriveParams, st: DriveState, beta: float, omega: float, dt: float) -> float:
-    """The speed the servo's firmware sees (and reports); updates the estimate."""
-    if not p.measures_speed:
-        return omega
-    angle = p.quantum * round(beta / p.quantum) if p.quantum else beta
-    raw = (angle - st.last_angle) / dt if st.has_angle else 0.0
-    st.speed_est = st.speed_est + (raw - st.speed_est) * p.k_speed
-    st.last_angle = angle
-    st.has_angle = True
-    return st.speed_est
-
-
 def stall_at(voltage: float) -> float:
     """Stall torque (N m) at a supply voltage (MotorParams's interpolation)."""
     return MX64.at_voltage(MX64.stall_torque_12V_Nm, MX64.stall_torque_14V8_Nm, voltage)
@@ -305,57 +293,3 @@ def no_load_at(voltage: float) -> float:
     """No-load speed (rad/s) at a supply voltage."""
     rpm = MX64.at_voltage(MX64.no_load_rpm_12V, MX64.no_load_rpm_14V8, voltage)
     return rpm * 2.0 * math.pi / 60.0
-
-
-def limit(tau: float, omega: float, stall: float, no_load: float, cap: float | None) -> float:
-    """MotorModel.limit with the stall torque and no-load speed of the present voltage."""
-    if tau * omega > 0.0:
-        avail = max(0.0, stall * (1.0 - abs(omega) / no_load))
-    else:
-        avail = stall
-    if cap is not None:
-        avail = min(avail, cap)
-    return max(-avail, min(avail, tau))
-
-
-def clip_duty(duty: float) -> float:
-    return max(-DUTY_MAX, min(DUTY_MAX, duty))
-
-
-def couple(p: DriveParams, st: DriveState, tau_m: float, beta: float, omega: float,
-           dt: float) -> float:  # fmt: skip
-    """Advance the motor side over dt (SUBSTEPS substeps, the load at its step-start speed);
-    returns the mean torque the load receives."""
-    h = dt / SUBSTEPS
-    total = 0.0
-    for j in range(SUBSTEPS):
-        x = st.theta_m - (beta + omega * (j * h))
-        tau_c = 0.0
-        if x > p.half_gap:  # in contact, pushing CCW: a contact only pushes
-            tau_c = max(0.0, p.stiffness * (x - p.half_gap) + p.damping * (st.omega_m - omega))
-        elif x < -p.half_gap:
-            tau_c = min(0.0, p.stiffness * (x + p.half_gap) + p.damping * (st.omega_m - omega))
-        net = tau_m - tau_c
-        w = st.omega_m
-        if w == 0.0 and abs(net) <= p.static:
-            w_new = 0.0  # stuck: static friction holds what drives it
-        else:
-            direction = w if w != 0.0 else net
-            stribeck = math.exp(-((abs(w) / p.stribeck) ** p.alpha))
-            level = p.coulomb + (p.static - p.coulomb) * stribeck
-            friction = math.copysign(level, direction) + p.viscous * w
-            w_new = w + (net - friction) / p.inertia * h
-            if level > 0.0 and w != 0.0 and w_new * w < 0.0:
-                w_new = 0.0  # friction stops it; the next substep decides sticking
-        st.theta_m = st.theta_m + w_new * h
-        st.omega_m = w_new
-        total += tau_c
-    return total / SUBSTEPS
-
-
-def battery_voltage(resistance: float, standby: float, currents: list[float]) -> float:
-    """The battery's terminal voltage for the servos' last currents (A)."""
-    drawn = 0.0
-    for current in currents:
-        drawn += abs(current) + standby
-    return MX64.battery_V - resistance * drawn

@@ -8,7 +8,9 @@ handed over at time t starts at max(t, end of the previous byte) and its k-th by
 Faults (``ByteFaults``) act on one direction of one link, each from its own seeded numpy
 Generator: a byte is corrupted (one random bit flipped), dropped, preceded by an inserted
 random byte, or delayed (a gap of ``delay_s`` before it; later bytes keep their order, as
-on a real line) at the given per-byte rates.
+on a real line) at the given per-byte rates. sim_hw/csrc/link.c applies them, each byte
+taking six uniforms of its direction's generator (``FaultInjector``) whatever happens to
+it, so the damage does not depend on how the bytes are sliced.
 
 The line holds a bounded number of bytes on their way (``RX_LINE_CAPACITY``): a host that
 writes faster than the baud carries fills it, and what does not fit is lost and counted

@@ -1,6 +1,6 @@
 """The device engine's CPU per control period in lockstep firmware-in-the-loop (issue 17:
-the engine's own share of a 30 s realistic run, target <= 40 us a period), with the C loop
-(sim_hw/csrc/engine.c, the default) and with the Python loop (the reference).
+the engine's own share of a 30 s realistic run, target <= 40 us a period): the loop of
+sim_hw/csrc/engine.c with the bus, links and grid in C.
 
 ``python tests/bench/bench_engine.py [--duration S] [--profile P] [--repeat N] [--json]``
 prints Markdown, or one JSON object with ``--json``.
@@ -11,8 +11,8 @@ take_output of either link, quiet_until, snapshot) with its arguments, in the de
 process (forked from this one, or this one if the runner calls the engine in process).
 The calls are then replayed on a new Engine of the same configuration in this process:
 the same work every time, whatever else runs on the machine, timed in this process's CPU
-seconds as the best of ``--repeat`` replays. Both loops must give the same answers and the
-same final snapshot (checked: the benchmark fails otherwise).
+seconds as the best of ``--repeat`` replays. Every replay must give the same answers and
+the same final snapshot (checked: the benchmark fails otherwise).
 """
 
 from __future__ import annotations
@@ -104,10 +104,10 @@ def record(duration_s: float, profile: str, folder: str) -> list[tuple]:
     return best
 
 
-def replay(calls: list[tuple], loop: str) -> tuple[float, str]:
+def replay(calls: list[tuple]) -> tuple[float, str]:
     """CPU seconds of one replay on a new Engine (the calls bound beforehand: the loop
     around them is all the harness adds), and a digest of every answer."""
-    eng = engine_mod.Engine(calls[0][1], loop=loop)
+    eng = engine_mod.Engine(calls[0][1])
     links = {"dxl": eng.dxl_link, "imu": eng.imu_link}
     ops: list[tuple[Any, tuple, dict]] = []  # bound before the clock starts
     for name, *rest in calls[1:]:
@@ -137,20 +137,17 @@ def measure(duration_s: float, profile: str, repeat: int) -> dict[str, Any]:
         "target_us": TARGET_US,
         "loops": {},
     }
-    digests = set()
-    for loop, n in (("c", repeat), ("python", max(1, repeat // 2))):
-        runs = [replay(calls, loop) for _ in range(n)]
-        digests |= {d for _, d in runs}
-        best = min(cpu for cpu, _ in runs)
-        out["loops"][loop] = {"cpu_s": best, "us_per_period": best / periods * 1e6}
-    if len(digests) != 1:
-        raise SystemExit("bench_engine: the C loop and the Python loop answered differently")
+    runs = [replay(calls) for _ in range(repeat)]
+    best = min(cpu for cpu, _ in runs)
+    out["loops"]["c"] = {"cpu_s": best, "us_per_period": best / periods * 1e6}
+    if len({d for _, d in runs}) != 1:
+        raise SystemExit("bench_engine: two replays of the same calls answered differently")
     return out
 
 
 def table(out: dict[str, Any]) -> None:
     d, p, n = out["duration_s"], out["profile"], out["calls"]
-    c, py = out["loops"]["c"], out["loops"]["python"]
+    c = out["loops"]["c"]
     print("### Device engine CPU (bench_engine.py)\n")
     print("| metric | value | unit | target | note |")
     print("|---|---|---|---|---|")
@@ -159,18 +156,13 @@ def table(out: dict[str, Any]) -> None:
         f" {c['us_per_period']:.1f} | us | <= {out['target_us']:g} | {c['cpu_s']:.3f} s of"
         f" CPU for the {n} recorded Engine calls of a lockstep run, best replay |"
     )
-    print(
-        f"| engine CPU per control period, {d:g} s {p} station keeping, Python loop |"
-        f' {py["us_per_period"]:.1f} | us | - | the reference (Engine(loop="python"));'
-        f" {py['us_per_period'] / c['us_per_period']:.1f}x the C loop's; same answers |"
-    )
 
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--duration", type=float, default=30.0, help="seconds of robot time")
     ap.add_argument("--profile", default="realistic", help="the robot's imperfections")
-    ap.add_argument("--repeat", type=int, default=5, help="replays of the C loop (best)")
+    ap.add_argument("--repeat", type=int, default=5, help="replays (best)")
     ap.add_argument("--json", action="store_true", help="print one JSON object")
     args = ap.parse_args(argv)
     if not args.duration > 0 or args.repeat < 1:

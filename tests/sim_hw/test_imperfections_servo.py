@@ -273,10 +273,10 @@ def test_sim_hw_refuses_a_bad_profile_option(capsys: pytest.CaptureFixture[str])
 def test_coupling_is_zero_inside_the_gap(offset: float, omega: float) -> None:
     """Property: with the motor side anywhere inside the gap, the load gets no torque in
     the first substep; outside, the torque pushes towards closing it."""
-    p = ServoImperfections(backlash_rad=0.02, armature_kgm2=0.01).drive(False, DT)
-    assert p is not None
-    state = dtr.DriveState(theta_m=offset, omega_m=omega)
-    out = dtr.couple(p, state, 0.0, 0.0, omega, DT)
+    s = servo(ServoImperfections(backlash_rad=0.02, armature_kgm2=0.01),
+              torque_control_mode_enable=1)  # fmt: skip
+    s.drive_state.theta_m, s.drive_state.omega_m = offset, omega  # Goal Torque 0: no drive
+    out = s.step(Measured(0.0, omega), DT)
     if abs(offset) < 0.0099:  # motor and load at one speed: the offset stays (rounding)
         assert out == 0.0
     assert out * offset >= 0.0
