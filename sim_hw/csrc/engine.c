@@ -129,7 +129,7 @@ static long long stretch(const engine_t *e, double limit) {
     return n > 1 ? n : 1;
 }
 
-/* big-endian float32 of a double (struct ">f"); 0 if it does not fit (Python raises) */
+/* big-endian float32 of a double (struct ">f"); 0 if it does not fit */
 static int pack_f32(double v, unsigned char *out) {
     if (isfinite(v) && fabs(v) > FLT_MAX) return 0;
     float f = (float)v;
@@ -142,7 +142,40 @@ static int pack_f32(double v, unsigned char *out) {
     return 1;
 }
 
-/* mip.vector_data_packet of the due fields; its length, 0 if Python has to build it */
+/* The reading's Euler angles (at 6 and 9 of sim_grid_t.reading, roll, pitch, yaw) */
+static int is_euler(int at) { return at == 6 || at == 9; }
+
+/* sensors.remount of one field: a vector read in the other mounting S is Q^T v; Euler
+ * angles are those of euler_matrix(rpy) Q (Z-Y-X: R = Rz(yaw) Ry(pitch) Rx(roll),
+ * sensors.euler_rpy) */
+static void remount(const double q[9], int euler, const double v[3], double out[3]) {
+    if (!euler) {
+        for (int i = 0; i < 3; i++) out[i] = q[i] * v[0] + q[3 + i] * v[1] + q[6 + i] * v[2];
+        return;
+    }
+    double cr = cos(v[0]), sr = sin(v[0]), cp = cos(v[1]), sp = sin(v[1]);
+    double cy = cos(v[2]), sy = sin(v[2]);
+    double rx[9] = {1.0, 0.0, 0.0, 0.0, cr, -sr, 0.0, sr, cr};
+    double ry[9] = {cp, 0.0, sp, 0.0, 1.0, 0.0, -sp, 0.0, cp};
+    double rz[9] = {cy, -sy, 0.0, sy, cy, 0.0, 0.0, 0.0, 1.0};
+    double a[9], b[9], r[9];
+    for (int i = 0; i < 3; i++)
+        for (int j = 0; j < 3; j++) {
+            a[3 * i + j] = rz[3 * i] * ry[j] + rz[3 * i + 1] * ry[3 + j] + rz[3 * i + 2] * ry[6 + j];
+        }
+    for (int i = 0; i < 3; i++)
+        for (int j = 0; j < 3; j++)
+            b[3 * i + j] = a[3 * i] * rx[j] + a[3 * i + 1] * rx[3 + j] + a[3 * i + 2] * rx[6 + j];
+    for (int i = 0; i < 3; i++)
+        for (int j = 0; j < 3; j++)
+            r[3 * i + j] = b[3 * i] * q[j] + b[3 * i + 1] * q[3 + j] + b[3 * i + 2] * q[6 + j];
+    double s = r[6] < -1.0 ? -1.0 : r[6] > 1.0 ? 1.0 : r[6];
+    out[0] = atan2(r[7], r[8]);
+    out[1] = -asin(s);
+    out[2] = atan2(r[3], r[0]);
+}
+
+/* mip.vector_data_packet of the due fields; its length, 0 if it cannot be built */
 static int data_packet(const engine_t *e, int set, const int *desc, const int *at, int valid,
                        const int *due, int n_due, unsigned char *pk) {
     int n = 4;
@@ -150,8 +183,13 @@ static int data_packet(const engine_t *e, int set, const int *desc, const int *a
     for (int i = 0; i < n_due; i++) {
         int j = due[i];
         int flen = valid ? 16 : 14;
-        if (n - 4 + flen > 255) return 0; /* longer than a payload: Python raises */
+        if (n - 4 + flen > 255) return 0; /* longer than a payload */
+        double turned[3];
         const double *v = e->nan_values ? nan3 : e->grid->reading + at[j];
+        if (e->remount && !e->nan_values) {
+            remount(e->turn, is_euler(at[j]), v, turned);
+            v = turned;
+        }
         pk[n] = (unsigned char)flen;
         pk[n + 1] = (unsigned char)desc[j];
         for (int c = 0; c < 3; c++)
@@ -192,10 +230,22 @@ static void emit(engine_t *e, int set, const unsigned char *pk, int n, double t)
         e->filter_packets++;
 }
 
-/* The GX4's base-rate tick k: the fields due, packed and sent (gx4.py has the rules);
- * ENG_EMIT (nothing done) for a remounted IMU, whose readings Python turns */
+int eng_send_fields(engine_t *e, int set, const int *desc, const int *at, int n, double t) {
+    int due[ENG_FMT_MAX];
+    unsigned char pk[272];
+    if (n > ENG_FMT_MAX) return -1;
+    for (int i = 0; i < n; i++) due[i] = i;
+    int valid = set == e->filter_set ? e->filter_valid : 0;
+    int len = data_packet(e, set, desc, at, valid, due, n, pk);
+    if (!len) return -1;
+    long long before = e->overruns;
+    emit(e, set, pk, len, t);
+    return e->overruns == before;
+}
+
+/* The GX4's base-rate tick k: the fields due, packed and sent (the rules and their sources
+ * in gx4.py); ENG_PACKET (nothing sent) if a packet cannot be built */
 static int gx4_tick(engine_t *e, long long k) {
-    if (!e->emit_c) return ENG_EMIT;
     double t = (double)k * e->dt;
     int due[ENG_FMT_MAX], n_due = 0, fdue[ENG_FMT_MAX], n_fdue = 0;
     unsigned char pk[2][272];
@@ -205,14 +255,14 @@ static int gx4_tick(engine_t *e, long long k) {
             if (k % e->imu_dec[i] == 0) due[n_due++] = i;
         if (n_due && !(n0 = data_packet(e, e->imu_set, e->imu_desc, e->imu_at, 0, due, n_due,
                                         pk[0])))
-            return ENG_EMIT;
+            return ENG_PACKET;
     }
     if (e->filter_stream && e->n_filter && k % e->filter_per == 0) {
         for (int i = 0; i < e->n_filter; i++)
             if ((k / e->filter_per) % e->filter_dec[i] == 0) fdue[n_fdue++] = i;
         if (n_fdue && !(n1 = data_packet(e, e->filter_set, e->filter_desc, e->filter_at,
                                          e->filter_valid, fdue, n_fdue, pk[1])))
-            return ENG_EMIT;
+            return ENG_PACKET;
     }
     if (n0) emit(e, e->imu_set, pk[0], n0, t);
     if (n1) emit(e, e->filter_set, pk[1], n1, t);

@@ -5,8 +5,7 @@
  * serves what stays in Python, which the C asks for by returning a code (ENG_*) and then
  * goes on where it stopped when called again (e->resume): a new block of sensor noise or
  * of fault uniforms, more room in a link's arrays, the device faults due (their table is
- * Python's), the IMU's host bytes (the GX4's command parser, sim_hw/devices/gx4.py), a
- * streamed packet the C does not pack (a remounted IMU's readings). */
+ * Python's), the IMU's host bytes (the GX4's command parser, sim_hw/devices/gx4.py). */
 #ifndef OMBURO_ENGINE_H
 #define OMBURO_ENGINE_H
 
@@ -27,7 +26,8 @@ enum {
     ENG_DONE = 0,
     ENG_NOISE = 3,    /* a new block of sensor noise */
     ENG_ROOM = 4,     /* more output room in the links' arrays, fault uniforms */
-    ENG_EMIT = 5,     /* Python sends what the GX4 streams at tick k */
+    ENG_PACKET = 5,   /* a streamed packet cannot be built (a value beyond float32, a
+                         payload over 255 bytes): the run cannot go on */
     ENG_FAULT = 6,    /* Python applies the device faults due at or before limit */
     ENG_IMU = 7,      /* Python's GX4 reads the IMU's host bytes at or before limit */
     ENG_NONFINITE = 8 /* a servo's measured value is not finite: the run cannot go on */
@@ -60,7 +60,8 @@ typedef struct {
     /* the GX4's streaming with its present settings (gx4.Gx4) */
     int streaming;            /* not idle, muted or stopped */
     int imu_stream, filter_stream, nan_values;
-    int emit_c;               /* 1: the C packs the streamed packets; 0: ENG_EMIT */
+    int remount;              /* 1: the IMU is mounted otherwise than the default */
+    double turn[9];           /* then sensors.mounting_turn, Q = R_S0,S row by row */
     int filter_per;           /* IMU_BASE_RATE_HZ // FILTER_BASE_RATE_HZ */
     int imu_set, filter_set;  /* 0x80, 0x82 */
     int n_imu, n_filter;      /* the message formats: descriptor, decimation, the reading's */
@@ -86,6 +87,10 @@ double eng_quiet_until(const engine_t *e);
 double eng_next_release_time(const engine_t *e);
 double eng_next_output_start(const engine_t *e, double bus_packet_end);
 long long eng_next_emission(const engine_t *e, long long k);
+/* A data packet of set (0x80, 0x82) with these fields (descriptors, their offsets in the
+ * grid's reading) of the present reading, sent at t as a streamed one is (a poll's reply,
+ * gx4.py): 1 sent, 0 dropped (the link's backlog), -1 it cannot be built. */
+int eng_send_fields(engine_t *e, int set, const int *desc, const int *at, int n, double t);
 // @cffi-end
 
 #endif

@@ -264,7 +264,7 @@ class Engine:
                 mounting=cfg.imu_mounting,
             ),
         )
-        self.imu.reading_source = self.imu_reading  # what a MIP poll reports now
+        self.imu.sender = self._send_fields  # a poll's reply: packed and sent by the C
         self.sensor_rng = sensor_rng
         self._contact: ContactReport | None = None
         self._contact_k, self._contact_at_k = -1, None  # the grid's report, built once
@@ -356,6 +356,13 @@ class Engine:
         self._gx4_key: tuple[Any, ...] | None = None
         self.imu.stats_source = self._add_c_stats
 
+    def _send_fields(self, dset: int, due: list[int], t: float) -> None:
+        """A poll's data packet (gx4.Gx4.sender): packed from the grid's reading and sent
+        by the C, as a streamed one is."""
+        at = [3 * _READING_FIELDS.index(gx4.FIELD_READING[dset, d]) for d in due]
+        if lib.eng_send_fields(self._ce, dset, due, at, len(due), t) < 0:
+            raise ValueError(f"the GX4's {dset:#04x} packet of {due} cannot be built")
+
     def _add_c_stats(self, stats: gx4.Gx4Stats) -> None:
         ce = self._ce
         if ce.imu_packets or ce.filter_packets or ce.overruns:
@@ -376,7 +383,11 @@ class Engine:
         ce.streaming = int(imu.streaming)
         ce.imu_stream, ce.filter_stream = int(cur.imu_stream), int(cur.filter_stream)
         ce.nan_values = int(imu.nan_values)
-        ce.emit_c = int(not imu.remounts)  # the mounting's turn (numpy) stays in Python
+        turn = sensors.mounting_turn(self.config.imu_mounting)  # None: the default
+        ce.remount = int(turn is not None)
+        if turn is not None:
+            for i, v in enumerate(turn.flat):
+                ce.turn[i] = float(v)
         for n_name, fmt, d_name, dec_name, at_name, dset in (
             ("n_imu", cur.imu_format, "imu_desc", "imu_dec", "imu_at", 0x80),
             ("n_filter", cur.filter_format, "filter_desc", "filter_dec", "filter_at", 0x82),
@@ -408,9 +419,11 @@ class Engine:
             elif rc == _ENG_ROOM:
                 self.dxl_link.make_out_room(lib.ENG_ROOM_DXL)
                 self.imu_link.make_out_room(lib.ENG_ROOM_IMU)
-            elif rc == _ENG_EMIT:  # what the GX4 streams at this tick, packed in Python
-                k = self.k
-                self.imu.tick(k, k * self.dt, self.imu_reading())
+            elif rc == _ENG_PACKET:
+                raise ValueError(
+                    f"t = {self.t:.6f} s: the GX4's data packet cannot be built (a value beyond"
+                    " float32, or a payload over 255 bytes)"
+                )
             elif rc == _ENG_FAULT:
                 while self._faults and self._faults[0].t <= ce.limit:
                     self._apply_fault(self._faults.pop(0))
@@ -654,7 +667,7 @@ class Engine:
 
 # the order of the grid's reading (sim_grid_t.reading: 5 x 3 numbers, as ImuReading's)
 _READING_FIELDS = [f.name for f in dataclasses.fields(ImuReading)]
-_ENG_DONE, _ENG_NOISE, _ENG_ROOM, _ENG_EMIT, _ENG_FAULT, _ENG_IMU, _ENG_NONFINITE = (
-    lib.ENG_DONE, lib.ENG_NOISE, lib.ENG_ROOM, lib.ENG_EMIT, lib.ENG_FAULT, lib.ENG_IMU,
+_ENG_DONE, _ENG_NOISE, _ENG_ROOM, _ENG_PACKET, _ENG_FAULT, _ENG_IMU, _ENG_NONFINITE = (
+    lib.ENG_DONE, lib.ENG_NOISE, lib.ENG_ROOM, lib.ENG_PACKET, lib.ENG_FAULT, lib.ENG_IMU,
     lib.ENG_NONFINITE,
 )  # fmt: skip

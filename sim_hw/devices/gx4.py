@@ -36,12 +36,10 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 
-import numpy as np
-
 from omburo.protocol import mip
 from omburo.protocol.errors import MipError
 
-from ..sensors import DEFAULT_MOUNTING, ImuReading, mounting_turn, remount
+from ..sensors import DEFAULT_MOUNTING
 from .wire import Link
 
 IMU_BASE_RATE_HZ = 1000  # reference sheet: IMU base rate 1000 Hz
@@ -181,20 +179,14 @@ class Gx4:
         # Called before the counters are read: the engine's C loop (sim_hw/csrc/engine.c)
         # counts the streamed packets on its side and adds them here then.
         self.stats_source: Callable[[Gx4Stats], None] | None = None
-        self._periods: list[int] = []  # next_emission's packet periods for _periods_of
+        self._periods: list[int] = []  # packet_periods's, for the settings _periods_of
         self._periods_of: Gx4Settings | None = None
-        # What a poll reports: the sample at the last base-rate tick. The engine sets the
-        # source (its grid holds the sample); standalone, the last tick's reading is kept.
-        self.reading_source: Callable[[], ImuReading] | None = None
-        self.last_reading: ImuReading | None = None
+        # What a poll reports: the sample at the last base-rate tick. A data packet (set,
+        # descriptors, time) of the present reading, sent as the streamed ones are: the
+        # engine's (sim_hw/csrc/engine.c packs and sends them)
+        self.sender: Callable[[int, list[int], float], None] | None = None
         self._command_t = 0.0
         self.link.baud = float(self.current.baud)
-        self._turn = mounting_turn(self.config.mounting)  # None: the default mounting
-
-    @property
-    def remounts(self) -> bool:
-        """The IMU is mounted otherwise than the default: its readings are turned."""
-        return self._turn is not None
 
     @property
     def stats(self) -> Gx4Stats:
@@ -348,11 +340,11 @@ class Gx4:
     def _poll_send(self, dset: int, due: list[int], t: float) -> None:
         if self.stream_stopped:
             return
-        reading = self.reading_source() if self.reading_source is not None else self.last_reading
-        if reading is None:  # nothing sampled yet: the IMU's output registers are zero
-            zero = [0.0, 0.0, 0.0]
-            reading = ImuReading(zero, zero, zero, zero, zero)
-        self._emit(dset, due, reading, t)
+        # the sample at the last base-rate tick (before the first: zeros, as the IMU's
+        # output registers are)
+        if self.sender is None:
+            raise RuntimeError("the GX4 sends data packets through its engine (Engine)")
+        self.sender(dset, due, t)
 
     def _stream(self, v: dict) -> tuple[int, tuple[int, bytes] | None, None]:
         E = mip.AckError
@@ -407,21 +399,10 @@ class Gx4:
             return E.INVALID_PARAMETER, None, None
         return E.OK, None, None
 
-    # -- streaming, once per IMU base-rate tick
+    # -- streaming (sim_hw/csrc/engine.c streams with these settings at each base-rate tick)
     @property
     def streaming(self) -> bool:
         return not (self.idle or self.muted or self.stream_stopped)
-
-    def next_emission(self, k: int) -> int | None:
-        """The first base-rate tick after k at which a packet is due with the present
-        settings (None: nothing streams). Only commands and faults change it."""
-        if not self.streaming:
-            return None
-        periods = self.packet_periods()
-        if len(periods) == 1:
-            n = periods[0]
-            return (k // n + 1) * n
-        return min(((k // n + 1) * n for n in periods), default=None)
 
     def packet_periods(self) -> list[int]:
         """The streamed packets' periods in base-rate ticks with the present settings
@@ -437,38 +418,6 @@ class Gx4:
             self._periods, self._periods_of = sorted(set(periods)), cur
         return self._periods
 
-    def tick(self, k: int, t: float, reading: ImuReading) -> None:
-        """IMU base-rate tick k (at t = k / 1000 s): send the fields that are due."""
-        self.last_reading = reading
-        if not self.streaming:
-            return
-        cur = self.current
-        if cur.imu_stream and cur.imu_format:
-            due = [d for d, n in cur.imu_format if k % n == 0]
-            if due:
-                self._emit(0x80, due, reading, t)
-        per = IMU_BASE_RATE_HZ // FILTER_BASE_RATE_HZ
-        if cur.filter_stream and cur.filter_format and k % per == 0:
-            due = [d for d, n in cur.filter_format if (k // per) % n == 0]
-            if due:
-                self._emit(0x82, due, reading, t)
-
-    def _emit(self, dset: int, due: list[int], r: ImuReading, t: float) -> None:
-        if self.link.backlog(t) > MAX_BACKLOG_S:
-            self.stats.overruns += 1
-            return
-        if self._turn is not None:
-            r = remount(r, self._turn)
-        if self.nan_values:
-            nan = np.full(3, np.nan)
-            r = ImuReading(nan, nan, nan, nan, nan)
-        fields = [(d, _vector(dset, d, r)) for d in due]
-        self.link.send(mip.vector_data_packet(dset, fields), t)
-        if dset == 0x80:
-            self.stats.imu_packets += 1
-        else:
-            self.stats.filter_packets += 1
-
 
 # the ImuReading field a data field carries, by (descriptor set, descriptor)
 FIELD_READING = {
@@ -478,11 +427,6 @@ FIELD_READING = {
     (0x82, 0x05): "filter_euler_rpy_rad",
     (0x82, 0x0E): "filter_rate_rad_s",
 }
-
-
-def _vector(dset: int, d: int, r: ImuReading) -> list[float]:
-    """The reading a field carries (the 0x82 fields with valid flag 1)."""
-    return [float(x) for x in getattr(r, FIELD_READING[dset if dset == 0x80 else 0x82, d])]
 
 
 # -- command fields as the device reads them (docs/sim-hw.md "What the GX4-25 accepts")
