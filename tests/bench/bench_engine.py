@@ -52,8 +52,8 @@ def record(duration_s: float, profile: str, folder: str) -> list[tuple]:
         pickle.dump(item, files[pid])
         files[pid].flush()
 
-    def init(self: Any, config: Any = None, bus: Any = None, loop: Any = None) -> None:
-        saved["__init__"](self, config, bus, loop)
+    def init(self: Any, config: Any = None) -> None:
+        saved["__init__"](self, config)
         rec("init", self.config)
         self.dxl_link._bench, self.imu_link._bench = "dxl", "imu"
 
