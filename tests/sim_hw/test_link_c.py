@@ -101,7 +101,7 @@ def test_faults_are_seeded_and_do_not_depend_on_the_slicing() -> None:
 
     def send(seed: int, sliced: bool) -> tuple[bytes, list[float]]:
         link = Link("x", 1e6, tx_faults=faults, rng=np.random.default_rng(seed))
-        for chunk in ([data[i : i + 1] for i in range(len(data))] if sliced else [data]):
+        for chunk in [data[i : i + 1] for i in range(len(data))] if sliced else [data]:
             link.send(chunk, 0.0)
         return link.take_output(math.inf)
 
