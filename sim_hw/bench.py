@@ -7,9 +7,9 @@ disc) makes the speed loop's time constant (J + J_L) / (stall (1 / w_noload + ga
 60 ms: long enough for the loop's gain to show apart from the friction (with 0.01 kg m^2,
 13 ms, the fit traded the gain against the Coulomb term by 12 %). The servo is the model of
 sim_hw/devices/drivetrain.py run by the wheel-mode law the simulated MX-64 runs
-(``TorqueLaw.drive_torque``, sim_hw/devices/mx64.py): the duty-cycle speed loop, friction,
-backlash, armature, gear compliance, the quantised and filtered speed estimate. The load
-integrates J_L domega/dt = the torque the gear transmits.
+(drive_torque in sim_hw/csrc/drivetrain.c, through mx64.ServoRig): the duty-cycle speed
+loop, friction, backlash, armature, gear compliance, the quantised and filtered speed
+estimate. The load integrates J_L domega/dt = the torque the gear transmits.
 
 The log (CSV, one row a millisecond; docs/model.md, "Calibrating the servo model from a
 bench log")::
@@ -34,15 +34,10 @@ from typing import Any
 
 import numpy as np
 
-from .devices.drivetrain import (
-    SERVO_RANGES,
-    DriveParams,
-    DriveState,
-    ServoImperfections,
-    put_drive,
-)
+from ._plant import lib
+from .devices.drivetrain import SERVO_RANGES, ServoImperfections
 from .devices.motor import MotorModel
-from .devices.mx64 import Measured, ServoMode, TorqueLaw
+from .devices.mx64 import ServoMode, ServoRig
 from .params import MX64
 
 COLUMNS = ("t_s", "goal_speed_rad_s", "present_position_count", "present_speed_rad_s")
@@ -123,70 +118,32 @@ def simulate(
     duration: float = EXCITATION_S,
     load_inertia_kgm2: float = 0.05,
     voltage_V: float = MX64.battery_V,
-    reference: bool = False,
 ) -> BenchLog:
     """The bench's response (module docstring) to ``goal`` (a function of t, or one goal a
-    millisecond), with ``servo``'s drive train: its C (sim_hw/csrc/drivetrain.c, some 50
-    times faster, for the fit's hundreds of runs), or with ``reference`` the Python law
-    it mirrors bit for bit (tests/sim_hw/test_bench.py)."""
+    millisecond), with ``servo``'s drive train (its one implementation, the C of
+    sim_hw/csrc/drivetrain.c, stepped through ``ServoRig``)."""
     n = len(goal) if not callable(goal) else round(duration / DT)
     goals = np.array([goal(i * DT) for i in range(n)] if callable(goal) else goal, dtype=float)
     p = servo.drive(roller=False, dt=DT)
     if p is None:
         raise ValueError("bench: an ideal servo has no drive train to fit")
-    if not reference:
-        return _simulate_c(p, goals, load_inertia_kgm2, voltage_V)
-    model = MotorModel()
-    st = DriveState()
+    rig = ServoRig(drive=p, dt=DT)
+    law = rig.laws[0]  # the goal set on the law itself: the bench's wheel mode
+    law.mode, law.cap, law.voltage = int(ServoMode.WHEEL), MotorModel().stall_torque, voltage_V
     beta = omega = 0.0
     counts = np.empty(n)
     speeds = np.empty(n)
     angles = np.empty(n)
-    laws: dict[float, TorqueLaw] = {}
-    cap = model.stall_torque
-    for i in range(n):
-        w_goal = float(goals[i])
-        law = laws.get(w_goal)
-        if law is None:
-            law = laws[w_goal] = TorqueLaw(ServoMode.WHEEL, w_goal=w_goal, cap=cap)
-        angles[i] = beta
-        counts[i] = round(beta / COUNT_RAD) % MX64.encoder_counts_per_rev
-        speeds[i] = st.speed_est if p.measures_speed else omega
-        _, out = law.drive_torque(model, p, st, Measured(beta, omega), voltage_V, DT)
-        omega = omega + out / load_inertia_kgm2 * DT
-        beta = beta + omega * DT
-    t = np.arange(n) * DT
-    return BenchLog(t, goals, counts, speeds, load_inertia_kgm2, voltage_V, angles)
-
-
-def _simulate_c(p: DriveParams, goals: np.ndarray, J: float, voltage_V: float) -> BenchLog:
-    """simulate's loop on the C law (servo_law_t in wheel mode, drive_torque)."""
-    from ._plant import ffi, lib
-
-    motor = MX64
-    law = ffi.new("servo_law_t *")
-    law.mode, law.cap, law.voltage, law.drive = (
-        lib.SERVO_WHEEL,
-        MotorModel().stall_torque,
-        voltage_V,
-        1,
-    )
-    law.stall_12, law.stall_14v8 = motor.stall_torque_12V_Nm, motor.stall_torque_14V8_Nm
-    law.rpm_12, law.rpm_14v8 = motor.no_load_rpm_12V, motor.no_load_rpm_14V8
-    put_drive(law, p)
-    out = ffi.new("double *")
-    n = len(goals)
-    counts, speeds, angles = np.empty(n), np.empty(n), np.empty(n)
-    beta = omega = 0.0
     for i in range(n):
         law.w_goal = float(goals[i])
         angles[i] = beta
         counts[i] = round(beta / COUNT_RAD) % MX64.encoder_counts_per_rev
         speeds[i] = law.speed_est if p.measures_speed else omega
-        lib.drive_torque(law, beta, omega, 0.0, DT, out)
-        omega = omega + out[0] / J * DT
+        out = lib.sim_servo_step(rig.laws + 0, beta, omega, DT)
+        omega = omega + out / load_inertia_kgm2 * DT
         beta = beta + omega * DT
-    return BenchLog(np.arange(n) * DT, goals, counts, speeds, J, voltage_V, angles)
+    t = np.arange(n) * DT
+    return BenchLog(t, goals, counts, speeds, load_inertia_kgm2, voltage_V, angles)
 
 
 def write_log(log: BenchLog, path: str | Path) -> None:
