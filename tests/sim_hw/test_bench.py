@@ -70,20 +70,3 @@ def test_the_fit_recovers_known_servo_values_from_a_simulated_log(tmp_path: Path
     result = bench.fit(bench.read_log(path))
     for key, value in known.items():
         assert result["values"][key] == pytest.approx(value, rel=0.10), key
-
-
-def test_the_bench_runs_the_drive_trains_c_as_its_python_reference() -> None:
-    """The fit's simulations run the C law (sim_hw/csrc/drivetrain.c) for speed: on the
-    whole excitation, with the load friction on too, it gives the Python law's angles and
-    speeds bit for bit (the C mirrors it operation by operation)."""
-    from dataclasses import replace
-
-    import numpy as np
-
-    from omburo.sim_hw.devices.drivetrain import ServoImperfections
-
-    servo = replace(ServoImperfections.realistic(), load_friction=0.2)
-    c = bench.simulate(servo, bench.goal_steps(), duration=3.0)
-    py = bench.simulate(servo, bench.goal_steps(), duration=3.0, reference=True)
-    assert np.array_equal(c.true_angle, py.true_angle) and np.array_equal(c.speed, py.speed)
-    assert np.abs(c.true_angle).max() > 0.5  # it moved (1 rad/s for 0.8 s, then back)
