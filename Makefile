@@ -68,11 +68,11 @@ test: setup lint
 	$(MAKE) --no-print-directory test-sanitized
 	$(MAKE) --no-print-directory fuzz-short
 
-# The C again, built with ASan and UBSan (sim_hw/extensions.py SANITIZE: the first report
+# The C again, built with ASan and UBSan (sim_hw/ffi/extensions.py SANITIZE: the first report
 # ends the run) into $(ASAN_DIR), from the same source lists as the package build: the
 # firmware's (host/firmware/build.py), the simulator's _plant (plant, drive train, IMU errors,
-# omniwheel and slip, the MX-64 bus; sim_hw/plant_ffi_build.py) and the simavr harness
-# (sim_hw/simavr_ffi_build.py; Debian's libsimavr itself is not instrumented). With
+# omniwheel and slip, the MX-64 bus; sim_hw/ffi/plant_build.py) and the simavr harness
+# (sim_hw/ffi/simavr_build.py; Debian's libsimavr itself is not instrumented). With
 # OMBURO_FFI_DIR naming that folder every import of those extensions takes these builds or
 # fails, and the tests marked ffi (the firmware's C) or sim_c (the simulator's C, by file in
 # tests/conftest.py) run again on them, subprocesses included (tests/README.md), except those
@@ -81,8 +81,8 @@ ASAN_DIR := build/asan
 SANITIZED_TESTS := (ffi or sim_c) and not realtime
 test-sanitized: $(STAMP)
 	$(VPY) host/firmware/build.py --sanitize --outdir $(ASAN_DIR)
-	$(VPY) sim_hw/plant_ffi_build.py --sanitize --outdir $(ASAN_DIR) >/dev/null
-	$(VPY) sim_hw/simavr_ffi_build.py --sanitize --outdir $(ASAN_DIR) >/dev/null
+	$(VPY) sim_hw/ffi/plant_build.py --sanitize --outdir $(ASAN_DIR) >/dev/null
+	$(VPY) sim_hw/ffi/simavr_build.py --sanitize --outdir $(ASAN_DIR) >/dev/null
 	OMBURO_FFI_DIR=$(CURDIR)/$(ASAN_DIR) \
 	LD_PRELOAD="$$(gcc -print-file-name=libasan.so) $$(gcc -print-file-name=libubsan.so)" \
 	ASAN_OPTIONS=detect_leaks=0:abort_on_error=1 UBSAN_OPTIONS=halt_on_error=1:print_stacktrace=1 \

@@ -5,7 +5,7 @@ from setuptools import setup
 setup(
     cffi_modules=[
         "host/firmware/build.py:ffibuilder",
-        "sim_hw/plant_ffi_build.py:ffibuilder",
-        "sim_hw/simavr_ffi_build.py:ffibuilder",  # needs libsimavr-dev (make setup installs it)
+        "sim_hw/ffi/plant_build.py:ffibuilder",
+        "sim_hw/ffi/simavr_build.py:ffibuilder",  # needs libsimavr-dev (make setup installs it)
     ],
 )

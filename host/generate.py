@@ -5,10 +5,10 @@
   firmware/app/telemetry_layout.h, firmware/app/telemetry.c (the frame builder), the
   command constants in firmware/protocol/command.h and command.c,
   host/firmware/telemetry_layout.py and docs/telemetry.md's tables;
-- ``plant`` (sim_hw/codegen.py), from sim_hw/derivation.py (sympy):
+- ``plant`` (sim_hw/plant/codegen.py), from sim_hw/plant/derivation.py (sympy):
   sim_hw/csrc/plant_generated.c;
 - ``gains`` (``omburo design --write``), from host/gains.toml: firmware/core/gains_generated.h;
-- ``wiring`` (sim_hw/robot.py), from robots/omburo.toml: firmware/board/avr/wiring_generated.h.
+- ``wiring`` (sim_hw/robot_file.py), from robots/omburo.toml: firmware/board/avr/wiring_generated.h.
 
 Each generator gives the text of its files now; nothing else is written. The plant's
 derivation is the slow one (about 15 s of CPU: checked in full, it needs no cached digest).
@@ -33,8 +33,8 @@ def telemetry() -> dict[Path, str]:
 
 
 def plant() -> dict[Path, str]:
-    """The C plant from the symbolic derivation (sim_hw/codegen.py)."""
-    from omburo.sim_hw import codegen
+    """The C plant from the symbolic derivation (sim_hw/plant/codegen.py)."""
+    from omburo.sim_hw.plant import codegen
 
     return {codegen.GENERATED: codegen.generate()}
 
@@ -47,8 +47,8 @@ def gains() -> dict[Path, str]:
 
 
 def wiring() -> dict[Path, str]:
-    """The AVR board's wiring header from this project's robot file (sim_hw/robot.py)."""
-    from omburo.sim_hw import robot
+    """The AVR board's wiring header from this project's robot file (sim_hw/robot_file.py)."""
+    from omburo.sim_hw import robot_file as robot
 
     header = ROOT / "firmware" / "board" / "avr" / "wiring_generated.h"
     return {header: robot.render_wiring_header(robot.load_robot(robot.DEFAULT_ROBOT))}

@@ -47,9 +47,9 @@ from omburo.host.experiments.logs import (
     row_messages,
 )
 from omburo.host.firmware.telemetry import FRAME_SIZE, last_frame
-from omburo.sim_hw import kinematics
 from omburo.sim_hw.devices.motor import COUNTS_PER_REV
-from omburo.sim_hw.params import PAPER, PlantParams
+from omburo.sim_hw.plant import kinematics
+from omburo.sim_hw.plant.params import PAPER, PlantParams
 
 DEFAULT_PORT = 8765  # the Foxglove app's default for "Foxglove WebSocket" connections
 DEFAULT_HOST = "127.0.0.1"  # loopback only: nothing on the network sees the run
@@ -99,7 +99,7 @@ def pose_of(row: dict[str, Any], encoder_xy: tuple[float, float] | None) -> dict
 
 class _Encoders:
     """The wheel's position from a board's raw encoder words (MX-64 Present Position,
-    0..4095, wrapping): unwrapped by the shortest step, then eq. (2) (sim_hw/kinematics.py).
+    0..4095, wrapping): unwrapped by the shortest step, then eq. (2) (sim_hw/plant/kinematics.py).
     Sampled at ``PUBLISH_HZ``, the shortest step is the true one below half a turn in
     1/30 s, 15 rev/s: the MX-64 turns at most about 1.3 rev/s (78 rpm no-load at 14.8 V,
     docs/reference/dynamixel-mx64.md)."""

@@ -24,14 +24,14 @@ ifeq ($(FLOAT_LAW),1)
 AVR_CFLAGS += -DOMB_FLOAT_LAW
 endif
 # Another wiring: ROBOT=FILE.toml (a robot file, docs/robot-file.md) builds into its own
-# folder with the wiring header generated from FILE (sim_hw/robot.py checks it first).
+# folder with the wiring header generated from FILE (sim_hw/robot_file.py checks it first).
 ifdef ROBOT
 AVR_BUILD := build/avr-$(basename $(notdir $(ROBOT)))
 AVR_CFLAGS += -DOMB_ROBOT_WIRING -I$(AVR_BUILD)/robot
 AVR_ROBOT_HEADER := $(AVR_BUILD)/robot/robot_wiring.h
 endif
 # A bench with the servos behind a USB adapter: DXL_TIMEOUT_US=N (microseconds, below the
-# 8000 us period) gives the servos N us to answer (app_config.h APP_DXL_TIMEOUT_US; the
+# 8000 us period) gives the servos N us to answer (firmware/options.h APP_DXL_TIMEOUT_US; the
 # budget per adapter is in docs/hil.md); it builds into a folder of its own.
 ifdef DXL_TIMEOUT_US
 ifeq ($(shell echo '$(DXL_TIMEOUT_US)' | grep -Ex '[1-9][0-9]{0,4}'),)
@@ -71,9 +71,9 @@ $(AVR_BUILD)/cflags: FORCE
 	@echo '$(AVR_CFLAGS)' | cmp -s - $@ || echo '$(AVR_CFLAGS)' > $@
 
 ifdef ROBOT
-$(AVR_ROBOT_HEADER): $(ROBOT) sim_hw/robot.py | $(STAMP)
+$(AVR_ROBOT_HEADER): $(ROBOT) sim_hw/robot_file.py | $(STAMP)
 	@mkdir -p $(@D)
-	$(VPY) -m omburo.sim_hw.robot $(ROBOT) --header $@
+	$(VPY) -m omburo.sim_hw.robot_file $(ROBOT) --header $@
 endif
 
 # One object per source, with its header dependencies (-MMD).

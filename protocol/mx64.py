@@ -8,7 +8,7 @@ e-manual's layout as remembered and are flagged ``uncertain`` with the reason in
 
 Multi-byte registers are little-endian. Addresses 0..23 are EEPROM (kept over power-off;
 with Protocol 1.0 writable with the torque on too, unless Lock (47) is set:
-sim_hw/devices/mx64.py), 24 and up are RAM.
+sim_hw/devices/mx64_bus.py), 24 and up are RAM.
 
 Run ``python -m omburo.protocol.mx64 docs/protocol.md`` to rewrite the table in the docs.
 """

@@ -17,8 +17,8 @@ is TOML::
 ``to_dict()`` is what a run's JSON and log header record. The registry ``IMPERFECTIONS``
 names each imperfection, the part of the model it belongs to, and how it is applied; the
 values and their sources live beside the model they belong to (the servo side in
-sim_hw/devices/drivetrain.py, the IMU in sim_hw/sensors.py, the wheel in
-sim_hw/omniwheel.py). ``wheel_slip`` releases the rolling constraint of eq. (3) where the
+sim_hw/devices/drivetrain.py, the IMU in sim_hw/devices/sensors.py, the wheel in
+sim_hw/plant/omniwheel.py). ``wheel_slip`` releases the rolling constraint of eq. (3) where the
 friction needed exceeds the ground's coefficient (Coulomb friction while sliding). Every
 imperfection here is deterministic: a lockstep run with a profile and a seed gives the
 same bytes every time.
@@ -36,8 +36,8 @@ from typing import Any
 from . import checks
 from .devices.drivetrain import ServoImperfections
 from .devices.engine import EngineConfig
-from .omniwheel import OmniwheelRollers, RollerFriction, WheelSlip
-from .sensors import ImuBias, ImuFilter, ImuNoise
+from .devices.sensors import ImuBias, ImuFilter, ImuNoise
+from .plant.omniwheel import OmniwheelRollers, RollerFriction, WheelSlip
 
 
 @dataclass(frozen=True)
@@ -114,8 +114,8 @@ _SERVO = {
 
 
 def _part(summary: str, put: Any, realistic: Any) -> Any:
-    """An imperfection that is one dataclass of the sensor or wheel side (sim_hw/sensors.py,
-    sim_hw/omniwheel.py): ``realistic().scaled(scale)`` put into the config, with the
+    """An imperfection that is one dataclass of the sensor or wheel side (sim_hw/devices/sensors.py,
+    sim_hw/plant/omniwheel.py): ``realistic().scaled(scale)`` put into the config, with the
     fields a profile sets one by one replaced."""
 
     def part(scale: float, over: Mapping[str, float]) -> Any:
@@ -174,7 +174,7 @@ IMPERFECTIONS: dict[str, Imperfection] = {
 SERVO_SIDE: tuple[str, ...] = tuple(_SERVO)
 """The servo side's imperfections (sim_hw/devices/drivetrain.py)."""
 SENSOR_AND_WHEEL: tuple[str, ...] = tuple(_SENSOR_AND_WHEEL)
-"""The IMU's and the wheel's (sim_hw/sensors.py, sim_hw/omniwheel.py)."""
+"""The IMU's and the wheel's (sim_hw/devices/sensors.py, sim_hw/plant/omniwheel.py)."""
 
 
 @dataclass(frozen=True)

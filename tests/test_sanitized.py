@@ -2,7 +2,7 @@
 
 ``make test-sanitized`` builds ``_plant`` and ``_simavr`` (and the firmware) with the
 sanitizers into ``build/asan`` and reruns the tests marked ``ffi`` or ``sim_c`` with
-``OMBURO_FFI_DIR`` naming that folder (sim_hw/extensions.py). These tests check that this
+``OMBURO_FFI_DIR`` naming that folder (sim_hw/ffi/extensions.py). These tests check that this
 is what happens: in that run the loaded builds are the sanitized ones and ASan does catch an
 overflow in them; in every run a folder without a build, or with a build of other sources,
 is refused in one line, never replaced by the installed, unsanitized build.
@@ -17,7 +17,7 @@ from pathlib import Path
 
 import pytest
 
-from omburo.sim_hw import extensions
+from omburo.sim_hw.ffi import extensions
 
 HERE = Path(__file__).resolve().parent
 OUTDIR = os.environ.get(extensions.OUT_OF_TREE_ENV)
@@ -47,9 +47,9 @@ def _is_sanitized(so: Path) -> bool:
 @pytest.mark.parametrize(
     ("probe", "script"),
     [
-        ("from omburo.sim_hw import _plant", "sim_hw/plant_ffi_build.py"),
-        # sim_hw/avr.py would otherwise build its own harness when the import fails
-        ("from omburo.sim_hw import avr; avr.load_ffi()", "sim_hw/simavr_ffi_build.py"),
+        ("from omburo.sim_hw import _plant", "sim_hw/ffi/plant_build.py"),
+        # sim_hw/avr/chip.py would otherwise build its own harness when the import fails
+        ("from omburo.sim_hw.avr import chip as avr; avr.load_ffi()", "sim_hw/ffi/simavr_build.py"),
     ],
 )
 def test_a_folder_without_the_build_is_refused_not_replaced(
@@ -70,7 +70,8 @@ def test_the_command_says_it_in_one_line_and_exits_2(tmp_path: Path) -> None:
 
 
 def test_a_build_of_other_sources_is_refused(tmp_path: Path) -> None:
-    from omburo.sim_hw import _plant, plant_ffi_build  # type: ignore[attr-defined]
+    from omburo.sim_hw import _plant  # type: ignore[attr-defined]
+    from omburo.sim_hw.ffi import plant_build as plant_ffi_build  # type: ignore[attr-defined]
 
     loaded = Path(str(_plant.__file__))  # a build of the checkout's sources, as loaded here
     data = loaded.read_bytes()
@@ -86,7 +87,7 @@ def test_a_build_of_other_sources_is_refused(tmp_path: Path) -> None:
 
 def test_an_out_of_tree_build_is_skipped_when_unchanged(tmp_path: Path) -> None:
     """The second build of the same sources and flags returns the first build's file."""
-    from omburo.sim_hw import plant_ffi_build
+    from omburo.sim_hw.ffi import plant_build as plant_ffi_build
 
     first = extensions.build_out_of_tree(plant_ffi_build, "omburo.sim_hw._plant", tmp_path, False)
     mtime = first.stat().st_mtime_ns
@@ -104,7 +105,8 @@ needs_sanitized_run = pytest.mark.skipif(
 @needs_sanitized_run
 def test_the_sanitized_builds_are_the_ones_loaded() -> None:
     from omburo.host.firmware import loader
-    from omburo.sim_hw import _plant, avr  # type: ignore[attr-defined]
+    from omburo.sim_hw import _plant  # type: ignore[attr-defined]
+    from omburo.sim_hw.avr import chip as avr  # type: ignore[attr-defined]
 
     assert OUTDIR is not None
     for module in (_plant, avr.load_ffi(), loader._module):

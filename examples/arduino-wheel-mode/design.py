@@ -2,14 +2,14 @@
 
 The MX-64s run in wheel mode: each tracks a Moving Speed (32) with its own speed loop, so
 what the sketch commands is a motor speed, not a torque. The plant it balances is the
-linearised robot (sim_hw.linear.linearize, eq. 4-7 and Appendix B) closed by the two servos'
-speed loops as the simulated servo runs them (sim_hw/devices/mx64.py: wheel mode), with the
+linearised robot (sim_hw.plant.linear.linearize, eq. 4-7 and Appendix B) closed by the two servos'
+speed loops as the simulated servo runs them (sim_hw/devices/mx64_bus.py: wheel mode), with the
 wheel and roller angles psi = theta + phi added as states for station keeping:
 
     x = [theta1, theta2, dtheta1, dtheta2, dphi1, dphi2, psi1, psi2],  u = [w1_cmd, w2_cmd]
 
 with w the motor speeds (rad/s, + = CCW, motor.py's convention) and the motor speeds
-from the plant's by eq. (1): beta' = [phi1', phi2'/n - phi1'] (sim_hw.kinematics). Sampled
+from the plant's by eq. (1): beta' = [phi1', phi2'/n - phi1'] (sim_hw.plant.kinematics). Sampled
 at the sketch's rate with a zero-order hold and one period of delay (the command computed
 from period k's readings takes effect in period k + 1), then discrete LQR (python-control's
 dlqr). ``python examples/arduino-wheel-mode/design.py`` writes gains.h beside it.
@@ -23,9 +23,9 @@ from pathlib import Path
 import control
 import numpy as np
 
-from omburo.sim_hw.devices import mx64
-from omburo.sim_hw.linear import linearize
-from omburo.sim_hw.params import PAPER
+from omburo.sim_hw.devices import mx64_bus as mx64
+from omburo.sim_hw.plant.linear import linearize
+from omburo.sim_hw.plant.params import PAPER
 
 RATE_HZ = 100.0  # the sketch's loop: two 115200 links leave ~4.5 ms of a 10 ms period free
 HERE = Path(__file__).resolve().parent

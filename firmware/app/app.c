@@ -3,7 +3,7 @@
 
 #include <string.h>
 
-#include "app/app_config.h"
+#include "options.h"
 #include "app/params.h"
 #include "app/telemetry.h"
 #include "board/hal.h"
@@ -640,7 +640,7 @@ static uint8_t imu_sample(app_t *a)
     int16_t th[2];
     int16_t rate[2];
     uint8_t bad = a->mip.last.nonfinite;
-    /* Mounting (sim_hw/sensors.py, the one place it is decided: the GX4 z down, x
+    /* Mounting (sim_hw/devices/sensors.py, the one place it is decided: the GX4 z down, x
      * backwards): MIP pitch = theta1, MIP roll = theta2, and the rates about the sensor's
      * y and x axes are dtheta1 and dtheta2 (cos theta1) on flat ground. */
     bad |= omb_imu_angle_from_float(v->filter_euler_rpy_rad[1], &th[0]);
@@ -660,7 +660,7 @@ static uint8_t imu_sample(app_t *a)
     return 1;
 }
 
-/* A filter packet at now: 1 when it is due a step (app_config.h, APP_IMU_EARLY_US), and the
+/* A filter packet at now: 1 when it is due a step (options.h, APP_IMU_EARLY_US), and the
  * schedule moves on; 0 when it comes too early. */
 static uint8_t imu_on_schedule(app_t *a, uint32_t now)
 {

@@ -154,7 +154,7 @@ typedef struct {
     int16_t param_value;  /* ... and its value */
 } app_t;
 
-/* The configuration a build was made with (app_config.h). */
+/* The configuration a build was made with (options.h). */
 typedef struct {
     uint8_t servo_id[2];
     uint32_t dxl_baud;

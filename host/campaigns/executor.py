@@ -35,7 +35,7 @@ from typing import Any, Protocol, Self, TypeVar
 
 import numpy as np
 
-from omburo.sim_hw.parent import end_with_parent
+from omburo.sim_hw.runtime.parent_death import end_with_parent
 
 S = TypeVar("S")
 R = TypeVar("R")
@@ -133,7 +133,7 @@ class SerialExecutor(_ExecutorBase):
 def _worker_start(parent: int) -> None:
     """A pool worker's first act: Ctrl-C is the parent's to handle (it ends the workers;
     a worker's own KeyboardInterrupt would only print a traceback), and the worker ends
-    with its parent, even one killed outright (sim_hw/parent.py)."""
+    with its parent, even one killed outright (sim_hw/runtime/parent_death.py)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     end_with_parent(parent)
 

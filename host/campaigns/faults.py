@@ -45,8 +45,8 @@ class Thresholds:
     """
 
     imu_stale_limit: int  # the core's supervisor (gains.toml supervisor.imu_stale_periods)
-    servo_miss_limit: int  # APP_SERVO_MISS_LIMIT (app_config.h)
-    watchdog_s: float  # APP_WATCHDOG_US (app_config.h): 12 ms
+    servo_miss_limit: int  # APP_SERVO_MISS_LIMIT (firmware/options.h)
+    watchdog_s: float  # APP_WATCHDOG_US (firmware/options.h): 12 ms
 
     @property
     def imu_ride_through_s(self) -> float:

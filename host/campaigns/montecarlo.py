@@ -46,7 +46,7 @@ from omburo.host.firmware.faults import fault_names
 from omburo.host.targets.metrics import circle_diameter
 from omburo.host.targets.result import TILT_FELL_DEG, Run
 from omburo.host.targets.scenario import Scenario
-from omburo.sim_hw.params import PAPER, PlantParams
+from omburo.sim_hw.plant.params import PAPER, PlantParams
 
 # Drawn by default, each within +-DEFAULT_BOUND of the paper's value (Table II).
 DEFAULT_PARAMS = ("m_w", "m_b", "I_wx", "I_wy", "I_bx", "I_by", "I_bz", "I_rx", "l",

@@ -26,7 +26,7 @@ from typing import Any, NoReturn
 import numpy as np
 
 from omburo.host.campaigns.journal import Journal, OutputLock
-from omburo.sim_hw.extensions import StaleExtensionError
+from omburo.sim_hw.ffi.extensions import StaleExtensionError
 
 # Modules that contribute subcommands, each with register(subparsers) -> None.
 COMMAND_MODULES: tuple[str, ...] = (
@@ -421,7 +421,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 def _main(argv: Sequence[str] | None) -> int:
     try:
-        parser = build_parser()  # imports the compiled C (sim_hw/extensions.py checks it)
+        parser = build_parser()  # imports the compiled C (sim_hw/ffi/extensions.py checks it)
     except StaleExtensionError as exc:
         print(f"omburo: {exc}", file=sys.stderr)
         return 2

@@ -1,6 +1,6 @@
 """The options of the simulated chip's bench tools (docs/debugging.md): ``--gdb PORT``
 (simavr's gdb stub), ``--vcd FILE`` and ``--vcd-pin PIN`` (a value-change dump,
-sim_hw/vcd.py), shared by ``omburo run --target simavr``, ``omburo virtual-board`` and
+sim_hw/avr/vcd.py), shared by ``omburo run --target simavr``, ``omburo virtual-board`` and
 ``omburo compare`` (``--gdb``); and ``--foxglove [PORT]`` (the live view, host/live.py), which
 every real-time path shares (sim-hw, run, virtual-board, monitor)."""
 
@@ -12,7 +12,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from omburo.host.cli import UsageError
-from omburo.sim_hw.cli import _integer
+from omburo.sim_hw.runtime.cli import _integer
 
 if TYPE_CHECKING:
     from omburo.host.live import LiveView

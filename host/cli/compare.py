@@ -18,7 +18,7 @@ from typing import Any
 
 from omburo.host.cli import UsageError, emit, existing_path, output_dir, seconds, seed
 from omburo.host.cli.chip_tools import add_gdb_argument
-from omburo.sim_hw.cli import HOLD_HELP, hold_seconds
+from omburo.sim_hw.runtime.cli import HOLD_HELP, hold_seconds
 
 
 def run(args: argparse.Namespace) -> int:

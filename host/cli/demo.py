@@ -18,7 +18,7 @@ from typing import Any
 from omburo.host.cli import emit, output_dir, seed
 from omburo.host.cli.run import PROFILE_HELP, experiment_result, failed_criteria, target_from_args
 from omburo.host.experiments.runner import figure_path, paper_comparison, run_header
-from omburo.sim_hw.cli import HOLD_HELP, hold_seconds
+from omburo.sim_hw.runtime.cli import HOLD_HELP, hold_seconds
 
 DEMO = ("station-keeping", "disturbance")
 

@@ -19,7 +19,7 @@ from pathlib import Path
 from typing import Any
 
 from omburo.host.cli import UsageError, count, emit, output_dir, seed
-from omburo.sim_hw.cli import HOLD_HELP, hold_seconds
+from omburo.sim_hw.runtime.cli import HOLD_HELP, hold_seconds
 
 
 def _fmt(v: Any, scale: float = 1.0) -> str:

@@ -10,7 +10,7 @@ start); both are printed. ``--write`` stores the result as the profile ``identif
 (sim_hw/identified.py; ``--profile identified`` elsewhere).
 
 With ``--log FILE``: the servo model (friction, backlash, armature, the wheel-mode speed
-loop) fitted to a bench log of one MX-64 (sim_hw/bench.py's format: goal and present
+loop) fitted to a bench log of one MX-64 (sim_hw/devices/bench.py's format: goal and present
 values over time, docs/model.md); ``--write-bench-log FILE`` writes such a log from the
 simulated servo (``--profile``'s servo values), to try it.
 """
@@ -23,7 +23,7 @@ from pathlib import Path
 from typing import Any
 
 from omburo.host.cli import UsageError, count, emit, output_file, seed
-from omburo.sim_hw.cli import HOLD_HELP, hold_seconds
+from omburo.sim_hw.runtime.cli import HOLD_HELP, hold_seconds
 
 
 def _fmt(v: Any) -> str:
@@ -62,7 +62,7 @@ def _text(r: dict[str, Any]) -> str:
 
 def run(args: argparse.Namespace) -> int:
     if args.write_bench_log is not None:
-        from omburo.sim_hw import bench
+        from omburo.sim_hw.devices import bench
         from omburo.sim_hw.devices.engine import EngineConfig
         from omburo.sim_hw.profile import Profile, apply_profile
 
@@ -76,7 +76,7 @@ def run(args: argparse.Namespace) -> int:
         emit(out, args.json, lambda r: f"written: {r['written']}")
         return 0
     if args.log is not None:
-        from omburo.sim_hw import bench
+        from omburo.sim_hw.devices import bench
 
         try:
             log = bench.read_log(args.log)

@@ -9,10 +9,10 @@ from typing import Any
 import numpy as np
 
 from omburo.host.cli import UsageError, emit, number
-from omburo.sim_hw.incline import eq13_lean, static_balance
-from omburo.sim_hw.linear import INPUT_NAMES, STATE_NAMES, linearize
-from omburo.sim_hw.params import PAPER, PlantParams
-from omburo.sim_hw.plant import Incline
+from omburo.sim_hw.plant.dynamics import Incline
+from omburo.sim_hw.plant.incline import eq13_lean, static_balance
+from omburo.sim_hw.plant.linear import INPUT_NAMES, STATE_NAMES, linearize
+from omburo.sim_hw.plant.params import PAPER, PlantParams
 
 
 def parse_param_overrides(items: list[str] | None) -> PlantParams:

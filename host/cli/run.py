@@ -38,7 +38,7 @@ from omburo.host.experiments.runner import (
 )
 from omburo.host.experiments.scenarios import EXPERIMENTS, Scenario, experiment
 from omburo.host.targets import TARGETS, Target, make_target
-from omburo.sim_hw.cli import HOLD_HELP, hold_seconds
+from omburo.sim_hw.runtime.cli import HOLD_HELP, hold_seconds
 
 PROFILE_HELP = (
     "the simulated hardware's imperfections (docs/model.md): realistic (default where the "

@@ -1,4 +1,4 @@
-"""``omburo sim-hw``: the simulated servos and IMU on pseudo-terminals (sim_hw/process.py)."""
+"""``omburo sim-hw``: the simulated servos and IMU on pseudo-terminals (sim_hw/runtime/device_process.py)."""
 
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ import argparse
 
 from omburo.host.cli import UsageError
 from omburo.host.cli.chip_tools import add_foxglove_argument, open_live_view
-from omburo.sim_hw import cli
+from omburo.sim_hw.runtime import cli
 
 
 def _run(args: argparse.Namespace) -> int:

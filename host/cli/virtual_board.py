@@ -6,7 +6,7 @@ robots/omburo.toml) on a pty of its own, and prints one JSON line naming them:
 or ``--duration``; ``--eeprom FILE`` keeps the chip's EEPROM (the firmware's saved
 parameters) in a file across runs. The default image is this project's firmware built
 for the robot file and for ptys, whose servo answers come later than on a board's wires
-(``make firmware DXL_TIMEOUT_US=N``, N sim_hw/virtual_board.py's PTY_DXL_TIMEOUT_US; made
+(``make firmware DXL_TIMEOUT_US=N``, N sim_hw/avr/virtual_board.py's PTY_DXL_TIMEOUT_US; made
 when missing or stale). Point ``omburo sim-hw --dxl-port --imu-port`` at its bus and IMU
 ptys and ``omburo monitor``, ``omburo param`` or ``omburo run --target board`` at its
 telemetry pty (docs/hil.md).
@@ -27,16 +27,16 @@ from omburo.host.cli.chip_tools import (
     add_foxglove_argument,
     open_live_view,
 )
-from omburo.sim_hw.virtual_board import PTY_DXL_TIMEOUT_US
+from omburo.sim_hw.avr.virtual_board import PTY_DXL_TIMEOUT_US
 
 ROOT = Path(__file__).resolve().parents[2]
 
 
 def run(args: argparse.Namespace) -> int:
-    from omburo.sim_hw.avr import AvrError, AvrTarget
-    from omburo.sim_hw.robot import RobotFileError, load_robot
-    from omburo.sim_hw.vcd import check_trace_options, watch_trace_pins, write_vcd
-    from omburo.sim_hw.virtual_board import VirtualBoard, pairing_note
+    from omburo.sim_hw.avr.chip import AvrError, Mega2560
+    from omburo.sim_hw.avr.vcd import check_trace_options, watch_trace_pins, write_vcd
+    from omburo.sim_hw.avr.virtual_board import VirtualBoard, pairing_note
+    from omburo.sim_hw.robot_file import RobotFileError, load_robot
 
     if args.duration is not None and not (0 < args.duration < 1e7):
         raise UsageError(f"--duration {args.duration}: a positive number of seconds")
@@ -73,7 +73,7 @@ def run(args: argparse.Namespace) -> int:
             raise UsageError(str(exc)) from None
     traced: dict[str, tuple[str, int]] = {}
 
-    def prepare(target: AvrTarget) -> None:  # each fresh chip: at start and at each reset
+    def prepare(target: Mega2560) -> None:  # each fresh chip: at start and at each reset
         if args.vcd is not None:
             traced.update(watch_trace_pins(target, robot, args.vcd_pin or ()))
         if args.gdb is not None:

@@ -4,7 +4,7 @@ Inputs come from one TOML file (``host/gains.toml``). :func:`design` runs the st
 module each:
 
 0. ``inputs.py``: the file read and checked (types, ranges, unknown keys refused by name);
-1. ``model.py``: the plant linearized at upright (``sim_hw.linear.linearize``, equal to the
+1. ``model.py``: the plant linearized at upright (``sim_hw.plant.linear.linearize``, equal to the
    paper's Appendix B closed forms) and sampled with python-control's ``sample_system``
    (zero-order hold at the control rate);
 2. ``lqr.py``: the continuous LQR ``K`` (paper: MATLAB ``lqr``) and the discrete ``K_d``
@@ -69,7 +69,7 @@ from omburo.host.design.quantize import (
     quantize_gains,
     quantize_pi,
 )
-from omburo.sim_hw.params import MX64, PlantParams
+from omburo.sim_hw.plant.params import MX64, PlantParams
 
 __all__ = [
     "ANGLE_LSB",

@@ -7,7 +7,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from omburo.host.design.quantize import COLUMN_NAMES
-from omburo.sim_hw.params import MX64
+from omburo.sim_hw.plant.params import MX64
 
 if TYPE_CHECKING:
     from omburo.host.design.gains import Design

@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from omburo.sim_hw.params import PlantParams
+from omburo.sim_hw.plant.params import PlantParams
 
 HERE = Path(__file__).resolve().parent.parent  # host/: gains.toml sits there
 DEFAULT_TOML = HERE / "gains.toml"
@@ -123,7 +123,7 @@ SCHEMA: dict[str, dict[str, tuple[Check, bool]]] = {
         "rate_hz": (number(1.0, 1000.0), True),
         "method": (choice("discrete", "continuous"), False),
     },
-    "plant": {},  # overrides of sim_hw.params.PlantParams, checked by it (names and types)
+    "plant": {},  # overrides of sim_hw.plant.params.PlantParams, checked by it (names and types)
     "lqr": {"q": (weights(6), True), "r": (weights(2), True)},
     "format": {
         # binary points of int16 gains: beyond 24 no gain of this robot is representable
@@ -218,7 +218,9 @@ def check_document(data: dict[str, Any]) -> dict[str, dict[str, Any]]:
             known = {f.name for f in fields(PlantParams)}
             bad = sorted(set(given) - known)
             if bad:
-                raise ValueError(f"plant.{bad[0]}: unknown plant parameter (sim_hw/params.py)")
+                raise ValueError(
+                    f"plant.{bad[0]}: unknown plant parameter (sim_hw/plant/params.py)"
+                )
             out[section] = dict(given)
             continue
         bad = sorted(set(given) - set(keys))

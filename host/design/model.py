@@ -13,9 +13,9 @@ from dataclasses import dataclass
 import control
 import numpy as np
 
-from omburo.sim_hw import linear as _linear
 from omburo.sim_hw.devices import drivetrain as _drive
-from omburo.sim_hw.params import MX64, PlantParams
+from omburo.sim_hw.plant import linear as _linear
+from omburo.sim_hw.plant.params import MX64, PlantParams
 
 C_OUT = np.array([[0, 0, 1, 0, 1, 0], [0, 0, 0, 1, 0, 1]], dtype=float)
 """Eq. (9): the outputs the reference r = psidot_ref acts on, (2, 6)."""
@@ -38,7 +38,7 @@ def state_space(p: PlantParams) -> tuple[np.ndarray, np.ndarray]:
 
     Notes
     -----
-    The exact linearization of the nonlinear model (``sim_hw.linear.linearize``), equal to
+    The exact linearization of the nonlinear model (``sim_hw.plant.linear.linearize``), equal to
     the paper's Appendix B closed forms (tests/sim_hw/test_plant.py).
     """
     return _linear.linearize(p)
@@ -151,7 +151,7 @@ class WheelServo:
     (``sim_hw.devices.drivetrain.ServoImperfections.realistic``): the duty-cycle speed loop
     duty = w_goal / w_noload + g (w_goal - w) (g assumed 0.05 s/rad, plausible
     0.01..0.2), the stall torque and no-load speed at the battery's voltage (e-manual,
-    ``sim_hw.params.MX64``), BAM's armature 0.0119 kg m^2 and viscous friction
+    ``sim_hw.plant.params.MX64``), BAM's armature 0.0119 kg m^2 and viscous friction
     0.0192 N m s/rad. Coulomb friction and backlash are not linear: the loop's robustness
     to them is checked in simulation (docs/controller.md).
     """
@@ -201,7 +201,7 @@ def speed_commanded(
     J_a D to the mass matrix's phi block (its kinetic energy J_a |beta-dot|^2 / 2).
     Linearized at upright from the same Jacobians as :func:`state_space`.
     """
-    from omburo.sim_hw.plant import Plant  # the C extension, as sim_hw.linear does
+    from omburo.sim_hw.plant.dynamics import Plant  # the C extension, as sim_hw.plant.linear does
 
     servo = servo or WheelServo()
     plant = Plant(p)

@@ -14,7 +14,7 @@ import numpy as np
 from omburo.host.design.inputs import DesignInputs
 from omburo.host.firmware import facts as _facts
 from omburo.sim_hw.devices import motor as _motor
-from omburo.sim_hw.params import MX64
+from omburo.sim_hw.plant.params import MX64
 
 # Q formats of firmware/core/fixed.h (through facts): LSB of each signal.
 ANGLE_LSB = 2.0**-_facts.ANGLE_FRAC  # rad

@@ -3,8 +3,8 @@ and from the front, the wheel's trace on the floor, the time.
 
 Drawn from the run's log (``Run``): the body's true pitch and roll from the vertical, the
 wheel's angle psi1 = theta1 + phi1 and the contact roller's angle psi2 = theta2 + phi2 (the
-rolling conditions x = R psi1, y = r psi2 of Appendix A, sim_hw/plant.py ``wheel_xy``), and
-the wheel's position. Lengths are Table II's (sim_hw/params.py); the body is drawn as a bar
+rolling conditions x = R psi1, y = r psi2 of Appendix A, sim_hw/plant/dynamics.py ``wheel_xy``), and
+the wheel's position. Lengths are Table II's (sim_hw/plant/params.py); the body is drawn as a bar
 to twice the height l of its centre of mass. GIFs are written with Pillow (matplotlib's
 dependency); MP4 needs ffmpeg on the PATH (Debian's ``ffmpeg``), or the option is refused.
 
@@ -27,7 +27,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 from omburo.host.targets.result import Run
-from omburo.sim_hw.params import PAPER as PARAMS
+from omburo.sim_hw.plant.params import PAPER as PARAMS
 
 FPS = 25  # frames per second of the file (the run is 125 Hz: every 5th period)
 

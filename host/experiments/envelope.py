@@ -71,8 +71,9 @@ class Uncertain:
 
 def uncertain_values() -> tuple[Uncertain, ...]:
     """The values the envelope samples, with the ranges defined beside the model."""
-    from omburo.sim_hw import omniwheel, sensors
+    from omburo.sim_hw.devices import sensors
     from omburo.sim_hw.devices.drivetrain import SERVO_RANGES
+    from omburo.sim_hw.plant import omniwheel
 
     def servo(imp: str, fld: str, log: bool = False) -> Uncertain:
         lo, hi, src = SERVO_RANGES[fld]
@@ -104,8 +105,8 @@ def point_run(values: Mapping[str, float], base: str = "realistic") -> tuple[str
     tuple
         ``(profile spec, ((plant field, value), ...))``.
     """
-    from omburo.sim_hw.omniwheel import GROUND_FRICTION
-    from omburo.sim_hw.params import PAPER
+    from omburo.sim_hw.plant.omniwheel import GROUND_FRICTION
+    from omburo.sim_hw.plant.params import PAPER
     from omburo.sim_hw.profile import Profile
 
     prof = Profile.named(base)

@@ -245,7 +245,7 @@ def _measure(spec: FidelityRun) -> dict[str, Any]:
     sc = experiment(spec.experiment)[spec.index].with_(profile=spec.profile, hold_s=spec.hold_s)
     if spec.duration is not None:
         sc = sc.with_(duration_s=spec.duration)
-    from omburo.sim_hw.params import PAPER
+    from omburo.sim_hw.plant.params import PAPER
 
     options: dict[str, Any] = {}
     if spec.elf is not None:

@@ -230,8 +230,8 @@ def plot_path_following(path: Path, runs: Sequence[Run], where: str) -> Path:
 
 
 def plot_incline(path: Path, runs: Sequence[Run], where: str, metrics: Sequence[dict]) -> Path:
-    from omburo.sim_hw.incline import eq13_lean
-    from omburo.sim_hw.params import PAPER as PARAMS
+    from omburo.sim_hw.plant.incline import eq13_lean
+    from omburo.sim_hw.plant.params import PAPER as PARAMS
 
     fig, (ax_l, ax_th) = plt.subplots(1, 2, figsize=(12, 5))
     gam = np.array([m["gamma_deg"] for m in metrics])

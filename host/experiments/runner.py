@@ -208,7 +208,7 @@ def written_paths(result: dict[str, Any]) -> list[str]:
     return paths
 
 
-# The options of a scenario, named as ``omburo sim-hw`` names them (sim_hw/cli.py), in the
+# The options of a scenario, named as ``omburo sim-hw`` names them (sim_hw/runtime/cli.py), in the
 # same units and orders: the command line's --OPTION and a scenario file's OPTION key.
 SCENARIO_OPTIONS: dict[str, str] = {
     "name": "the run's name (figures, logs)",
@@ -280,7 +280,7 @@ def with_options(sc: Scenario, options: dict[str, Any]) -> Scenario:
         An unknown key or a bad value; the message names the option.
     """
     from omburo.sim_hw.devices.engine import DeviceFault
-    from omburo.sim_hw.plant import Incline
+    from omburo.sim_hw.plant.dynamics import Incline
 
     unknown = sorted(set(options) - set(SCENARIO_OPTIONS))
     if unknown:

@@ -20,7 +20,7 @@ from collections.abc import Callable
 
 from omburo.host.targets.metrics import PAPER as PAPER  # the paper's figures, re-exported
 from omburo.host.targets.scenario import Push, Scenario
-from omburo.sim_hw.plant import Incline
+from omburo.sim_hw.plant.dynamics import Incline
 
 # The robot of Section V-A: about a degree of IMU bias and a few millimetres of CoM offset
 # (the paper's Fig. 5(b) shows both angles settling about a degree off zero).

@@ -35,7 +35,7 @@ FAULT_NAMES = APP_FAULT_NAMES
 
 @dataclass(frozen=True)
 class AppConfig:
-    """The compile-time configuration of the build (firmware/app/app_config.h)."""
+    """The compile-time configuration of the build (firmware/options.h)."""
 
     servo_ids: tuple[int, int]
     dxl_baud: int

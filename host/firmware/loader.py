@@ -4,7 +4,7 @@ Tests run once against the extension and once, with ``OMBURO_FFI_DIR`` naming an
 out-of-tree build of the same sources with ASan and UBSan and libasan preloaded (Makefile,
 target test-sanitized). ``OMBURO_FFI_DIR`` also serves developers who rebuild only the C.
 
-Either way the build must be of the checkout's sources (``omburo.sim_hw.extensions``): after
+Either way the build must be of the checkout's sources (``omburo.sim_hw.ffi.extensions``): after
 an edit of ``firmware/**`` (``omburo design --write`` rewrites ``gains_generated.h``) the
 installed extension is compiled again into ``build/ffi/`` with a note on stderr; an
 ``OMBURO_FFI_DIR`` build of other sources is refused (``StaleExtensionError``, naming the
@@ -18,7 +18,7 @@ import os
 import sys
 from types import ModuleType
 
-from omburo.sim_hw import extensions
+from omburo.sim_hw.ffi import extensions
 
 BUILDER = "omburo.host.firmware.build"
 StaleExtensionError = extensions.StaleExtensionError

@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from omburo.host.design.gains import GOAL_UNIT_A, Design
-from omburo.sim_hw.params import MX64
+from omburo.sim_hw.plant.params import MX64
 
 
 @dataclass

@@ -56,7 +56,7 @@ def _telemetry_baud() -> int:
     return int(cfg.telemetry_baud)
 
 
-TELEMETRY_BAUD = _telemetry_baud()  # APP_TELEMETRY_BAUD of the build (app_config.h)
+TELEMETRY_BAUD = _telemetry_baud()  # APP_TELEMETRY_BAUD of the build (firmware/options.h)
 PERIOD_S = CONTROL_PERIOD_S  # one frame per control period
 
 SPEED_RAD_S_PER_UNIT = motor.SPEED_UNIT_RAD_S  # MX-64 present speed (38): 0.114 rpm

@@ -29,7 +29,7 @@ from typing import Any, ClassVar
 from omburo.host.targets.result import Progress, Run, Watch
 from omburo.host.targets.robot import UnsupportedScenarioError
 from omburo.host.targets.scenario import Scenario
-from omburo.sim_hw.params import PAPER, PlantParams
+from omburo.sim_hw.plant.params import PAPER, PlantParams
 
 __all__ = [
     "TARGETS",
@@ -208,7 +208,7 @@ class SimavrTarget(Target):
         (docs/debugging.md)."""
         super().__init__(clock)
         if elf is not None:
-            from omburo.sim_hw.avr import AvrError, check_image
+            from omburo.sim_hw.avr.chip import AvrError, check_image
 
             try:
                 check_image(elf)  # before the run: /bin/ls segfaulted the loader (issue 27)
@@ -222,17 +222,17 @@ class SimavrTarget(Target):
         if vcd is None and self.vcd_pins:
             raise ValueError("--vcd-pin: only with --vcd FILE")
         if vcd is not None:
-            from omburo.sim_hw.vcd import check_trace_options
+            from omburo.sim_hw.avr.vcd import check_trace_options
 
             check_trace_options(vcd, self.vcd_pins)  # a ValueError naming the option
         self.robot_file = None
         if robot is not None:
-            from omburo.sim_hw.robot import load_robot
+            from omburo.sim_hw.robot_file import load_robot
 
             self.robot_file = load_robot(robot)  # RobotFileError (a ValueError) names the key
             if elf is None:  # this project's firmware: its own mounting and directions only
                 from omburo.host.design.inputs import load_inputs
-                from omburo.sim_hw.robot import check_for_this_firmware
+                from omburo.sim_hw.robot_file import check_for_this_firmware
 
                 check_for_this_firmware(self.robot_file, load_inputs().motor_dir)
 

@@ -54,11 +54,11 @@ from omburo.host.firmware.telemetry import (
 from omburo.host.targets.result import FirmwareRecord, Progress, Run, Watch
 from omburo.host.targets.robot import robot_for, sim_hw_args
 from omburo.host.targets.scenario import Scenario
-from omburo.sim_hw.client import SimHwProcess
-from omburo.sim_hw.params import PAPER, PlantParams
-from omburo.sim_hw.process import STATE_LOG_FIELDS
-from omburo.sim_hw.realtime import realtime_scheduling
-from omburo.sim_hw.sensors import true_euler
+from omburo.sim_hw.devices.sensors import true_euler
+from omburo.sim_hw.plant.params import PAPER, PlantParams
+from omburo.sim_hw.runtime.client import SimHwProcess
+from omburo.sim_hw.runtime.device_process import STATE_LOG_FIELDS
+from omburo.sim_hw.runtime.scheduling import realtime_scheduling
 
 # avrdude's arduino/wiring programmers hold DTR low 50 ms, then wait 50 ms (ser_set_dtr_rts)
 RESET_PULSE_S = 0.05

@@ -14,7 +14,7 @@ Two clocks:
   firmware at that instant, and stamps what the firmware writes with the same instant, so
   byte timing, plant and firmware share one time line: a seed gives the same run every time,
   as fast as the machine allows. Two links (``LINKS``), one run: ``inproc`` (default) calls
-  sim_hw/lockstep.py's LockstepCore on an Engine in this process; ``pty`` forks
+  sim_hw/runtime/lockstep.py's LockstepCore on an Engine in this process; ``pty`` forks
   ``omburo sim-hw --lockstep`` and writes the bytes to its two ptys, opened with pyserial
   exactly as /dev/ttyUSB0 would be, each advance a frame on its control socket (the server
   there wraps the same core).
@@ -66,22 +66,22 @@ from omburo.host.targets.robot import (
     switch_off_pi,
 )
 from omburo.host.targets.scenario import Scenario
-from omburo.sim_hw import kinematics
-from omburo.sim_hw.client import LockstepClient, SimHwProcess, wait_readable
+from omburo.sim_hw.avr.virtual_board import RawPty
 from omburo.sim_hw.devices.engine import EngineConfig
 from omburo.sim_hw.devices.motor import COUNTS_PER_REV
-from omburo.sim_hw.lockstep import (
+from omburo.sim_hw.devices.sensors import true_euler
+from omburo.sim_hw.plant import kinematics
+from omburo.sim_hw.plant.params import PAPER, PlantParams
+from omburo.sim_hw.runtime.client import LockstepClient, SimHwProcess, wait_readable
+from omburo.sim_hw.runtime.device_process import Devices
+from omburo.sim_hw.runtime.lockstep import (
     ADVANCE_STATE_AT_T,
     ADVANCE_UNTIL_OUTPUT,
     Advance,
     LockstepCore,
     Snapshot,
 )
-from omburo.sim_hw.params import PAPER, PlantParams
-from omburo.sim_hw.process import Devices
-from omburo.sim_hw.realtime import realtime_scheduling
-from omburo.sim_hw.sensors import true_euler
-from omburo.sim_hw.virtual_board import RawPty
+from omburo.sim_hw.runtime.scheduling import realtime_scheduling
 
 ANGLE_LSB = 2.0**-ANGLE_FRAC  # the core's theta format, Q2.13 rad (host/firmware/facts.py)
 TICKS_PER_S = round(CONTROL_RATE_HZ)  # progress is reported once a simulated second
@@ -279,7 +279,7 @@ def run_lockstep(
     link: str = DEFAULT_LINK,
 ) -> tuple[Run, dict[str, Any]]:
     """``run_fil`` in lockstep (the scenario already checked), with the devices' own
-    account at the end: the "state" request's answer (sim_hw/lockstep.py
+    account at the end: the "state" request's answer (sim_hw/runtime/lockstep.py
     ``LockstepCore.state``: the plant's snapshot, the bus's and the IMU's counts, the byte
     faults per link, overruns, output nobody read, when the fall was seen), the same on
     either link (tests/host/test_fil_links.py).
@@ -327,7 +327,7 @@ class _InProcess:
 
 class _OverPtys:
     """The forked device process: the firmware's bytes over two ptys, each advance as a
-    binary frame on the control socket (sim_hw/lockstep.py's server around the same core);
+    binary frame on the control socket (sim_hw/runtime/lockstep.py's server around the same core);
     ``advance`` takes and gives what LockstepCore.advance does (no byte times)."""
 
     def __init__(self, proc: SimHwProcess) -> None:

@@ -28,8 +28,8 @@ from omburo.host.targets.metrics import (
     recovery_times,
 )
 from omburo.host.targets.scenario import Scenario
-from omburo.sim_hw.incline import eq13_lean
-from omburo.sim_hw.params import PAPER as PARAMS
+from omburo.sim_hw.plant.incline import eq13_lean
+from omburo.sim_hw.plant.params import PAPER as PARAMS
 
 # What a target may record beyond the Run's arrays, in run.extra["log"] (arrays of N rows;
 # the CSV columns of host/experiments/logs.py of the same names).

@@ -5,7 +5,7 @@ from the scenario, the seed and the plant parameters. ``engine_config`` is the o
 from it to the devices' ``EngineConfig`` (the ``host`` target in its own process, the
 ``simavr`` target); a device process gets that configuration as ``omburo sim-hw`` options
 (``sim_hw_args``, which sim-hw's parser turns back into the same EngineConfig, to the
-bit: sim_hw/cli.py ``config_args``). The ``sil`` target reads the robot's fields directly.
+bit: sim_hw/runtime/cli.py ``config_args``). The ``sil`` target reads the robot's fields directly.
 
 Conventions, decided here and nowhere else in host/targets:
 
@@ -25,13 +25,13 @@ from dataclasses import dataclass
 from typing import Any
 
 from omburo.host.targets.scenario import Scenario, com_offset_tilt_rad
-from omburo.sim_hw.cli import config_args
 from omburo.sim_hw.devices.engine import DeviceFault, EngineConfig, Push
+from omburo.sim_hw.devices.sensors import ImuModel
 from omburo.sim_hw.devices.wire import ByteFaults
-from omburo.sim_hw.params import PAPER, PlantParams
-from omburo.sim_hw.plant import Incline
+from omburo.sim_hw.plant.dynamics import Incline
+from omburo.sim_hw.plant.params import PAPER, PlantParams
 from omburo.sim_hw.profile import Profile, apply_profile
-from omburo.sim_hw.sensors import ImuModel
+from omburo.sim_hw.runtime.cli import config_args
 
 BYTE_FAULT_LINKS = ("dxl_rx", "dxl_tx", "imu_rx", "imu_tx")
 """The byte-fault keys of ``Scenario.byte_faults`` (link and direction, as sim-hw names them)."""
@@ -191,7 +191,7 @@ def engine_config(robot: SimulatedRobot) -> EngineConfig:
 
 
 def sim_hw_args(robot: SimulatedRobot) -> list[str]:
-    """The ``omburo sim-hw`` options (sim_hw/cli.py) of the robot's devices:
+    """The ``omburo sim-hw`` options (sim_hw/runtime/cli.py) of the robot's devices:
     ``engine_config``'s, crossed exactly (``config_args``: sim-hw's parser gives that
     EngineConfig back, to the bit).
 

@@ -15,7 +15,7 @@ from dataclasses import dataclass, replace
 from typing import Any
 
 from omburo.sim_hw.devices.engine import Push  # the one Push: sim-hw takes it as it is
-from omburo.sim_hw.plant import FLAT, Incline
+from omburo.sim_hw.plant.dynamics import FLAT, Incline
 
 Velocity = Callable[[float], tuple[float, float]]
 

@@ -17,7 +17,7 @@ Each 8 ms control period (125 Hz, Section II-D):
 A centre-of-mass offset d from the body's axis puts the centre of mass at atan(d / l) from
 the axis the IMU is fixed to, so the IMU reads theta + atan(d / l) where the model's theta is
 the angle of the centre-of-mass line (the inertia tensor's small rotation is neglected).
-The IMU's attitude comes from sim_hw.sensors (the same definition the simulated GX4 uses).
+The IMU's attitude comes from sim_hw.devices.sensors (the same definition the simulated GX4 uses).
 """
 
 from __future__ import annotations
@@ -41,11 +41,12 @@ from omburo.host.targets.result import TARGET_COLUMNS as LOG_COMMAND_COLUMNS
 from omburo.host.targets.result import Progress, Run
 from omburo.host.targets.robot import SimulatedRobot, robot_for, switch_off_pi
 from omburo.host.targets.scenario import Scenario
-from omburo.sim_hw import kinematics
-from omburo.sim_hw.devices import motor, mx64
-from omburo.sim_hw.params import MX64, PAPER, MotorParams, PlantParams
-from omburo.sim_hw.plant import Plant
-from omburo.sim_hw.sensors import true_euler
+from omburo.sim_hw.devices import motor
+from omburo.sim_hw.devices import mx64_bus as mx64
+from omburo.sim_hw.devices.sensors import true_euler
+from omburo.sim_hw.plant import kinematics
+from omburo.sim_hw.plant.dynamics import Plant
+from omburo.sim_hw.plant.params import MX64, PAPER, MotorParams, PlantParams
 
 __all__ = ["Run", "run_sil"]
 
@@ -66,7 +67,7 @@ class ServoModel:
     goal-torque word (addr 71) is a torque, once per control period; in wheel mode a Moving
     Speed word (addr 32) is the goal of the servo's speed loop, which acts every
     :attr:`substeps` of a period. Both are the ideal simulated servo's own laws
-    (sim_hw/devices/mx64.py ``TorqueLaw``, motor model of sim_hw/devices/motor.py)."""
+    (sim_hw/devices/mx64_bus.py ``TorqueLaw``, motor model of sim_hw/devices/motor.py)."""
 
     WHEEL_SUBSTEP_S = 1e-3  # the simulated servo's law acts every millisecond (its grid)
 

@@ -1,13 +1,13 @@
 """The paper's experiments with the real ATmega2560 binary in simavr (``--target simavr``).
 
 The ELF that ``make firmware`` builds (build/avr/omburo.elf: firmware/core, protocol, app and
-board/avr, never board/host) runs in libsimavr (sim_hw/avr.py). Its USART1 (the RS-485
+board/avr, never board/host) runs in libsimavr (sim_hw/avr/chip.py). Its USART1 (the RS-485
 bus) and USART2 (the IMU) are bridged to the same simulated MX-64 servos and 3DM-GX4-25 that
 ``omburo sim-hw`` runs (sim_hw.devices.Engine, in this process), with every byte stamped by
 the simulated chip's clock: the chip's cycle counter is the one clock of the run, so it is
 deterministic. USART0 (telemetry) is read back and decoded; velocity commands go in there.
 
-Co-simulation (sim_hw/avr_bridge.py): the chip runs in C until the devices could act (the
+Co-simulation (sim_hw/avr/bridge.py): the chip runs in C until the devices could act (the
 IMU's next packet, a fault, a bus packet's end arriving) or until it writes the last byte of a
 bus packet; there the bytes it sent go to the devices with their cycle stamps, and the
 devices' output is queued on the chip's USART at its exact cycle, before its first byte.
@@ -31,14 +31,14 @@ from omburo.host.targets.robot import UnsupportedScenarioError, engine_config, r
 from omburo.host.targets.scenario import Scenario
 from omburo.protocol.dynamixel import BROADCAST_ID, HEADER, Instruction
 from omburo.protocol.mx64 import BY_KEY
-from omburo.sim_hw.avr import F_CPU, AvrError, AvrTarget
-from omburo.sim_hw.avr_bridge import AvrDeviceBridge
+from omburo.sim_hw.avr.bridge import AvrDeviceBridge
+from omburo.sim_hw.avr.chip import F_CPU, AvrError, Mega2560
+from omburo.sim_hw.avr.vcd import watch_trace_pins, write_vcd
 from omburo.sim_hw.devices.engine import Engine
-from omburo.sim_hw.params import PAPER, PlantParams
-from omburo.sim_hw.robot import DEFAULT_ROBOT, load_robot, power_on
-from omburo.sim_hw.robot import Robot as RobotFile
-from omburo.sim_hw.sensors import true_euler
-from omburo.sim_hw.vcd import watch_trace_pins, write_vcd
+from omburo.sim_hw.devices.sensors import true_euler
+from omburo.sim_hw.plant.params import PAPER, PlantParams
+from omburo.sim_hw.robot_file import DEFAULT_ROBOT, load_robot, power_on
+from omburo.sim_hw.robot_file import Robot as RobotFile
 
 ROOT = Path(__file__).resolve().parents[2]
 ELF = ROOT / "build" / "avr" / "omburo.elf"
@@ -168,7 +168,7 @@ def run_simavr(
         The firmware; default: ``make firmware``'s build/avr/omburo.elf, built first.
     params : PlantParams
         Plant parameters of the simulated robot.
-    robot_file : sim_hw.robot.Robot, optional
+    robot_file : sim_hw.robot_file.Robot, optional
         How the board is wired and how the devices come up (default: robots/omburo.toml,
         this project's board). Any ATmega2560 image runs with its own: the metrics come
         from the plant's true state, so a firmware without this project's telemetry gets
@@ -178,9 +178,9 @@ def run_simavr(
         connects and continues (docs/debugging.md); simulated time stops while it holds it.
     vcd : Path, optional
         Write a value-change dump of the chip's pins and USART bytes here at the end
-        (sim_hw/vcd.py): the direction pin of the robot file and ``vcd_pins`` (e.g. "PH5").
+        (sim_hw/avr/vcd.py): the direction pin of the robot file and ``vcd_pins`` (e.g. "PH5").
     fast_forward : bool
-        Jump over the passes of a busy-wait whose state repeats (``AvrTarget``): the same
+        Jump over the passes of a busy-wait whose state repeats (``Mega2560``): the same
         run to the cycle, faster; off runs every instruction.
 
     Returns
@@ -211,7 +211,7 @@ def run_simavr(
         )
     robot = robot_for(sc, seed, params)
     elf = elf or build_elf()
-    target = AvrTarget(elf, fast_forward=fast_forward)
+    target = Mega2560(elf, fast_forward=fast_forward)
     traced = watch_trace_pins(target, board, vcd_pins) if vcd is not None else {}
     if gdb_port is not None:
         try:
@@ -245,7 +245,7 @@ def run_simavr(
                 target.uart_send(UART_TELEMETRY, velocity_command(*v))
                 v_cmd = v
         t_next = min(end, next_log)
-        bridge.run_to(t_next)  # chip and devices, met at their events (sim_hw/avr_bridge.py)
+        bridge.run_to(t_next)  # chip and devices, met at their events (sim_hw/avr/bridge.py)
         if UART_TELEMETRY is not None:
             tel = target.uart_received(UART_TELEMETRY, sent[UART_TELEMETRY])
             sent[UART_TELEMETRY] += len(tel)
@@ -327,7 +327,7 @@ def run_simavr(
             "simulated_s_per_wall_s": (rows_t[-1] if rows_t else 0.0) / max(wall_s, 1e-9),
             # the share of the run the CPU slept (hal_idle), cycles simavr skipped at once
             "chip_asleep_fraction": target.slept_cycles / max(target.cycle, 1),
-            # the share of the cycles in busy-wait passes jumped over (AvrTarget fast_forward)
+            # the share of the cycles in busy-wait passes jumped over (Mega2560 fast_forward)
             "chip_fast_forward_fraction": target.skipped_cycles / max(target.cycle, 1),
         },
     )

@@ -6,7 +6,7 @@
 #include <math.h>
 #include <string.h>
 
-/* The MX-64's Protocol 1.0 write rules; their sources are in sim_hw/devices/mx64.py's
+/* The MX-64's Protocol 1.0 write rules; their sources are in sim_hw/devices/mx64_bus.py's
  * module docstring and docs/foreign-firmware.md:
  * (a) a write of Goal Position (30) or Moving Speed (32), not covering Torque Enable (24),
  *     while the torque is off turns it on (servo_write);

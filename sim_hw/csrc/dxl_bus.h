@@ -1,7 +1,7 @@
 /* The MX-64 servos' bus: Dynamixel Protocol 1.0 framing as a servo hears it, the
  * instructions, the control table, the status packets with their wire times, the servos'
  * power-on and factory reset. The one implementation of the servos' behaviour on the bus;
- * sim_hw/devices/mx64.py configures it and reads its state (Mx64Bus, Mx64Servo), and
+ * sim_hw/devices/mx64_bus.py configures it and reads its state (Mx64Bus, Mx64Servo), and
  * tests/sim_hw/test_sim_hw_dynamixel.py checks it against the ROBOTIS e-manual.
  *
  * Every fact (the control table's layout, ranges, initial values and addresses, the

@@ -1,5 +1,5 @@
 /* The 3DM-GX4-25's data-sheet errors (imu_error.h). Every expression follows
- * sim_hw/sensors.py operation by operation, so the C grid step and the Python reference
+ * sim_hw/devices/sensors.py operation by operation, so the C grid step and the Python reference
  * give the same numbers. */
 #include <math.h>
 

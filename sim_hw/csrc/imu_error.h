@@ -1,5 +1,5 @@
 /* The 3DM-GX4-25's data-sheet errors in the engine's grid step (imu_error.c): the in-run
- * bias process and the gravity-trusting tilt filter. Python reference: sim_hw/sensors.py
+ * bias process and the gravity-trusting tilt filter. Python reference: sim_hw/devices/sensors.py
  * (ImuBias, ImuFilter, ImuSensor). Internal to the plant extension (not in the cffi cdef). */
 #ifndef OMBURO_IMU_ERROR_H
 #define OMBURO_IMU_ERROR_H

@@ -1,4 +1,4 @@
-/* The omniwheel's discrete rollers and their rolling resistance (plant.h, sim_hw/omniwheel.py
+/* The omniwheel's discrete rollers and their rolling resistance (plant.h, sim_hw/plant/omniwheel.py
  * for the physics, the values and their sources; docs/model.md, "Imperfections (IMU and
  * wheel)").
  *
@@ -54,7 +54,7 @@ void omniwheel_forces(const plant_params_t *p, const double state[8], double rhs
     }
 }
 
-/* ---- Slip ("wheel_slip"; sim_hw/omniwheel.py for the law, the values and their sources).
+/* ---- Slip ("wheel_slip"; sim_hw/plant/omniwheel.py for the law, the values and their sources).
  *
  * The contact sticks while the force that rolling without slip needs (plant_contact_force,
  * at each step's start) lies in the friction cone |F_t| <= mu_s N: then the step is the

@@ -10,7 +10,7 @@
 #define OMBURO_PLANT_H
 
 // @cffi-begin
-/* The contact's slip state ("wheel_slip": omniwheel.c, sim_hw/omniwheel.py). While the
+/* The contact's slip state ("wheel_slip": omniwheel.c, sim_hw/plant/omniwheel.py). While the
  * contact sticks, sd is zero and the paper's rolling constraint holds; while it slides,
  * s and sd are integrated with the robot and the ground's force is Coulomb friction. */
 typedef struct {
@@ -26,7 +26,7 @@ typedef struct {
     double mu_g, mu_1, mu_2, g;
     double gamma; /* slope of the ground (rad) */
     double beta;  /* azimuth of the downhill direction from the robot's X axis (rad) */
-    /* The omniwheel (omniwheel.c, sim_hw/omniwheel.py); all zero: the paper's smooth wheel */
+    /* The omniwheel (omniwheel.c, sim_hw/plant/omniwheel.py); all zero: the paper's smooth wheel */
     int n_rollers;             /* discrete rollers round the wheel (0: a smooth disc) */
     double roller_gap;         /* rad of wheel angle between two rollers' ends */
     double rolling_resistance; /* C_rr of the rollers on the ground (0: none) */
@@ -100,7 +100,7 @@ int plant_rk4(const plant_params_t *p, double state[8], const double u[2],
  * stretch of grid steps here in one call: each step takes the servos' torques
  * (servo_law_t: the torque law the control table sets, dxl_bus.c), integrates the plant one
  * RK4 step, differentiates the body's position and samples the IMU (imu_model_t, the
- * model of sim_hw/sensors.py). tests/sim_hw/test_sim_hw_batch.py checks that a stretch
+ * model of sim_hw/devices/sensors.py). tests/sim_hw/test_sim_hw_batch.py checks that a stretch
  * gives what single steps give. */
 
 enum { SERVO_OFF = 0, SERVO_TORQUE = 1, SERVO_WHEEL = 2, SERVO_POSITION = 3 };
@@ -184,7 +184,7 @@ typedef struct {
 
 /* One servo over dt with its law fixed (the motor model, the drive train if any, the
  * heating, the overheating cut): returns the torque its load receives. A grid step's, and
- * a bench's (sim_hw/bench.py). */
+ * a bench's (sim_hw/devices/bench.py). */
 double sim_servo_step(servo_law_t *s, double beta, double omega, double dt);
 /* nsteps grid steps of dt with f_body held; noise: noise_per_step standard normals per step
  * (the IMU's 12 first). */

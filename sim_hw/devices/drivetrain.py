@@ -38,7 +38,7 @@ from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from typing import Any
 
-from ..params import MX64
+from ..plant.params import MX64
 
 SUBSTEPS = 10  # motor-side substeps per 1 ms grid step (stability: module docstring)
 # armature switched off while another drive-train imperfection needs the motor side: a

@@ -4,7 +4,7 @@
 
 1. host bytes handed over with ``feed_dxl`` / ``feed_imu`` (stamped with their arrival
    times) are given to the devices in time order, each when simulated time reaches it;
-2. the plant (sim_hw.plant.Plant, RK4) advances on a fixed 1 kHz grid with the servos'
+2. the plant (sim_hw.plant.dynamics.Plant, RK4) advances on a fixed 1 kHz grid with the servos'
    torques held over each step (zero-order hold), the torques coming from each servo's
    motor model at the start of the step;
 3. at every grid point the IMU samples (its 1000 Hz base rate) and streams what is due;
@@ -14,7 +14,7 @@
 Results depend only on the configuration, the seed and the stamped input, never on how
 the calls to ``advance_to`` are sliced (the grid and the byte stamps fix every event).
 
-Motors to plant (eq. 1, sim_hw.kinematics): the first ID drives the wheel, the second
+Motors to plant (eq. 1, sim_hw.plant.kinematics): the first ID drives the wheel, the second
 the rollers; beta = beta_from_phi(phi), u = u_from_motor_torques(tau).
 """
 
@@ -29,17 +29,17 @@ import numpy as np
 
 from omburo.protocol import mx64
 
-from .. import kinematics, sensors
 from .._plant import ffi, lib
-from ..omniwheel import Omniwheel
-from ..params import PAPER, PlantParams
-from ..plant import FLAT, ContactReport, Incline, Plant
-from ..sensors import ImuModel, ImuReading
-from . import gx4
+from ..plant import kinematics
+from ..plant.dynamics import FLAT, ContactReport, Incline, Plant
+from ..plant.omniwheel import Omniwheel
+from ..plant.params import PAPER, PlantParams
+from . import gx4, sensors
 from .drivetrain import ServoImperfections
 from .gx4 import FACTORY, Gx4, Gx4Config, Gx4Settings
 from .motor import MotorModel
-from .mx64 import ALARM_BITS, Mx64Bus, Mx64Servo, configure_law
+from .mx64_bus import ALARM_BITS, Mx64Bus, Mx64Servo, configure_law
+from .sensors import ImuModel, ImuReading
 from .wire import ByteFaults, Link
 
 DeviceFaultKind = Literal[
@@ -160,12 +160,12 @@ class EngineConfig:
     imu_stream_at_startup: bool = False
     return_delay_value: int | None = None  # Return Delay Time (5) at power-on; None: table's
     # The servos' EEPROM at power-on beyond the table's initial values: (register key,
-    # value) pairs, e.g. both Angle Limits 0 for wheel mode (a robot file, sim_hw/robot.py)
+    # value) pairs, e.g. both Angle Limits 0 for wheel mode (a robot file, sim_hw/robot_file.py)
     servo_eeprom: tuple[tuple[str, int], ...] = ()
     # The GX4-25's saved filter format [(descriptor, decimation)]; None: the factory's
     imu_filter_format: tuple[tuple[int, int], ...] | None = None
-    # How the devices are mounted (robot file; sim_hw/robot.py): per servo +1 or -1
-    # (mirrored, Mx64Servo.direction), the IMU's mounting (sim_hw/sensors.py MOUNTINGS)
+    # How the devices are mounted (robot file; sim_hw/robot_file.py): per servo +1 or -1
+    # (mirrored, Mx64Servo.direction), the IMU's mounting (sim_hw/devices/sensors.py MOUNTINGS)
     servo_directions: tuple[int, int] = (1, 1)
     imu_mounting: str = sensors.DEFAULT_MOUNTING
     dxl_rx_faults: ByteFaults = field(default_factory=ByteFaults)
@@ -477,7 +477,7 @@ class Engine:
         ``bus_packet_end`` is the arrival of the next such byte (inf: none), as the servos
         answer only a whole packet. The other bounds: the IMU's next host byte, the next
         fault, the grid point of the IMU's next packet. A lower bound: the devices have to
-        be met there (an AVR co-simulation, sim_hw/avr_bridge.py)."""
+        be met there (an AVR co-simulation, sim_hw/avr/bridge.py)."""
         self._arm()
         return lib.eng_next_output_start(self._ce, bus_packet_end)
 

@@ -25,7 +25,7 @@ Behaviour (docs/reference/mip-gx4-25.md; codec omburo.protocol.mip):
   settings apply (whether they stream is ``Gx4Config.stream_at_startup``);
 - a baud change is acknowledged at the old rate and takes effect after the ACK;
 - every data field is read in the sensor's frame for its mounting (``Gx4Config.mounting``,
-  the robot file's imu.mounting; sim_hw/sensors.py "Mountings").
+  the robot file's imu.mounting; sim_hw/devices/sensors.py "Mountings").
 
 Not modelled: the other 0x80 fields (mag, delta theta, ...), filter commands (set 0x0D),
 GPS time, the real device's command processing time (``reply_delay_s`` stands in).
@@ -39,7 +39,7 @@ from dataclasses import dataclass, field, replace
 from omburo.protocol import mip
 from omburo.protocol.errors import MipError
 
-from ..sensors import DEFAULT_MOUNTING
+from .sensors import DEFAULT_MOUNTING
 from .wire import Link
 
 IMU_BASE_RATE_HZ = 1000  # reference sheet: IMU base rate 1000 Hz

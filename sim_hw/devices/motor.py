@@ -6,7 +6,7 @@ CW = negative (Present Speed 38, Present Load 40, Goal Torque 71 and wheel-mode 
 Speed 32; reference sheet "MX-64 control table"). Present Position (36) is
 ``(ZERO_COUNTS + round(beta * 4096 / 2 pi)) mod 4096``: it grows CCW and wraps.
 
-Motor model (sim_hw.params.MX64 at the battery voltage, 14.4 V):
+Motor model (sim_hw.plant.params.MX64 at the battery voltage, 14.4 V):
 
 - current to torque: tau = k_t I, k_t = torque per amp (7.3 N m / 5.2 A, e-manual);
 - Goal Torque (71): I = 4.5 mA x magnitude (bits 0-9), capped by Torque Limit (34) as raw
@@ -31,7 +31,7 @@ from omburo.protocol.mx64 import MAGNITUDE_MASK as MAGNITUDE_MASK
 from omburo.protocol.mx64 import from_sign_magnitude as from_sign_magnitude
 from omburo.protocol.mx64 import to_sign_magnitude
 
-from ..params import MX64, MotorParams
+from ..plant.params import MX64, MotorParams
 
 COUNTS_PER_REV = MX64.encoder_counts_per_rev  # 4096 (e-manual: 4096 pulse/rev)
 ZERO_COUNTS = 2048  # Present Position at beta = 0 (the MX-64's centre)

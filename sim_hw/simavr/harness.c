@@ -854,7 +854,7 @@ static void stub_output_end(omb_avr_t *h) {
 }
 
 /* The debugger holds the CPU: the run returns (cpu_Stopped) after one wait for it, so that
- * the caller's signal handlers (Ctrl-C, SIGTERM) run; sim_hw/avr.py runs on after them. */
+ * the caller's signal handlers (Ctrl-C, SIGTERM) run; sim_hw/avr/chip.py runs on after them. */
 static int held(const omb_avr_t *h) { return h->gdb && h->avr->state == cpu_Stopped; }
 
 int omb_avr_gdb_start(omb_avr_t *h, int port) {

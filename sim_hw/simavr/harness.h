@@ -1,5 +1,5 @@
 /* A deterministic, single-threaded libsimavr harness for the ATmega2560 firmware
- * (sim_hw/avr.py wraps it; docs/avr.md describes it).
+ * (sim_hw/avr/chip.py wraps it; docs/avr.md describes it).
  *
  * - load an ELF into a fresh atmega2560 at 16 MHz; SLEEP never sleeps in real time;
  * - run until a cycle count;

@@ -37,9 +37,9 @@ def sizes(out: str, elf: str) -> tuple[int, int]:
 
 
 def wall_speed(elf: Path, seconds: float) -> float:
-    from omburo.sim_hw.avr import AvrTarget
+    from omburo.sim_hw.avr.chip import Mega2560
 
-    t = AvrTarget(elf)
+    t = Mega2560(elf)
     t.run_until(F_CPU // 10)
     t0 = time.perf_counter()
     t.run_for(int(seconds * F_CPU))
@@ -47,7 +47,7 @@ def wall_speed(elf: Path, seconds: float) -> float:
 
 
 def main() -> None:
-    from omburo.sim_hw.avr import AvrTarget
+    from omburo.sim_hw.avr.chip import Mega2560
 
     fw_out = make("firmware")
     flash, ram = sizes(fw_out, "build/avr/omburo.elf")
@@ -63,7 +63,7 @@ def main() -> None:
                  "the stack gets the rest"))  # fmt: skip
 
     # the real firmware idle for 2 s of simulated time: no servo, no IMU answering
-    fw = AvrTarget(BUILD / "omburo.elf")
+    fw = Mega2560(BUILD / "omburo.elf")
     fw.run_until(2 * F_CPU)
     stack = fw.stack_high_water()
     rows.append(("firmware stack high-water, 2 s idle", f"{stack}", "bytes",
@@ -72,7 +72,7 @@ def main() -> None:
                  "bytes", "", "hal_avr.c + a 30-line echo loop; rings 736 bytes"))  # fmt: skip
 
     # app_poll per pass, with GPIOR0 markers 1 (before) and 2 (after) around it
-    mt = AvrTarget(BUILD / "omburo-markers.elf")
+    mt = Mega2560(BUILD / "omburo-markers.elf")
     mt.run_until(2 * F_CPU)
     marks = mt.markers()
     polls = [b[0] - a[0] for a, b in itertools.pairwise(marks) if a[1] == 1 and b[1] == 2]
@@ -84,7 +84,7 @@ def main() -> None:
                  f"{100 * polls[-1] / TICK:.1f} % of the 8 ms period"))  # fmt: skip
 
     # the board layer's own costs, from the self-test programs
-    tick = AvrTarget(BUILD / "selftest_tick.elf")
+    tick = Mega2560(BUILD / "selftest_tick.elf")
     tick.watch_pin("A", 0)
     tick.run_until(4 * TICK)
     de = tick.pin_changes("A", 0)[1:]

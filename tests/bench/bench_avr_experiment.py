@@ -5,7 +5,7 @@ simavr` runs it (its whole duration: the circle is measured over the last 10 s).
 IMU-to-torque latency and bus time per period are taken on the chip's side of the harness
 (host/targets/simavr.py says how); the stack is the painted high-water mark over the whole run.
 The speed is given by wall time and by CPU time (a shared machine slows the first only); the
-chip meets the devices at events (sim_hw/avr_bridge.py), their count a period is reported,
+chip meets the devices at events (sim_hw/avr/bridge.py), their count a period is reported,
 and the share of the cycles the chip slept (hal_idle).
 ``--json`` prints the figures as one JSON object instead of Markdown.
 """
@@ -41,7 +41,7 @@ def main() -> None:
     args = p.parse_args()
     ram = static_ram()
     sc = station_keeping()
-    import omburo.sim_hw.avr_bridge as bridge
+    import omburo.sim_hw.avr.bridge as bridge
 
     meetings = []
     plain_run_to = bridge.AvrDeviceBridge.run_to
@@ -104,7 +104,7 @@ def main() -> None:
     print(
         f"| simavr speed by CPU time | {figures['simulated_s_per_cpu_s']:.1f} | simulated s"
         f" per CPU s | - | {per_period:.1f} meetings of chip and devices a period"
-        " (sim_hw/avr_bridge.py) |"
+        " (sim_hw/avr/bridge.py) |"
     )
     print(
         f"| chip asleep over the run | {100 * e['chip_asleep_fraction']:.0f} | % of the cycles"

@@ -16,7 +16,7 @@ from pathlib import Path
 from omburo.host.arduino.sketch import build_sketch
 from omburo.host.experiments.scenarios import station_keeping
 from omburo.host.targets.simavr import run_simavr
-from omburo.sim_hw.robot import load_robot
+from omburo.sim_hw.robot_file import load_robot
 
 ROOT = Path(__file__).resolve().parents[2]  # the checkout (tests/bench/ is two below)
 EXAMPLE = ROOT / "examples" / "paper-controller"
@@ -25,7 +25,7 @@ PERIOD_S = 0.008  # its 125 Hz pass
 
 
 def _timed(duration: float, fast_forward: bool, elf: Path) -> dict[str, float]:
-    import omburo.sim_hw.avr_bridge as bridge
+    import omburo.sim_hw.avr.bridge as bridge
 
     meetings: list[int] = []
     plain = bridge.AvrDeviceBridge.run_to

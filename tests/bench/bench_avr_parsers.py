@@ -1,7 +1,7 @@
 """Cycles of parsing one input packet on the simulated ATmega2560.
 
 Builds tests/c/parser_cycles.c with avr-gcc and `make firmware`'s flags and runs it in the
-libsimavr harness (sim_hw/avr.py), reading its GPIOR0 markers. The packets are golden
+libsimavr harness (sim_hw/avr/chip.py), reading its GPIOR0 markers. The packets are golden
 vectors (tests/vectors/*.json): the filter packet the firmware streams at 125 Hz (0x82
 Euler + compensated rate, 38 bytes: app.c's message format, decimation 4 of 500 Hz), the
 reference sheet's IMU data packet (0x80 accel + gyro + Euler, 48 bytes) and a Dynamixel
@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from omburo.host.firmware.telemetry import disarm_command
-from omburo.sim_hw.avr import F_CPU, AvrError, AvrTarget
+from omburo.sim_hw.avr.chip import F_CPU, AvrError, Mega2560
 
 ROOT = Path(__file__).resolve().parents[2]
 AVR_CC = "avr-gcc"
@@ -68,7 +68,7 @@ def main() -> None:
                    "firmware/protocol/command.c"]  # fmt: skip
         cc = [AVR_CC, *firmware_flags(), f"-I{tmp}", *sources, "-Wl,--gc-sections", "-o", str(elf)]
         subprocess.run(cc, check=True, cwd=ROOT)
-        target = AvrTarget(elf)
+        target = Mega2560(elf)
         try:
             target.run_until(50_000_000)
         except AvrError:

@@ -3,7 +3,7 @@ least 2x fewer than the float build of the same law measured the same way).
 
 Builds tests/c/core_cycles.c with avr-gcc (-Os, as `make firmware`) twice, the fixed-point
 core and its float build (-DOMB_FLOAT_LAW, `make firmware FLOAT_LAW=1`), and runs each in
-the libsimavr harness (sim_hw/avr.py), reading the GPIOR0 markers around omb_core_step
+the libsimavr harness (sim_hw/avr/chip.py), reading the GPIOR0 markers around omb_core_step
 and around one float-to-fixed conversion of an IMU angle, then around the steps while the
 velocity reference ramps towards a command (the case where psidot_ref is formed again), the
 first steps after arming, a velocity-tracking trajectory of 1,500 steps, and the same
@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from omburo.sim_hw.avr import F_CPU, AvrError, AvrTarget
+from omburo.sim_hw.avr.chip import F_CPU, AvrError, Mega2560
 
 ROOT = Path(__file__).resolve().parents[2]
 FW = ROOT / "firmware"
@@ -41,7 +41,7 @@ def markers(flags: list[str], controller: Path = FW / "core/controller.c") -> li
              str(controller), str(FW / "core/imu_input.c"), "-o", str(elf)],
             check=True,
         )  # fmt: skip
-        target = AvrTarget(elf)
+        target = Mega2560(elf)
         try:
             target.run_until(100_000_000)  # ends at its cli + sleep long before
         except AvrError:

@@ -30,7 +30,7 @@ import numpy as np
 import omburo.host.targets.fil as fil
 from omburo.host.experiments.scenarios import station_keeping
 from omburo.host.targets.fil import LINKS, run_fil, run_lockstep
-from omburo.sim_hw.client import SimHwProcess
+from omburo.sim_hw.runtime.client import SimHwProcess
 
 PERIOD_S = 0.008
 # Lockstep speed on the realistic robot: issue 17's target, and issue 13's floor

@@ -100,7 +100,7 @@ def _p99(xs: list[float]) -> float:
 
 def main() -> None:
     # the loop as the real-time runners run theirs, SCHED_FIFO where permitted
-    # (sim_hw/realtime.py); the processes it starts from here on run normally
+    # (sim_hw/runtime/scheduling.py); the processes it starts from here on run normally
     try:
         os.sched_setscheduler(0, os.SCHED_FIFO | os.SCHED_RESET_ON_FORK, os.sched_param(50))
         how = "SCHED_FIFO 50"

@@ -12,7 +12,7 @@ import numpy as np
 
 from omburo.host.experiments.scenarios import sil_scenario as scenario
 from omburo.host.targets.sil import run_sil
-from omburo.sim_hw.plant import Plant
+from omburo.sim_hw.plant.dynamics import Plant
 
 
 def main() -> None:

@@ -19,8 +19,8 @@ import numpy as np
 
 from omburo.protocol import dynamixel as dxl
 from omburo.protocol import mip
-from omburo.sim_hw.client import SimHwProcess
-from omburo.sim_hw.realtime import realtime_scheduling
+from omburo.sim_hw.runtime.client import SimHwProcess
+from omburo.sim_hw.runtime.scheduling import realtime_scheduling
 
 TUNING: list[str] = []  # what realtime_scheduling could do here (printed with the figures)
 
@@ -130,7 +130,7 @@ def main() -> None:
     print(
         f"Real time on a shared machine (1-minute load average {load:.2f} on "
         f"{os.cpu_count()} CPUs): the tails are the scheduler's as much as the sim's. "
-        f"Scheduling (sim_hw/realtime.py): {'; '.join(TUNING)}.\n"
+        f"Scheduling (sim_hw/runtime/scheduling.py): {'; '.join(TUNING)}.\n"
     )
     print("| metric | value | unit | target | note |")
     print("|---|---:|---|---|---|")

@@ -20,7 +20,7 @@ pytestmark = pytest.mark.ffi
 
 
 def gap_us() -> int:
-    """The build's APP_CMD_GAP_US (app_config.h), read from the C."""
+    """The build's APP_CMD_GAP_US (firmware/options.h), read from the C."""
     c = ffi.new("app_config_t *")
     lib.app_config_get(c)
     return int(c.cmd_gap_us)
@@ -304,7 +304,7 @@ def test_the_gap_is_measured_across_the_clock_wrap() -> None:
 
 
 def test_the_gap_is_a_few_byte_times_plus_the_loop() -> None:
-    """app_config.h: three byte times of 10 bits at the command port's baud plus 4 ms, below
+    """firmware/options.h: three byte times of 10 bits at the command port's baud plus 4 ms, below
     a control period (8 ms) so a held DISARM still acts within one."""
     c = ffi.new("app_config_t *")
     lib.app_config_get(c)

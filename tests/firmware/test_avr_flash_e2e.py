@@ -68,9 +68,9 @@ def test_bootloader_image_sits_in_the_boot_section() -> None:
 
 
 def test_make_flash_through_the_bootloader_in_simavr(echo_hex: Path) -> None:
-    from omburo.sim_hw.avr import AvrTarget, UartPty
+    from omburo.sim_hw.avr.chip import Mega2560, UartPty
 
-    mega = AvrTarget(BOOTLOADER)
+    mega = Mega2560(BOOTLOADER)
     line = UartPty(mega, 0)
     try:
         proc = subprocess.Popen(

@@ -100,10 +100,10 @@ def test_flash_to_a_device_that_is_no_serial_port_is_refused() -> None:
 def test_firmware_runs_idle_in_simavr(firmware: tuple[Path, str]) -> None:
     if not Path("/usr/include/simavr/sim_avr.h").exists():
         pytest.skip("needs libsimavr headers (Debian: libsimavr-dev)")
-    from omburo.sim_hw.avr import AvrTarget
+    from omburo.sim_hw.avr.chip import Mega2560
 
     elf, out = firmware
-    t = AvrTarget(elf)
+    t = Mega2560(elf)
     t.run_until(F_CPU // 2)  # 0.5 s with no servo and no IMU answering
     assert t.state in ("running", "sleeping")  # asleep in hal_idle between its ticks
     assert t.read_symbol("reset_flags", 1) == b"\x01"  # no watchdog reset (WDRF) so far

@@ -18,7 +18,7 @@ import pytest
 from omburo.host.design import gains as gd
 from omburo.host.firmware.core import Core, goal_word_to_units, to_fix
 from omburo.sim_hw.devices import motor
-from omburo.sim_hw.params import MX64
+from omburo.sim_hw.plant.params import MX64
 
 pytestmark = pytest.mark.ffi
 

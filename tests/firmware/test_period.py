@@ -25,14 +25,14 @@ ROOT = Path(__file__).resolve().parents[2]
 def _copy_checkout(dst: Path) -> Path:
     """The parts a build and a design need: firmware/, host/gains.toml, the cffi builder (and
     the runner's C it builds in, host/firmware/csrc) and the source stamps it compiles in
-    (sim_hw/extensions.py)."""
+    (sim_hw/ffi/extensions.py)."""
     shutil.copytree(ROOT / "firmware", dst / "firmware")
     (dst / "host" / "firmware").mkdir(parents=True)
     (dst / "sim_hw").mkdir()
     shutil.copy(ROOT / "host" / "gains.toml", dst / "host" / "gains.toml")
     shutil.copy(ROOT / "host" / "firmware" / "build.py", dst / "host" / "firmware" / "build.py")
     shutil.copytree(ROOT / "host" / "firmware" / "csrc", dst / "host" / "firmware" / "csrc")
-    shutil.copy(ROOT / "sim_hw" / "extensions.py", dst / "sim_hw" / "extensions.py")
+    shutil.copy(ROOT / "sim_hw" / "ffi" / "extensions.py", dst / "sim_hw" / "ffi" / "extensions.py")
     return dst
 
 
@@ -89,7 +89,7 @@ def test_a_new_rate_reaches_the_design_the_host_build_the_facts_and_the_avr_time
         "print(facts.CONTROL_PERIOD_US, facts.CONTROL_RATE_HZ, facts.CONTROL_PERIOD_S,"
         " telemetry.PERIOD_S)"
     )
-    # a build of the changed copy's sources, loaded here on purpose (sim_hw/extensions.py)
+    # a build of the changed copy's sources, loaded here on purpose (sim_hw/ffi/extensions.py)
     env = {**os.environ, "OMBURO_FFI_DIR": str(ext), "OMBURO_FFI_OTHER_SOURCES": "1"}
     env.pop("LD_PRELOAD", None)  # the copy is not built with the sanitizers
     done = subprocess.run(

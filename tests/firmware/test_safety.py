@@ -105,7 +105,7 @@ def test_a_too_fast_imu_stream_gets_one_step_per_period() -> None:
     """Issue 18: filter packets every 0.5 ms (a GX4 misconfigured to 2 kHz) made the app step
     16 times per period (before the fix this test saw a step every 0.5 ms). Now a packet
     earlier than half a period after the step schedule is skipped and counted (imu_early),
-    and the schedule advances by a period less the 64 us slew (app_config.h): 0.8 % fast
+    and the schedule advances by a period less the 64 us slew (firmware/options.h): 0.8 % fast
     at most, every step a period apart to within the packet spacing (0.5 ms) and the
     slew."""
     from test_app_rig import Rig, filter_packet

@@ -91,7 +91,7 @@ def test_simavr_positions_include_the_slid_distance() -> None:
     slip time counts the periods that slid, as the host target's do."""
     from omburo.host.experiments.scenarios import incline
     from omburo.host.targets.simavr import run_simavr
-    from omburo.sim_hw.params import PAPER
+    from omburo.sim_hw.plant.params import PAPER
 
     run = run_simavr(incline(30.0).with_(duration_s=1.0, profile="realistic"), seed=0)
     s = run.state

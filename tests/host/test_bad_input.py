@@ -126,7 +126,7 @@ def bad_values(kind: str, tmp: Path) -> list[str]:
     """The table: every bad value of one option type."""
     fixed = {
         "seed": BAD_SEED,
-        "simhw_seed": ["-1", "x", "nan"],  # sim-hw's own parser (sim_hw/cli.py)
+        "simhw_seed": ["-1", "x", "nan"],  # sim-hw's own parser (sim_hw/runtime/cli.py)
         "seconds": BAD_SECONDS,
         "fault_seconds": ["2", "3", "inf", "nan", "1e308", "x"],
         "baud": BAD_BAUD,
@@ -138,7 +138,7 @@ def bad_values(kind: str, tmp: Path) -> list[str]:
         "step": ["0", "-5", "inf", "nan", "x"],
         "scheduler": BAD_SCHEDULER,
         "param": ["m_b", "m_b=x", "nosuch=1", "m_b=nan"],
-        "hold": ["-1", "inf", "nan", "x", ""],  # a time >= 0 (sim_hw/cli.py hold_seconds)
+        "hold": ["-1", "inf", "nan", "x", ""],  # a time >= 0 (sim_hw/runtime/cli.py hold_seconds)
     }
     if kind in fixed:
         return fixed[kind]
@@ -350,9 +350,9 @@ ROBOT_CASES = [
 def test_a_bad_robot_file_is_one_line(
     key: str, value: str, named: str, tmp: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    """Through ``python -m omburo.sim_hw.robot`` and ``load_robot`` (the Python API)."""
-    from omburo.sim_hw.robot import RobotFileError, load_robot
-    from omburo.sim_hw.robot import main as robot_main
+    """Through ``python -m omburo.sim_hw.robot_file`` and ``load_robot`` (the Python API)."""
+    from omburo.sim_hw.robot_file import RobotFileError, load_robot
+    from omburo.sim_hw.robot_file import main as robot_main
 
     path = tmp / "robot.toml"
     path.write_text(_robot_with(key, value))
@@ -364,7 +364,7 @@ def test_a_bad_robot_file_is_one_line(
 
 
 def test_robot_files_that_are_no_text_or_too_big_are_one_line(tmp: Path) -> None:
-    from omburo.sim_hw.robot import RobotFileError, load_robot
+    from omburo.sim_hw.robot_file import RobotFileError, load_robot
 
     (tmp / "latin1.toml").write_bytes(ROBOT.encode() + b"# caf\xe9\n")
     with pytest.raises(RobotFileError, match="not UTF-8"):
@@ -449,7 +449,7 @@ def test_the_python_api_checks_the_same_numbers() -> None:
     """Where the numbers enter from Python: the same refusals, each naming its key."""
     from omburo.host.experiments.runner import custom_scenario
     from omburo.sim_hw.devices.engine import Push
-    from omburo.sim_hw.params import PAPER
+    from omburo.sim_hw.plant.params import PAPER
     from omburo.sim_hw.profile import Profile, Setting
 
     cases = [

@@ -1,5 +1,5 @@
 """``omburo run --target board`` (host/targets/board.py) and ``omburo monitor`` commands,
-against pty stand-ins and against the virtual board (sim_hw/virtual_board.py)."""
+against pty stand-ins and against the virtual board (sim_hw/avr/virtual_board.py)."""
 
 from __future__ import annotations
 
@@ -27,8 +27,8 @@ from omburo.host.firmware.telemetry import SYNC, fletcher, velocity_command
 from omburo.host.targets import make_target
 from omburo.host.targets.board import _Commands, board_sim_hw_args
 from omburo.host.targets.robot import robot_for, sim_hw_args
-from omburo.sim_hw.client import SimHwProcess
-from omburo.sim_hw.virtual_board import PTY_DXL_TIMEOUT_US
+from omburo.sim_hw.avr.virtual_board import PTY_DXL_TIMEOUT_US
+from omburo.sim_hw.runtime.client import SimHwProcess
 
 ROOT = Path(__file__).resolve().parents[2]
 OMBURO = [sys.executable, "-m", "omburo.host.cli"]
@@ -241,7 +241,7 @@ def test_station_keeping_on_the_virtual_board_in_real_time(bench_elf: Path, tmp_
     # per frame): one per control step, a step per 8 ms period of board time, but for the
     # periods whose IMU packet came less than half a period after the last step (sim-hw
     # paces the IMU by the wall clock; on a loaded machine packets bunch): the firmware
-    # skips that step and counts it, imu_early (app_config.h). So the periods without a
+    # skips that step and counts it, imu_early (firmware/options.h). So the periods without a
     # frame are at most imu_early, and the first and last periods cut by the log's ends.
     board_s = float(rows[-1]["t_s"]) - float(rows[0]["t_s"])
     built = (int(rows[-1]["seq_count"]) - int(rows[0]["seq_count"])) % 65536 + 1
@@ -342,8 +342,8 @@ def test_the_state_log_carries_the_plants_position_with_the_slid_distance(tmp_pa
     do not give; read_state_log reads back exactly the record written."""
     from omburo.host.targets.board import read_state_log
     from omburo.sim_hw.devices.engine import EngineConfig
-    from omburo.sim_hw.omniwheel import Omniwheel, WheelSlip
-    from omburo.sim_hw.process import STATE_LOG_FIELDS, DeviceProcess
+    from omburo.sim_hw.plant.omniwheel import Omniwheel, WheelSlip
+    from omburo.sim_hw.runtime.device_process import STATE_LOG_FIELDS, DeviceProcess
 
     cfg = EngineConfig(omniwheel=Omniwheel(slip=WheelSlip(enabled=True)))
     path = tmp_path / "state.bin"

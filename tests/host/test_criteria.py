@@ -29,8 +29,8 @@ from omburo.host.targets.metrics import (
 )
 from omburo.host.targets.result import TILT_FELL_DEG, Run
 from omburo.host.targets.scenario import Push, Scenario, com_offset_tilt_rad
-from omburo.sim_hw.incline import eq13_lean
-from omburo.sim_hw.params import PAPER as PARAMS
+from omburo.sim_hw.plant.incline import eq13_lean
+from omburo.sim_hw.plant.params import PAPER as PARAMS
 
 DT = 0.008  # the control period (125 Hz): the runs' sample spacing
 # circle_diameter rounds each coordinate to 1e-9 m (metrics.py) before the circle: the

@@ -9,7 +9,7 @@ import pytest
 
 from omburo.host.experiments import envelope as env
 from omburo.sim_hw.devices.engine import EngineConfig
-from omburo.sim_hw.params import PAPER
+from omburo.sim_hw.plant.params import PAPER
 from omburo.sim_hw.profile import Profile, apply_profile
 
 

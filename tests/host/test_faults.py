@@ -64,7 +64,7 @@ def test_the_thresholds_follow_from_the_firmware_limits() -> None:
     through, from limit + 2 periods (40 ms) the torque goes off; servo dropouts up to
     miss_limit - 1 periods (16 ms) are ridden through, from miss_limit periods (24 ms) not."""
     t = thresholds()
-    assert (t.imu_stale_limit, t.servo_miss_limit) == (3, 3)  # gains.toml, app_config.h
+    assert (t.imu_stale_limit, t.servo_miss_limit) == (3, 3)  # gains.toml, firmware/options.h
     assert (t.imu_ride_through_s, t.imu_torque_off_s) == pytest.approx((0.024, 0.040))
     assert (t.servo_ride_through_s, t.servo_torque_off_s) == pytest.approx((0.016, 0.024))
     imu = {d: Cell("dropout", "imu", duration_s=d).ride_through() for d in (0.024, 0.032, 0.04)}

@@ -118,7 +118,7 @@ def test_realtime_scheduling_is_best_effort_and_put_back() -> None:
     import gc
     import os
 
-    from omburo.sim_hw.realtime import realtime_scheduling
+    from omburo.sim_hw.runtime.scheduling import realtime_scheduling
 
     child = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(30)"])
     try:

@@ -1,6 +1,6 @@
 """The host target's two lockstep links give the same run: the devices in the runner's own
 process (``--link inproc``, the default) and the forked sim-hw over ptys (``--link pty``),
-both driving sim_hw/lockstep.py's LockstepCore (host/targets/fil.py)."""
+both driving sim_hw/runtime/lockstep.py's LockstepCore (host/targets/fil.py)."""
 
 from __future__ import annotations
 
@@ -13,7 +13,7 @@ from omburo.host.targets.fil import run_lockstep
 from omburo.host.targets.result import Run
 from omburo.host.targets.robot import engine_config, robot_for, sim_hw_args
 from omburo.host.targets.scenario import Push, Scenario
-from omburo.sim_hw.plant import Incline
+from omburo.sim_hw.plant.dynamics import Incline
 
 pytestmark = [pytest.mark.ffi]
 
@@ -96,7 +96,7 @@ def test_the_pty_links_options_give_the_same_config_back() -> None:
     whose degrees are not round radians): config -> argv -> config. Planted bug: formatting
     the bias as ``repr(math.degrees(rad))`` without the exact search fails the CoM case
     (a few ulps off)."""
-    from omburo.sim_hw import cli
+    from omburo.sim_hw.runtime import cli
 
     parser = cli._Parser()
     cli.add_arguments(parser)

@@ -114,7 +114,7 @@ def test_montecarlo_takes_the_com_offset_in_mm_as_run_does(capsys) -> None:
 
 
 def test_a_good_robot_file_is_said_valid_with_what_it_describes(tmp_path: Path) -> None:
-    """`python -m omburo.sim_hw.robot FILE` printed nothing for a good file; another wiring
+    """`python -m omburo.sim_hw.robot_file FILE` printed nothing for a good file; another wiring
     (tests/robots/usart3-pc5.toml) is described as that file says, not as this board is."""
     import subprocess
     import sys
@@ -122,7 +122,7 @@ def test_a_good_robot_file_is_said_valid_with_what_it_describes(tmp_path: Path) 
     root = Path(__file__).resolve().parents[2]
     for name, usart, pin in (("robots/omburo.toml", 1, "PA0"),
                              ("tests/robots/usart3-pc5.toml", 3, "PC5")):  # fmt: skip
-        proc = subprocess.run([sys.executable, "-m", "omburo.sim_hw.robot", str(root / name)],
+        proc = subprocess.run([sys.executable, "-m", "omburo.sim_hw.robot_file", str(root / name)],
                               capture_output=True, text=True, timeout=60)  # fmt: skip
         assert proc.returncode == 0 and proc.stderr == "", proc.stderr
         lines = proc.stdout.splitlines()
@@ -319,7 +319,7 @@ def test_the_virtual_board_defaults_to_its_build_for_ptys_and_says_a_wrong_pairi
     import sys
 
     from omburo.host.targets.simavr import ROOT, build_elf
-    from omburo.sim_hw.virtual_board import PTY_DXL_TIMEOUT_US, pairing_note
+    from omburo.sim_hw.avr.virtual_board import PTY_DXL_TIMEOUT_US, pairing_note
 
     build = ROOT / "build"
     assert pairing_note(build / f"avr-dxl{PTY_DXL_TIMEOUT_US}" / "omburo.elf") is None

@@ -12,7 +12,7 @@ import pytest
 from omburo.host.experiments.scenarios import station_keeping, velocity_tracking
 from omburo.host.targets import make_target
 from omburo.host.targets.robot import UnsupportedScenarioError
-from omburo.sim_hw.robot import DEFAULT_ROBOT, load_robot, parse_robot
+from omburo.sim_hw.robot_file import DEFAULT_ROBOT, load_robot, parse_robot
 
 ROOT = Path(__file__).resolve().parents[2]
 EXAMPLE = ROOT / "examples" / "arduino-wheel-mode"

@@ -14,7 +14,7 @@ from omburo.host.experiments.scenarios import Scenario, station_keeping
 from omburo.host.targets import make_target
 from omburo.host.targets.result import Run
 from omburo.host.targets.robot import engine_config, robot_for, sim_hw_args
-from omburo.sim_hw import cli
+from omburo.sim_hw.runtime import cli
 
 HOLD_S = 0.4
 

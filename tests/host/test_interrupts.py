@@ -6,7 +6,7 @@
 - ``omburo montecarlo --out`` stopped by SIGINT, SIGTERM or SIGKILL: the finished runs are in
   the journal, the message says how to resume, ``--resume`` finishes the campaign, and no pool
   worker (nor the resource tracker) outlives the parent;
-- the device process (sim_hw/client.py, forked and as ``python -m``, in real time as ``run
+- the device process (sim_hw/runtime/client.py, forked and as ``python -m``, in real time as ``run
   --clock realtime`` starts it) ends when its parent gets SIGINT, SIGTERM or SIGKILL.
 """
 
@@ -223,7 +223,7 @@ def test_campaign_stopped_keeps_its_runs_and_its_children_end(
 DEVICE_PARENT = textwrap.dedent(
     """
     import sys, time
-    from omburo.sim_hw.client import SimHwProcess
+    from omburo.sim_hw.runtime.client import SimHwProcess
     fork = sys.argv[1] == "fork"
     args = ["--lockstep"] if fork else []  # real time when started as python -m
     with SimHwProcess(args, fork=fork) as p:

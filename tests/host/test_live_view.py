@@ -141,7 +141,7 @@ def test_a_client_decodes_the_log_channels_and_the_pose_of_what_was_offered() ->
 
 def test_the_pose_follows_the_state_and_the_encoders() -> None:
     from omburo.host.live import _Encoders, pose_of
-    from omburo.sim_hw.params import PAPER
+    from omburo.sim_hw.plant.params import PAPER
 
     row = {"theta1_rad": 0.1, "theta2_rad": -0.2, "x_m": 1.0, "y_m": 2.0, "imu_pitch_rad": 9}
     assert pose_of(row, (5.0, 5.0)) == {"pitch": 0.1, "roll": -0.2, "x": 1.0, "y": 2.0}

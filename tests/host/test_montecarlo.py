@@ -31,7 +31,7 @@ from omburo.host.campaigns.montecarlo import (
     summarize,
 )
 from omburo.host.cli import main
-from omburo.sim_hw.params import PAPER
+from omburo.sim_hw.plant.params import PAPER
 
 SHORT = Spread(duration_s=2.0)
 

@@ -107,11 +107,11 @@ def test_released_at_once_it_falls_as_an_unpowered_robot_until_its_first_command
 
     from omburo.host.targets.robot import engine_config, robot_for
     from omburo.protocol.dynamixel import Instruction
-    from omburo.sim_hw.avr import AvrTarget
-    from omburo.sim_hw.avr_bridge import AvrDeviceBridge
+    from omburo.sim_hw.avr.bridge import AvrDeviceBridge
+    from omburo.sim_hw.avr.chip import Mega2560
     from omburo.sim_hw.devices.engine import Engine
-    from omburo.sim_hw.robot import load_robot, power_on
-    from omburo.sim_hw.sensors import true_euler
+    from omburo.sim_hw.devices.sensors import true_euler
+    from omburo.sim_hw.robot_file import load_robot, power_on
 
     board = load_robot(ROBOT)
     roles = board.roles()
@@ -121,7 +121,7 @@ def test_released_at_once_it_falls_as_an_unpowered_robot_until_its_first_command
     def engine() -> Engine:
         return Engine(power_on(board, engine_config(robot_for(sc, 0))))
 
-    eng, chip = engine(), AvrTarget(elf)
+    eng, chip = engine(), Mega2560(elf)
     bridge = AvrDeviceBridge(
         chip, eng, roles["dynamixel"], roles["imu"], direction_pin=(pin.port, pin.bit)
     )

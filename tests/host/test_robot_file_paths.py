@@ -1,7 +1,7 @@
 """Every robot-file key means the same on every path (docs/robot-file.md, "Paths").
 
 The simulated devices come up from the robot file through one mapping,
-``sim_hw.robot.power_on``: simavr (``omburo run --target simavr --robot``) calls it on its
+``sim_hw.robot_file.power_on``: simavr (``omburo run --target simavr --robot``) calls it on its
 own engine; sim-hw (``omburo sim-hw --robot``), which the virtual board's and a real
 board's runs talk to (``--target board`` passes the file on, ``board_sim_hw_args``), calls
 it on the engine its options describe. The board's keys say which USART is which, read by
@@ -20,9 +20,9 @@ import pytest
 from omburo.host.experiments.scenarios import station_keeping
 from omburo.host.targets.board import board_sim_hw_args
 from omburo.host.targets.robot import engine_config, robot_for
-from omburo.sim_hw import cli
 from omburo.sim_hw.devices.engine import Engine
-from omburo.sim_hw.robot import DEFAULT_ROBOT, load_robot, power_on
+from omburo.sim_hw.robot_file import DEFAULT_ROBOT, load_robot, power_on
+from omburo.sim_hw.runtime import cli
 
 # (key, a value other than robots/omburo.toml's)
 CHANGES = [

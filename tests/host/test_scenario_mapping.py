@@ -12,8 +12,8 @@ import pytest
 from omburo.host.experiments.scenarios import Push, Scenario
 from omburo.host.firmware.core import Core
 from omburo.host.targets.robot import engine_config, robot_for, sim_hw_args, switch_off_pi
-from omburo.sim_hw.params import PAPER
-from omburo.sim_hw.plant import Incline
+from omburo.sim_hw.plant.dynamics import Incline
+from omburo.sim_hw.plant.params import PAPER
 
 SC = Scenario(
     "mapped",

@@ -18,7 +18,7 @@ from omburo.host.targets.sil import (
     encoder_speed,
     run_sil,
 )
-from omburo.sim_hw.params import MX64
+from omburo.sim_hw.plant.params import MX64
 
 pytestmark = pytest.mark.ffi
 

@@ -94,13 +94,13 @@ def test_sketch_folders_are_checked(tmp_path: Path) -> None:
 def test_a_sketch_builds_and_runs_in_simavr(tmp_path: Path) -> None:
     """Serial (USART0) says hello from setup, through a function in another .ino that is
     used before it is defined; Serial1 (USART1) prints from loop after 20 ms."""
-    from omburo.sim_hw.avr import F_CPU, AvrTarget
+    from omburo.sim_hw.avr.chip import F_CPU, Mega2560
 
     d = _sketch(tmp_path, "Hello", {"Hello.ino": HELLO, "b.ino": HELLO_B})
     b = sk.build_sketch(d, tmp_path / "build")
     assert b.elf.is_file() and b.hex.read_text().startswith(":")
     assert 0 < b.flash_bytes < 253952 and 0 < b.ram_bytes < 8192
-    target = AvrTarget(b.elf)
+    target = Mega2560(b.elf)
     target.run_for(F_CPU // 10)  # 100 ms
     assert target.uart_bytes(0) == b"hello42\r\n"
     assert target.uart_bytes(1) == b"x"
@@ -158,11 +158,11 @@ def test_libraries_given_and_bundled_are_found_from_their_headers(tmp_path: Path
     """EEPROM (the core's own), a 1.5 library and a 1.0 one (``--library``): found by their
     headers, compiled (the 1.5 one's examples/ is not), and the program runs: 2 * 21
     written to and read back from the EEPROM, plus 100 from the flat library."""
-    from omburo.sim_hw.avr import F_CPU, AvrTarget
+    from omburo.sim_hw.avr.chip import F_CPU, Mega2560
 
     d = _sketch(tmp_path, "Libs", {"Libs.ino": USES_LIBS})
     b = sk.build_sketch(d, tmp_path / "build", _libraries(tmp_path))
-    target = AvrTarget(b.elf)
+    target = Mega2560(b.elf)
     target.run_for(F_CPU // 20)  # 50 ms: setup has run
     assert target.uart_bytes(0) == b"142\r\n"
 

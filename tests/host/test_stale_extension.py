@@ -21,7 +21,7 @@ from typing import Any
 
 import pytest
 
-from omburo.sim_hw import extensions
+from omburo.sim_hw.ffi import extensions
 
 ROOT = Path(__file__).resolve().parents[2]
 TOP = ("host", "protocol", "sim_hw", "firmware")

@@ -35,8 +35,8 @@ from omburo.host.targets import (
     make_target,
 )
 from omburo.host.targets.robot import engine_config, robot_for, sim_hw_args
-from omburo.sim_hw.params import PAPER
-from omburo.sim_hw.plant import Incline
+from omburo.sim_hw.plant.dynamics import Incline
+from omburo.sim_hw.plant.params import PAPER
 
 FIELDS = {f.name for f in dataclasses.fields(Scenario)}
 
@@ -211,7 +211,7 @@ def _everything() -> Scenario:
 
 
 def _parsed(args: list[str]):
-    from omburo.sim_hw.cli import add_arguments, config_from_args
+    from omburo.sim_hw.runtime.cli import add_arguments, config_from_args
 
     p = argparse.ArgumentParser()
     add_arguments(p)
@@ -220,7 +220,7 @@ def _parsed(args: list[str]):
 
 def test_the_host_and_simavr_targets_simulate_the_same_robot() -> None:
     """sim-hw's parser turns the host target's options into the simavr target's
-    EngineConfig, exactly (sim_hw/cli.py config_args)."""
+    EngineConfig, exactly (sim_hw/runtime/cli.py config_args)."""
     robot = robot_for(_everything(), seed=3)
     assert _parsed(sim_hw_args(robot)) == engine_config(robot)
 
@@ -321,9 +321,9 @@ finite = st.floats(-1e3, 1e3, allow_nan=False)
 
 @given(finite, finite)
 def test_the_pair_forms_of_the_kinematics_are_the_array_forms_bit_for_bit(a, b) -> None:
-    """SIL calls sim_hw.kinematics' two-number forms every period (arrays cost it a third
+    """SIL calls sim_hw.plant.kinematics' two-number forms every period (arrays cost it a third
     of its speed); they are the same arithmetic as the array forms, so exactly equal."""
-    from omburo.sim_hw import kinematics
+    from omburo.sim_hw.plant import kinematics
 
     assert kinematics.beta_from_phi_pair(PAPER, a, b) == tuple(
         kinematics.beta_from_phi(PAPER, np.array([a, b]))

@@ -11,7 +11,7 @@ fork of this process, which has imported pytest, numpy, hypothesis and the simul
 (never ``omburo.host``, which the mutants change), so a run costs the tests, not the
 interpreter's start. C: each patch of ``C_MUTANTS`` applied to the firmware core, a parser
 or a device model; the extension is rebuilt on import (a changed source stamp,
-sim_hw/extensions.py), the tests named run in a new interpreter, the file is restored.
+sim_hw/ffi/extensions.py), the tests named run in a new interpreter, the file is restored.
 Prints every survivor (a mutant no test failed on); exit 1 when one is not in ``EXPLAINED``.
 
 Usage: python tests/mutation/run_mutation.py [--python-only | --c-only] [MODULE ...]
@@ -324,7 +324,7 @@ def preload(modules: list[str], mutated: str) -> None:
             with contextlib.suppress(Exception):
                 importlib.import_module(name)
     if "omburo.host._firmware" in modules:
-        from omburo.sim_hw import extensions
+        from omburo.sim_hw.ffi import extensions
 
         extensions.load("omburo.host._firmware", "omburo.host.firmware.build")
     name = "omburo." + mutated.removesuffix(".py").replace("/", ".")

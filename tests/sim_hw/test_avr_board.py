@@ -65,10 +65,10 @@ def selftests() -> dict[str, Path]:
     return {name: BUILD / f"selftest_{name}.elf" for name in ("echo", "baud", "tick", "hang")}
 
 
-def target(elf: Path):  # -> AvrTarget, imported late: the skip comes first
-    from omburo.sim_hw.avr import AvrTarget
+def target(elf: Path):  # -> Mega2560, imported late: the skip comes first
+    from omburo.sim_hw.avr.chip import Mega2560
 
-    return AvrTarget(elf)
+    return Mega2560(elf)
 
 
 def test_selftests_fit_the_chip(selftests: dict[str, Path]) -> None:

@@ -1,4 +1,4 @@
-"""The chip and the devices met at events (sim_hw/avr_bridge.py, the harness's
+"""The chip and the devices met at events (sim_hw/avr/bridge.py, the harness's
 omb_avr_run_until_event) instead of fixed slices: the same run whatever the slice cap (the
 events decide, not the slicing), servo answers on the chip at their exact cycle, and few
 meetings a control period."""
@@ -55,9 +55,9 @@ def _stops_on_echo(elf: Path, data: bytes, mip: bool = False) -> list[int]:
     """Feed ``data`` to USART1 of the echo selftest and run event to event: the indices of
     the echoed bytes after which the harness stopped for a packet's end (Dynamixel, or
     ``mip``: a byte that may end a MIP packet)."""
-    from omburo.sim_hw.avr import AvrTarget
+    from omburo.sim_hw.avr.chip import Mega2560
 
-    chip = AvrTarget(elf)
+    chip = Mega2560(elf)
     chip.run_until(50_000)  # hal_init done
     chip.uart_send(1, data, chip.cycle + 100)
     end = chip.cycle + 100 + (len(data) + 4) * 700 + 5000
@@ -152,9 +152,9 @@ def elf():
 def test_a_stop_on_the_bus_is_right_after_the_last_byte_of_a_packet(elf) -> None:
     # the harness's framing alone (FF FF ID LEN, LEN bytes) decides; every stop on USART1
     # must leave the bytes sent so far as whole Dynamixel packets, back to back
-    from omburo.sim_hw.avr import AvrTarget
+    from omburo.sim_hw.avr.chip import Mega2560
 
-    chip = AvrTarget(elf)
+    chip = Mega2560(elf)
     stops = 0
     while chip.cycle < 16_000_000 * 0.3 and stops < 40:
         if chip.run_until_event(chip.cycle + 1_600_000, packet_uarts=(1,)) == 1:
@@ -175,7 +175,7 @@ def test_the_run_does_not_depend_on_the_slice_cap_and_the_bus_time_is_exact(elf)
     # bytes (sync write 14, bulk read 13, two statuses of 10) at simavr's 11 bits a byte
     # at 1 Mbps, 0.517 ms, plus the chip's own gaps; a servo answer queued late (fixed
     # 50 us slices once made it 0.55 ms, up to 0.57) would add to it.
-    import omburo.sim_hw.avr_bridge as bridge
+    import omburo.sim_hw.avr.bridge as bridge
     from omburo.host.targets.simavr import run_simavr
 
     sc = station_keeping().with_(duration_s=2.0)
@@ -198,11 +198,11 @@ def test_a_control_period_is_a_handful_of_meetings(elf) -> None:
     # the IMU packet, the torque write and the bulk read (stops on the chip's side), their
     # arrivals at the servos, the period's end: about 6, never the ~70 fixed slices
     from omburo.host.targets.robot import engine_config, robot_for
-    from omburo.sim_hw.avr import AvrTarget
-    from omburo.sim_hw.avr_bridge import AvrDeviceBridge
+    from omburo.sim_hw.avr.bridge import AvrDeviceBridge
+    from omburo.sim_hw.avr.chip import Mega2560
     from omburo.sim_hw.devices.engine import Engine
 
-    chip = AvrTarget(elf)
+    chip = Mega2560(elf)
     eng = Engine(engine_config(robot_for(station_keeping(), 0)))
     b = AvrDeviceBridge(chip, eng, dxl_uart=1, imu_uart=2)
     b.run_to(1.0)  # the boot and its configuration

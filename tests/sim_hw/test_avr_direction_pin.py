@@ -1,6 +1,6 @@
 """The servo bus's direction pin (the robot file's ``servo_direction_pin``, the transceiver's
 DE and /RE): in simavr the firmware's bytes reach the servos only while it drives the pin
-high, the servos' bytes reach the chip only while it is low (sim_hw/avr_bridge.py, the
+high, the servos' bytes reach the chip only while it is low (sim_hw/avr/bridge.py, the
 harness's omb_avr_uart_direction_pin). A sketch that forgets either edge gets no answer
 (never driving: the servos hear nothing; never releasing: no status arrives whole, only
 what starts while its last byte may still be leaving); the one that switches it, as the
@@ -33,10 +33,10 @@ def _run(tmp: Path, forget: str | None) -> tuple[int, int, int]:
     chip."""
     from omburo.host.arduino.sketch import build_sketch
     from omburo.host.targets.robot import engine_config, robot_for
-    from omburo.sim_hw.avr import AvrTarget
-    from omburo.sim_hw.avr_bridge import AvrDeviceBridge
+    from omburo.sim_hw.avr.bridge import AvrDeviceBridge
+    from omburo.sim_hw.avr.chip import Mega2560
     from omburo.sim_hw.devices.engine import Engine
-    from omburo.sim_hw.robot import load_robot, power_on
+    from omburo.sim_hw.robot_file import load_robot, power_on
 
     src = tmp / "paper-controller"
     shutil.copytree(EXAMPLE, src)
@@ -51,7 +51,7 @@ def _run(tmp: Path, forget: str | None) -> tuple[int, int, int]:
     pin = board.board.servo_direction_pin
     sc = station_keeping().with_(hold_s=1.0)
     eng = Engine(power_on(board, engine_config(robot_for(sc, 0))))
-    chip = AvrTarget(elf)
+    chip = Mega2560(elf)
     bus = roles["dynamixel"]
     received = []
     link = eng.dxl_link

@@ -36,16 +36,16 @@ def _cosim(elf: Path, fast_forward: bool, seconds: float, gate: bool = True) -> 
     way with its cycle, on all four USARTs, and of the plant's state every 8 ms; and the
     share of the cycles jumped over."""
     from omburo.host.targets.robot import engine_config, robot_for
-    from omburo.sim_hw.avr import AvrTarget
-    from omburo.sim_hw.avr_bridge import AvrDeviceBridge
+    from omburo.sim_hw.avr.bridge import AvrDeviceBridge
+    from omburo.sim_hw.avr.chip import Mega2560
     from omburo.sim_hw.devices.engine import Engine
-    from omburo.sim_hw.robot import load_robot, power_on
+    from omburo.sim_hw.robot_file import load_robot, power_on
 
     board = load_robot(EXAMPLE / "robot.toml")
     roles = board.roles()
     sc = station_keeping().with_(duration_s=seconds, hold_s=0.3)
     eng = Engine(power_on(board, engine_config(robot_for(sc, 0))))
-    chip = AvrTarget(elf, fast_forward=fast_forward)
+    chip = Mega2560(elf, fast_forward=fast_forward)
     pin = board.board.servo_direction_pin
     direction = (pin.port, pin.bit) if gate else None
     bridge = AvrDeviceBridge(chip, eng, roles["dynamixel"], roles["imu"], direction_pin=direction)

@@ -30,10 +30,10 @@ def idle_elf() -> Path:
     return BUILD / "selftest_idle.elf"
 
 
-def target(elf: Path):  # -> AvrTarget, imported late: the skip comes first
-    from omburo.sim_hw.avr import AvrTarget
+def target(elf: Path):  # -> Mega2560, imported late: the skip comes first
+    from omburo.sim_hw.avr.chip import Mega2560
 
-    return AvrTarget(elf)
+    return Mega2560(elf)
 
 
 def test_an_idle_loop_sleeps_and_the_tick_wakes_it(idle_elf: Path) -> None:
@@ -120,8 +120,8 @@ def test_the_firmware_sleeps_between_its_events_and_loses_no_time() -> None:
     within a byte time (160 cycles at 1 Mbps) of every burst's last stop bit."""
     from omburo.host.targets.robot import engine_config, robot_for
     from omburo.host.targets.simavr import build_elf, run_simavr
-    from omburo.sim_hw.avr import AvrTarget
-    from omburo.sim_hw.avr_bridge import AvrDeviceBridge
+    from omburo.sim_hw.avr.bridge import AvrDeviceBridge
+    from omburo.sim_hw.avr.chip import Mega2560
     from omburo.sim_hw.devices.engine import Engine
 
     elf = build_elf()
@@ -134,7 +134,7 @@ def test_the_firmware_sleeps_between_its_events_and_loses_no_time() -> None:
     bus = np.array(e["bus_time_per_period_s"])
     assert 47 * 11e-6 <= bus.min() and bus.max() < 47 * 11e-6 + 5e-6
 
-    chip = AvrTarget(elf)
+    chip = Mega2560(elf)
     chip.watch_pin("A", 0)  # PA0 = Arduino D22: MAX485 DE and /RE (robots/omburo.toml)
     eng = Engine(engine_config(robot_for(station_keeping(), 0)))
     AvrDeviceBridge(chip, eng, dxl_uart=1, imu_uart=2).run_to(1.5)

@@ -1,4 +1,4 @@
-"""An image is checked before simavr loads it (sim_hw/avr.py check_image, issue 27): ``--elf
+"""An image is checked before simavr loads it (sim_hw/avr/chip.py check_image, issue 27): ``--elf
 /bin/ls`` segfaulted the loader, an ATmega328P program ran as a Mega's, and the project's own
 HEX was refused although --help says ELF or HEX."""
 
@@ -13,7 +13,7 @@ import pytest
 from test_avr_board import BUILD, build
 
 from omburo.host.cli import main
-from omburo.sim_hw.avr import FLASH_BYTES, AvrError, AvrTarget, check_image
+from omburo.sim_hw.avr.chip import FLASH_BYTES, AvrError, Mega2560, check_image
 
 needs_avr = pytest.mark.skipif(
     shutil.which("avr-gcc") is None, reason="avr-gcc not installed (make setup installs it)"
@@ -32,7 +32,7 @@ def test_a_program_of_another_machine_is_refused() -> None:
     with pytest.raises(AvrError, match="ELF"):
         check_image("/bin/ls")
     with pytest.raises(AvrError, match="ELF"):
-        AvrTarget("/bin/ls")  # refused before simavr's loader (it segfaulted)
+        Mega2560("/bin/ls")  # refused before simavr's loader (it segfaulted)
 
 
 @needs_avr

@@ -20,7 +20,7 @@ import pytest
 from omburo.host.firmware import params as prm
 from omburo.host.firmware.loader import lib
 from omburo.host.firmware.telemetry import TelemetryStream
-from omburo.sim_hw.avr import F_CPU, AvrTarget
+from omburo.sim_hw.avr.chip import F_CPU, Mega2560
 
 ROOT = Path(__file__).resolve().parents[2]
 RAM_START = 0x200  # the ATmega2560's internal SRAM starts after the extended I/O (datasheet)
@@ -37,7 +37,7 @@ def elf() -> Path:
     return build_elf()
 
 
-def ask(t: AvrTarget, frame: bytes, cmd: int, seconds: float = 0.05) -> prm.Reply:
+def ask(t: Mega2560, frame: bytes, cmd: int, seconds: float = 0.05) -> prm.Reply:
     """One command on the telemetry USART, `seconds` of the chip's time, its one reply."""
     start = t.uart_count(TELEMETRY)
     t.uart_send(TELEMETRY, frame)
@@ -53,8 +53,8 @@ def block(values: list[int]) -> bytes:
     return body + binascii.crc_hqx(body, 0xFFFF).to_bytes(2, "little")
 
 
-def booted(elf: Path, eeprom: bytes | None = None) -> AvrTarget:
-    t = AvrTarget(elf)
+def booted(elf: Path, eeprom: bytes | None = None) -> Mega2560:
+    t = Mega2560(elf)
     if eeprom is not None:
         t.load_eeprom(eeprom)
     t.run_until(int(0.1 * F_CPU))  # boot reads the block; nothing answers: boot retries
@@ -152,7 +152,7 @@ def test_param_commands_on_the_virtual_board_keep_a_save_across_restarts(tmp_pat
     finally:
         proc.send_signal(signal.SIGTERM)
         proc.wait(timeout=60)
-    assert eeprom.stat().st_size == AvrTarget.EEPROM_SIZE
+    assert eeprom.stat().st_size == Mega2560.EEPROM_SIZE
     proc, tty = _board(eeprom)  # a new process: the board's EEPROM from the file
     try:
         link, client = _client(tty)

@@ -1,4 +1,4 @@
-"""The servo bench (sim_hw/bench.py): its log format, and the servo model fitted back to a
+"""The servo bench (sim_hw/devices/bench.py): its log format, and the servo model fitted back to a
 log the simulator wrote with known values (issue 26)."""
 
 from __future__ import annotations
@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from omburo.sim_hw import bench
+from omburo.sim_hw.devices import bench
 from omburo.sim_hw.devices.drivetrain import ServoImperfections
 
 

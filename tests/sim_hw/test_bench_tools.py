@@ -1,5 +1,5 @@
 """The bench tools on the ATmega2560 image (docs/debugging.md): simavr's gdb stub driven by
-avr-gdb in batch mode, and the value-change dump (sim_hw/vcd.py) read back with an
+avr-gdb in batch mode, and the value-change dump (sim_hw/avr/vcd.py) read back with an
 independent VCD parser (vcdvcd)."""
 
 from __future__ import annotations
@@ -116,14 +116,14 @@ def test_the_trace_holds_the_bus_bytes_and_the_direction_pin_around_each_write(
     import vcdvcd
 
     from omburo.host.targets.robot import engine_config, robot_for
-    from omburo.sim_hw.avr import AvrTarget
-    from omburo.sim_hw.avr_bridge import AvrDeviceBridge
+    from omburo.sim_hw.avr.bridge import AvrDeviceBridge
+    from omburo.sim_hw.avr.chip import Mega2560
+    from omburo.sim_hw.avr.vcd import SIMAVR_BITS_PER_BYTE, watch_trace_pins, write_vcd
     from omburo.sim_hw.devices.engine import Engine
-    from omburo.sim_hw.robot import DEFAULT_ROBOT, load_robot
-    from omburo.sim_hw.vcd import SIMAVR_BITS_PER_BYTE, watch_trace_pins, write_vcd
+    from omburo.sim_hw.robot_file import DEFAULT_ROBOT, load_robot
 
     robot = load_robot(DEFAULT_ROBOT)
-    chip = AvrTarget(elf)
+    chip = Mega2560(elf)
     pins = watch_trace_pins(chip, robot, ["PH5"])
     eng = Engine(engine_config(robot_for(station_keeping(), 0)))
     AvrDeviceBridge(chip, eng, dxl_uart=1, imu_uart=2).run_to(0.5)
@@ -155,7 +155,7 @@ def test_the_trace_holds_the_bus_bytes_and_the_direction_pin_around_each_write(
         return any(rise <= t < fall for rise, fall in highs)
 
     for c, _ in sent:  # each byte written to UDR1 with the driver on (simavr's TXC,
-        # which releases it, ticks on its own clock: sim_hw/vcd.py; not the drawn frame's end)
+        # which releases it, ticks on its own clock: sim_hw/avr/vcd.py; not the drawn frame's end)
         assert driving(c * PS_PER_CYCLE), f"byte at cycle {c}: driver off"
     byte_ps = chip.uart_cycles_per_byte(1) * PS_PER_CYCLE
     for c, _ in replies:  # half duplex: the servos answer on a released bus, but for the

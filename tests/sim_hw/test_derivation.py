@@ -1,6 +1,6 @@
 """The paper's printed dynamics against a derivation from its own modelling choices.
 
-sim_hw/derivation.py derives M, C, F, G from the positions and energies of Appendix A;
+sim_hw/plant/derivation.py derives M, C, F, G from the positions and energies of Appendix A;
 here every printed entry of M, C, F, G (Appendix A) and of A, B (Appendix B) is compared
 with it symbolically. Exactly the entries listed in docs/errata.md may disagree, and they
 must disagree in the documented way.
@@ -14,7 +14,7 @@ from pathlib import Path
 import pytest
 import sympy as sp
 
-from omburo.sim_hw.derivation import derive, linearized_state_space, paper_printed, symbols
+from omburo.sim_hw.plant.derivation import derive, linearized_state_space, paper_printed, symbols
 
 pytestmark = pytest.mark.slow
 

@@ -28,11 +28,11 @@ import pytest
 
 from omburo.sim_hw.devices.drivetrain import ServoImperfections
 from omburo.sim_hw.devices.engine import Engine, EngineConfig
-from omburo.sim_hw.params import PAPER
-from omburo.sim_hw.sensors import ImuModel
+from omburo.sim_hw.devices.sensors import ImuModel
+from omburo.sim_hw.plant.params import PAPER
 
 # l and g at the smallest the parameter check takes (a thousandth of Table II's,
-# sim_hw/params.py): gravity's torque on the body m_b g l is then a millionth of the paper's
+# sim_hw/plant/params.py): gravity's torque on the body m_b g l is then a millionth of the paper's
 # (about 3e-6 N m), far below the motor torques these figures are read at
 FREE = replace(PAPER, mu_g=0.0, mu_1=0.0, mu_2=0.0, l=PAPER.l / 1000, g=PAPER.g / 1000)
 RPM_UNIT_RAD_S = 0.114 * 2 * math.pi / 60  # e-manual: Present Speed 0.114 rpm a unit

@@ -38,7 +38,7 @@ import pytest
 from omburo.protocol import dynamixel as dxl
 from omburo.sim_hw.devices.engine import DeviceFault, Engine, EngineConfig, Push
 from omburo.sim_hw.devices.wire import ByteFaults
-from omburo.sim_hw.plant import Incline
+from omburo.sim_hw.plant.dynamics import Incline
 from omburo.sim_hw.profile import Profile, apply_profile
 
 pytestmark = [pytest.mark.ffi]

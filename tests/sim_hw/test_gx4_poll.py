@@ -18,7 +18,7 @@ from hypothesis import strategies as st
 
 from omburo.protocol import mip
 from omburo.sim_hw.devices.engine import Engine, EngineConfig
-from omburo.sim_hw.sensors import ImuModel
+from omburo.sim_hw.devices.sensors import ImuModel
 
 THETA = (0.03, -0.02)  # rad: the body's initial pitch, roll (so the angles are not zero)
 
@@ -50,7 +50,7 @@ def test_poll_filter_data_acks_then_sends_the_fields_in_the_order_asked() -> Non
     assert ack.ack == (0x03, 0)
     assert data.descriptor_set == 0x82
     assert [f.descriptor for f in data.fields] == [0x0E, 0x05]
-    # filter Euler angles: roll, pitch of the body (sim_hw/sensors.py: +theta2, +theta1 on
+    # filter Euler angles: roll, pitch of the body (sim_hw/devices/sensors.py: +theta2, +theta1 on
     # flat ground), valid flag 1; the body has barely moved in 30 ms (float32 and a few
     # tens of microradians of fall since t = 0: 1e-3 rad is loose)
     roll, pitch, _yaw, valid = struct.unpack(">fffH", data.fields[1].data)

@@ -18,19 +18,10 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from omburo.sim_hw import sensors
 from omburo.sim_hw._plant import ffi, lib
+from omburo.sim_hw.devices import sensors
 from omburo.sim_hw.devices.engine import EngineConfig, Push
-from omburo.sim_hw.omniwheel import (
-    Omniwheel,
-    OmniwheelRollers,
-    RollerFriction,
-    contact_height,
-    roller_passing_hz,
-)
-from omburo.sim_hw.params import PAPER
-from omburo.sim_hw.plant import Incline, Plant
-from omburo.sim_hw.sensors import (
+from omburo.sim_hw.devices.sensors import (
     ImuBias,
     ImuFilter,
     ImuModel,
@@ -40,6 +31,15 @@ from omburo.sim_hw.sensors import (
     tilt_from_accel,
     true_euler,
 )
+from omburo.sim_hw.plant.dynamics import Incline, Plant
+from omburo.sim_hw.plant.omniwheel import (
+    Omniwheel,
+    OmniwheelRollers,
+    RollerFriction,
+    contact_height,
+    roller_passing_hz,
+)
+from omburo.sim_hw.plant.params import PAPER
 
 sys.path.insert(0, str(Path(__file__).parent))
 from test_sim_hw_batch import assert_same_run, torque_loop

@@ -19,8 +19,8 @@ from omburo.sim_hw.devices import drivetrain as dtr
 from omburo.sim_hw.devices.drivetrain import DriveState, ServoImperfections
 from omburo.sim_hw.devices.engine import Engine, EngineConfig
 from omburo.sim_hw.devices.motor import GOAL_TORQUE_UNIT_A, SPEED_UNIT_RAD_S, from_sign_magnitude
-from omburo.sim_hw.devices.mx64 import Measured, ServoRig
-from omburo.sim_hw.params import MX64
+from omburo.sim_hw.devices.mx64_bus import Measured, ServoRig
+from omburo.sim_hw.plant.params import MX64
 from omburo.sim_hw.profile import SERVO_SIDE, Profile, Setting, apply_profile
 
 REG = mx64.BY_KEY
@@ -305,7 +305,7 @@ def test_bad_profiles_are_refused_by_name(text: str, word: str) -> None:
 
 
 def test_sim_hw_refuses_a_bad_profile_option(capsys: pytest.CaptureFixture[str]) -> None:
-    from omburo.sim_hw.cli import main
+    from omburo.sim_hw.runtime.cli import main
 
     assert main(["--profile=/nonexistent/profile.toml"]) == 2
     err = capsys.readouterr().err

@@ -6,9 +6,9 @@ import math
 
 import pytest
 
-from omburo.sim_hw.incline import eq13_lean, static_balance
-from omburo.sim_hw.params import PAPER
-from omburo.sim_hw.plant import Incline, Plant
+from omburo.sim_hw.plant.dynamics import Incline, Plant
+from omburo.sim_hw.plant.incline import eq13_lean, static_balance
+from omburo.sim_hw.plant.params import PAPER
 
 
 @pytest.mark.parametrize("gamma_deg", [0, 5, 10, 15, 20, 25, 30])

@@ -9,9 +9,9 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from omburo.sim_hw import kinematics as kin
-from omburo.sim_hw.params import PAPER
-from omburo.sim_hw.plant import Plant
+from omburo.sim_hw.plant import kinematics as kin
+from omburo.sim_hw.plant.dynamics import Plant
+from omburo.sim_hw.plant.params import PAPER
 
 finite = st.floats(-100, 100, allow_nan=False)
 

@@ -1,4 +1,4 @@
-"""LockstepCore (sim_hw/lockstep.py): what a lockstep request does to the devices, the same
+"""LockstepCore (sim_hw/runtime/lockstep.py): what a lockstep request does to the devices, the same
 called directly (a runner's own process) as through the device process's control socket."""
 
 from __future__ import annotations
@@ -10,16 +10,16 @@ import pytest
 
 from omburo.protocol import dynamixel as dxl
 from omburo.protocol import mip
-from omburo.sim_hw.cli import add_arguments, config_from_args
-from omburo.sim_hw.client import LockstepClient, SimHwProcess
 from omburo.sim_hw.devices.engine import Engine
-from omburo.sim_hw.lockstep import (
+from omburo.sim_hw.runtime.cli import add_arguments, config_from_args
+from omburo.sim_hw.runtime.client import LockstepClient, SimHwProcess
+from omburo.sim_hw.runtime.device_process import Devices
+from omburo.sim_hw.runtime.lockstep import (
     ADVANCE_STATE_AT_T,
     ADVANCE_UNTIL_OUTPUT,
     LockstepCore,
     brief_snapshot,
 )
-from omburo.sim_hw.process import Devices
 
 ARGS = ["--lockstep", "--seed", "6", "--theta0-deg", "2,-1", "--profile", "realistic"]
 SETUP = (

@@ -1,6 +1,6 @@
-"""Mountings from the robot file: the IMU's axes in the body (sim_hw/sensors.py
+"""Mountings from the robot file: the IMU's axes in the body (sim_hw/devices/sensors.py
 "Mountings", the GX4's output in that frame) and a servo mounted mirrored
-(Mx64Servo.direction); what this project's firmware accepts (sim_hw/robot.py)."""
+(Mx64Servo.direction); what this project's firmware accepts (sim_hw/robot_file.py)."""
 
 from __future__ import annotations
 
@@ -16,11 +16,11 @@ from hypothesis_budget import examples
 
 from omburo.protocol import dynamixel as dxl
 from omburo.protocol import mip
-from omburo.sim_hw import robot as rb
-from omburo.sim_hw import sensors
+from omburo.sim_hw import robot_file as rb
+from omburo.sim_hw.devices import sensors
 from omburo.sim_hw.devices.engine import Engine, EngineConfig
 from omburo.sim_hw.devices.motor import CW_BIT
-from omburo.sim_hw.sensors import MOUNTINGS, ImuModel, ImuReading
+from omburo.sim_hw.devices.sensors import MOUNTINGS, ImuModel, ImuReading
 
 ROOT = Path(__file__).resolve().parents[2]
 

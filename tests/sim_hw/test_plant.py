@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 import sympy as sp
 
-from omburo.sim_hw.derivation import INCLINE_NAMES, PARAM_NAMES, derive
-from omburo.sim_hw.linear import linearize, paper_state_space
-from omburo.sim_hw.params import PAPER, PlantParams
-from omburo.sim_hw.plant import Incline, Plant, initial_state
+from omburo.sim_hw.plant.derivation import INCLINE_NAMES, PARAM_NAMES, derive
+from omburo.sim_hw.plant.dynamics import Incline, Plant, initial_state
+from omburo.sim_hw.plant.linear import linearize, paper_state_space
+from omburo.sim_hw.plant.params import PAPER, PlantParams
 
 FRICTIONLESS = PAPER.with_changes(mu_g=0.0, mu_1=0.0, mu_2=0.0)
 

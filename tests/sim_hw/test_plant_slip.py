@@ -1,4 +1,4 @@
-"""The wheel's slip as motion ("wheel_slip"; sim_hw/omniwheel.py, csrc/omniwheel.c):
+"""The wheel's slip as motion ("wheel_slip"; sim_hw/plant/omniwheel.py, csrc/omniwheel.c):
 the contact slides past mu_s N, Coulomb friction while it does, re-sticks, and leaves the
 no-slip model untouched when nothing slides."""
 
@@ -14,10 +14,10 @@ import numpy as np
 import pytest
 import sympy as sp
 
-from omburo.sim_hw.derivation import INCLINE_NAMES, PARAM_NAMES, derive, derive_slip
-from omburo.sim_hw.omniwheel import GROUND_FRICTION, KINETIC_RATIO, Omniwheel, WheelSlip
-from omburo.sim_hw.params import PAPER
-from omburo.sim_hw.plant import Incline, Plant, initial_state
+from omburo.sim_hw.plant.derivation import INCLINE_NAMES, PARAM_NAMES, derive, derive_slip
+from omburo.sim_hw.plant.dynamics import Incline, Plant, initial_state
+from omburo.sim_hw.plant.omniwheel import GROUND_FRICTION, KINETIC_RATIO, Omniwheel, WheelSlip
+from omburo.sim_hw.plant.params import PAPER
 from omburo.sim_hw.profile import IMPERFECTIONS, Profile
 
 FRICTIONLESS = PAPER.with_changes(mu_g=0.0, mu_1=0.0, mu_2=0.0)

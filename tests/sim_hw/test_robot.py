@@ -1,4 +1,4 @@
-"""The robot file (sim_hw/robot.py): this project's board, every refusal, another wiring."""
+"""The robot file (sim_hw/robot_file.py): this project's board, every refusal, another wiring."""
 
 from __future__ import annotations
 
@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 
 from omburo.protocol import dynamixel as dxl
-from omburo.sim_hw import robot as rb
-from omburo.sim_hw import sensors
+from omburo.sim_hw import robot_file as rb
+from omburo.sim_hw.devices import sensors
 
 ROOT = Path(__file__).resolve().parents[2]
 OMBURO = ROOT / "robots" / "omburo.toml"
@@ -50,7 +50,7 @@ def test_this_projects_board_is_the_committed_wiring_header() -> None:
     robot = rb.load_robot(OMBURO)
     header = (ROOT / "firmware" / "board" / "avr" / "wiring_generated.h").read_text()
     assert header == rb.render_wiring_header(robot), (
-        "regenerate: python -m omburo.sim_hw.robot robots/omburo.toml "
+        "regenerate: python -m omburo.sim_hw.robot_file robots/omburo.toml "
         "--header firmware/board/avr/wiring_generated.h"
     )
     table = (ROOT / "docs" / "wiring.md").read_text()
@@ -65,7 +65,7 @@ def test_this_projects_board_is_the_committed_wiring_header() -> None:
 
 
 def test_the_named_mounting_is_the_sensor_models() -> None:
-    """'z-down-x-back' is how the GX4-25 sits on OmBURo: sim_hw/sensors.py's R_BODY_IMU."""
+    """'z-down-x-back' is how the GX4-25 sits on OmBURo: sim_hw/devices/sensors.py's R_BODY_IMU."""
     assert np.array_equal(rb.MOUNTINGS["z-down-x-back"], sensors.R_BODY_IMU.round())
     for name, r in rb.MOUNTINGS.items():  # every choice a proper rotation
         assert np.allclose(r @ r.T, np.eye(3)) and np.isclose(np.linalg.det(r), 1.0), name
@@ -137,7 +137,9 @@ def test_a_bad_file_is_refused_in_one_line_naming_the_key(
     assert "\n" not in msg and key in msg and str(path) in msg
     # The command line says the same in one line on stderr, exit 2, no traceback
     proc = subprocess.run(
-        [sys.executable, "-m", "omburo.sim_hw.robot", str(path)], capture_output=True, text=True
+        [sys.executable, "-m", "omburo.sim_hw.robot_file", str(path)],
+        capture_output=True,
+        text=True,
     )
     assert proc.returncode == 2 and proc.stdout == ""
     assert proc.stderr.count("\n") == 1 and key in proc.stderr and "Traceback" not in proc.stderr
@@ -162,7 +164,7 @@ def test_the_firmware_built_for_another_wiring_uses_it(tmp_path: Path) -> None:
     USART1. Booted in simavr for 50 ms, the firmware's first Dynamixel packets (it pings the
     servos at boot) come out of USART3 with PC5 high around them, MIP commands out of USART1,
     and nothing out of the USARTs the default wiring uses for them (2 for the IMU)."""
-    from omburo.sim_hw.avr import F_CPU, AvrTarget
+    from omburo.sim_hw.avr.chip import F_CPU, Mega2560
 
     path = ALT
     proc = subprocess.run(
@@ -173,7 +175,7 @@ def test_the_firmware_built_for_another_wiring_uses_it(tmp_path: Path) -> None:
     )
     assert proc.returncode == 0, proc.stdout + proc.stderr
     elf = ROOT / "build" / "avr-usart3-pc5" / "omburo.elf"
-    target = AvrTarget(elf)
+    target = Mega2560(elf)
     target.watch_pin("C", 5)
     target.run_for(F_CPU // 20)
     bus = target.uart_bytes(3)

@@ -17,9 +17,9 @@ from omburo.protocol import dynamixel as dxl
 from omburo.protocol import mip, mx64
 from omburo.sim_hw.devices.drivetrain import ServoImperfections
 from omburo.sim_hw.devices.engine import DeviceFault, Engine, EngineConfig, Push
+from omburo.sim_hw.devices.sensors import ImuModel
 from omburo.sim_hw.devices.wire import ByteFaults
-from omburo.sim_hw.plant import Incline
-from omburo.sim_hw.sensors import ImuModel
+from omburo.sim_hw.plant.dynamics import Incline
 
 REG = mx64.BY_KEY
 Script = Callable[[int], tuple[bytes, bytes]]  # slot -> (bus bytes, IMU bytes) at its start

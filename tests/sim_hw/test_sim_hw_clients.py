@@ -15,7 +15,7 @@ import mscl
 import pytest
 from dynamixel_sdk import port_handler
 
-from omburo.sim_hw.client import SimHwProcess
+from omburo.sim_hw.runtime.client import SimHwProcess
 
 COMM_SUCCESS = sdk.COMM_SUCCESS
 
@@ -60,7 +60,7 @@ def test_sdk_writes_and_range_error(port: sdk.PortHandler) -> None:
     pk = sdk.PacketHandler(1.0)
     assert pk.write1ByteTxRx(port, 1, 25, 1) == (COMM_SUCCESS, 0)  # LED
     assert pk.read1ByteTxRx(port, 1, 25)[0] == 1
-    # a goal write turns the torque on (sim_hw/devices/mx64.py, write rule (a)): Torque
+    # a goal write turns the torque on (sim_hw/devices/mx64_bus.py, write rule (a)): Torque
     # Limit 0 first keeps the roller still, so that the robot is at rest for MSCL below
     assert pk.write2ByteTxRx(port, 2, 34, 0) == (COMM_SUCCESS, 0)
     assert pk.write2ByteTxRx(port, 2, 30, 1000) == (COMM_SUCCESS, 0)
@@ -113,7 +113,7 @@ def test_mscl_configures_and_streams(simhw: SimHwProcess) -> None:
                 for point in packet.data():
                     values[point.channelName()] = point.as_float()
         assert len(values) == 9, values
-        # upright at rest: +1 g on z (IMU axes = body axes, sim_hw/sensors.py); the noise is
+        # upright at rest: +1 g on z (IMU axes = body axes, sim_hw/devices/sensors.py); the noise is
         # 2e-3 g per sample, so 0.02 g is ten sigma
         assert values["scaledAccelZ"] == pytest.approx(-1.0, abs=0.02)  # z down, at rest
         # the attitude is the bias given on the command line (noise 5e-5 rad)

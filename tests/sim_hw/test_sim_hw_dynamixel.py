@@ -22,7 +22,7 @@ from omburo.sim_hw.devices.motor import (
     position_counts,
 )
 from omburo.sim_hw.devices.wire import RX_LINE_CAPACITY
-from omburo.sim_hw.params import MX64
+from omburo.sim_hw.plant.params import MX64
 
 BYTE_1M = 10e-6  # one 8N1 byte at 1 Mbps
 

@@ -9,9 +9,9 @@ import sys
 import pytest
 
 from omburo.protocol import dynamixel as dxl
-from omburo.sim_hw.cli import main
 from omburo.sim_hw.devices.engine import DeviceFault, Engine, EngineConfig
 from omburo.sim_hw.devices.wire import ByteFaults
+from omburo.sim_hw.runtime.cli import main
 
 
 def poll(e: Engine, n: int) -> tuple[bytes, int]:

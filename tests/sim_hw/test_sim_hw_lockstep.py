@@ -15,9 +15,9 @@ import pytest
 
 from omburo.protocol import dynamixel as dxl
 from omburo.protocol import mip
-from omburo.sim_hw.client import LockstepClient, SimHwProcess
 from omburo.sim_hw.devices.engine import Engine, EngineConfig
-from omburo.sim_hw.lockstep import MAX_REQUEST_BYTES
+from omburo.sim_hw.runtime.client import LockstepClient, SimHwProcess
+from omburo.sim_hw.runtime.lockstep import MAX_REQUEST_BYTES
 
 
 def open_raw(path: str) -> int:

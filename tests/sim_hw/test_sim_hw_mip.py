@@ -13,8 +13,8 @@ from hypothesis_budget import examples
 from omburo.protocol import mip
 from omburo.sim_hw.devices.engine import DeviceFault, Engine, EngineConfig
 from omburo.sim_hw.devices.gx4 import packet_timeout_s
+from omburo.sim_hw.devices.sensors import ImuModel
 from omburo.sim_hw.devices.wire import RX_LINE_CAPACITY
-from omburo.sim_hw.sensors import ImuModel
 
 
 def exchange(e: Engine, packet: bytes, wait: float = 0.01) -> list[mip.MipPacket]:

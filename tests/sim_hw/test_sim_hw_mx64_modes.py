@@ -1,7 +1,7 @@
 """The simulated MX-64 against the e-manual's Protocol 1.0 behaviour: what a write does to
 Torque Enable, EEPROM and Lock, wheel and joint mode, Torque Limit, Present Load, Moving.
 
-Sources: the "write rules" comment in sim_hw/devices/mx64.py and docs/foreign-firmware.md
+Sources: the "write rules" comment in sim_hw/devices/mx64_bus.py and docs/foreign-firmware.md
 ("MX-64 Protocol 1.0 behaviours"); the control table in docs/reference/dynamixel-mx64.md.
 """
 
@@ -20,8 +20,8 @@ from omburo.sim_hw.devices.motor import (
     SPEED_UNIT_RAD_S,
     from_sign_magnitude,
 )
-from omburo.sim_hw.devices.mx64 import Measured, ServoRig
-from omburo.sim_hw.params import MX64
+from omburo.sim_hw.devices.mx64_bus import Measured, ServoRig
+from omburo.sim_hw.plant.params import MX64
 
 RANGE = dxl.ErrorFlags.RANGE
 

@@ -1,4 +1,4 @@
-"""The IMU's sensor model (sim_hw/sensors.py) against independent derivations."""
+"""The IMU's sensor model (sim_hw/devices/sensors.py) against independent derivations."""
 
 from __future__ import annotations
 
@@ -9,10 +9,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from omburo.sim_hw.incline import static_balance
-from omburo.sim_hw.params import PAPER
-from omburo.sim_hw.plant import FLAT, Incline
-from omburo.sim_hw.sensors import (
+from omburo.sim_hw.devices.sensors import (
     G0,
     R_BODY_IMU,
     ImuModel,
@@ -23,6 +20,9 @@ from omburo.sim_hw.sensors import (
     specific_force_g,
     true_euler,
 )
+from omburo.sim_hw.plant.dynamics import FLAT, Incline
+from omburo.sim_hw.plant.incline import static_balance
+from omburo.sim_hw.plant.params import PAPER
 
 angle = st.floats(-0.6, 0.6)
 
@@ -69,7 +69,7 @@ def test_accelerometer_at_rest_reads_gravity_up(t1: float, t2: float) -> None:
 
 def test_body_axis_follows_the_plant_geometry() -> None:
     """R_gb e_z is the direction from the wheel centre to the body's CoM (Appendix A)."""
-    from omburo.sim_hw.plant import Plant
+    from omburo.sim_hw.plant.dynamics import Plant
 
     plant = Plant(PAPER)
     for t1, t2 in ((0.3, 0.0), (0.0, 0.3), (0.2, -0.4)):
@@ -83,7 +83,7 @@ def test_balanced_on_any_slope_the_imu_reads_the_lean_from_vertical(azimuth_deg)
     """At the model's static balance the CoM is above the contact point: what the IMU reads
     as tilt from the vertical is the body axis' angle from "up", in whatever direction the
     slope falls (a sign error in one axis reads the slope instead of the lean)."""
-    from omburo.sim_hw.plant import Plant
+    from omburo.sim_hw.plant.dynamics import Plant
 
     inc = Incline.degrees(15.0, azimuth_deg)
     sb = static_balance(PAPER, inc)
@@ -129,7 +129,7 @@ def test_noise_is_seeded_and_bias_and_lag_act() -> None:
 def test_scalar_attitude_equals_the_rotation_matrices(t1, t2, gamma, beta) -> None:
     """true_euler (scalar, fast) against the matrix product it writes out; 1e-12 rad is
     rounding of a few dozen operations on O(1) numbers (angles compared on the circle)."""
-    from omburo.sim_hw.sensors import euler_rpy, imu_in_world
+    from omburo.sim_hw.devices.sensors import euler_rpy, imu_in_world
 
     inc = Incline(gamma, beta)
     fast = np.array(true_euler(state(t1, t2), inc))

@@ -20,9 +20,9 @@ from pathlib import Path
 import pytest
 
 from omburo.protocol import dynamixel as dxl
-from omburo.sim_hw.transport import TtyEnd, tune_latency
+from omburo.sim_hw.runtime.transport import TtyEnd, tune_latency
 
-SIM_HW = [sys.executable, "-m", "omburo.sim_hw.cli"]
+SIM_HW = [sys.executable, "-m", "omburo.sim_hw.runtime.cli"]
 
 
 def _pair() -> tuple[int, int, str]:

@@ -1,4 +1,4 @@
-"""The virtual Mega (sim_hw/virtual_board.py, ``omburo virtual-board``) on its ptys."""
+"""The virtual Mega (sim_hw/avr/virtual_board.py, ``omburo virtual-board``) on its ptys."""
 
 from __future__ import annotations
 

@@ -15,8 +15,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import fsolve
 
+from .dynamics import Incline, Plant
 from .params import PlantParams
-from .plant import Incline, Plant
 
 
 def eq13_lean(p: PlantParams, gamma: float) -> float:

@@ -4,12 +4,12 @@ Sources: sim_hw/csrc/plant.c (integrator, Cholesky, the engine's grid step),
 plant_generated.c (written by codegen.py from the symbolic derivation), drivetrain.c
 (the servo's drive train, sim_hw/devices/drivetrain.py), imu_error.c (the IMU's data-sheet
 errors), omniwheel.c (the discrete rollers) and dxl_bus.c (the MX-64 bus: framing,
-instructions, control table, statuses, power-on and factory reset; sim_hw/devices/mx64.py
+instructions, control table, statuses, power-on and factory reset; sim_hw/devices/mx64_bus.py
 configures it), link.c (a
 serial link's queues, sim_hw/devices/wire.py) and engine.c (the engine's advance loop and
 the GX4's streamed packets, sim_hw/devices/engine.py and gx4.py).
 Declarations: plant.h, link.h, dxl_bus.h and engine.h between the cffi markers.
-Out of tree: ``python sim_hw/plant_ffi_build.py --outdir DIR [--sanitize]`` builds the same
+Out of tree: ``python sim_hw/ffi/plant_build.py --outdir DIR [--sanitize]`` builds the same
 sources (with ``--sanitize``: ASan and UBSan, extensions.SANITIZE) into ``DIR/_plant*.so``,
 which the import uses when ``OMBURO_FFI_DIR=DIR`` (``make test-sanitized``).
 """
@@ -34,7 +34,7 @@ def _cdef(header: Path) -> str:
 
 
 def _extensions() -> ModuleType:
-    """sim_hw/extensions.py (stamps), by path: the package is not importable while pip builds."""
+    """sim_hw/ffi/extensions.py (stamps), by path: the package is not importable while pip builds."""
     spec = importlib.util.spec_from_file_location("_omb_extensions", HERE / "extensions.py")
     assert spec is not None and spec.loader is not None
     module = importlib.util.module_from_spec(spec)

@@ -1,6 +1,6 @@
 """The simulated-hardware process: the devices on pseudo-terminals, driven by the plant.
 
-``python -m omburo.sim_hw.cli [options]`` (or ``omburo sim-hw``) opens two ptys, one for
+``python -m omburo.sim_hw.runtime.cli [options]`` (or ``omburo sim-hw``) opens two ptys, one for
 the MX-64 bus and one for the IMU, prints one JSON line
 
     {"dynamixel": PATH, "imu": PATH, "control": PATH or null, "mode": ..., "pid": ...}
@@ -9,12 +9,12 @@ on stdout and runs until SIGINT or SIGTERM (then it closes the ptys and the sock
 
 Clocks (the engine is omburo.sim_hw.devices.engine.Engine, the same in both):
 
-- real time (default, sim_hw/realtime_loop.py): the engine follows time.monotonic();
-- lockstep (``--lockstep``, sim_hw/lockstep.py): time moves only when a client says so
-  over a Unix socket (docs/sim-hw.md; the client side is sim_hw/client.py).
+- real time (default, sim_hw/runtime/realtime_loop.py): the engine follows time.monotonic();
+- lockstep (``--lockstep``, sim_hw/runtime/lockstep.py): time moves only when a client says so
+  over a Unix socket (docs/sim-hw.md; the client side is sim_hw/runtime/client.py).
 
 Here: the engine with its bookkeeping (``Devices``) and its ports (``DeviceProcess``);
-sim_hw/cli.py's ``serve`` runs it with either clock.
+sim_hw/runtime/cli.py's ``serve`` runs it with either clock.
 """
 
 from __future__ import annotations
@@ -27,7 +27,7 @@ import sys
 from collections.abc import Callable
 from typing import Any, TextIO
 
-from .devices.engine import Engine, EngineConfig
+from ..devices.engine import Engine, EngineConfig
 from .transport import PtyEnd, TtyEnd
 
 # ``--state-log``: one record every STATE_LOG_S of the engine's true state (the robot's
@@ -47,7 +47,7 @@ RESET_SIGNAL = signal.SIGUSR1
 
 class Devices:
     """The engine and what a driver keeps beside it, without ports: when the robot fell, a
-    reset asked for, output nobody read. The lockstep core (sim_hw/lockstep.py
+    reset asked for, output nobody read. The lockstep core (sim_hw/runtime/lockstep.py
     ``LockstepCore``) runs on it, in the device process (``DeviceProcess`` adds the ptys)
     or in a runner's own process (host/targets/fil.py, ``--link inproc``).
 

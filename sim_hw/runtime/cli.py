@@ -1,8 +1,8 @@
-"""The command line of the device process: ``omburo sim-hw`` and ``python -m omburo.sim_hw.cli``.
+"""The command line of the device process: ``omburo sim-hw`` and ``python -m omburo.sim_hw.runtime.cli``.
 
 The options (``add_arguments``), their mapping to the simulated robot
 (``config_from_args``), ``serve`` (the process on its ports with either clock) and
-``main``; the engine and its ports are sim_hw/process.py's.
+``main``; the engine and its ports are sim_hw/runtime/device_process.py's.
 """
 
 from __future__ import annotations
@@ -17,18 +17,18 @@ import sys
 from collections.abc import Callable, Sequence
 from typing import NoReturn, TextIO
 
-from . import process
-from .devices.engine import DeviceFault, EngineConfig, Push, baud_register
-from .devices.gx4 import BAUD_RATES as GX4_BAUD_RATES
-from .devices.wire import ByteFaults
+from ..devices.engine import DeviceFault, EngineConfig, Push, baud_register
+from ..devices.gx4 import BAUD_RATES as GX4_BAUD_RATES
+from ..devices.sensors import ImuModel
+from ..devices.wire import ByteFaults
+from ..plant.dynamics import Incline
+from ..plant.params import PAPER
+from ..profile import Profile, apply_profile
+from ..robot_file import SERVO_ID_MAX, Robot, power_on
+from . import device_process as process
+from .device_process import RESET_SIGNAL, DeviceProcess
 from .lockstep import LockstepServer, check_control_path
-from .params import PAPER
-from .plant import Incline
-from .process import RESET_SIGNAL, DeviceProcess
-from .profile import Profile, apply_profile
 from .realtime_loop import run_realtime
-from .robot import SERVO_ID_MAX, Robot, power_on
-from .sensors import ImuModel
 from .transport import TtyEnd
 
 
@@ -178,7 +178,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         action="append",
         default=[],
         metavar="NAME=VALUE",
-        help="a plant parameter other than Table II's (SI units, names of sim_hw/params.py), "
+        help="a plant parameter other than Table II's (SI units, names of sim_hw/plant/params.py), "
         "repeatable: a Monte Carlo draw, a heavier body",
     )
     p.add_argument(
@@ -303,7 +303,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "--state-log",
         default=None,
         metavar="FILE",
-        help="write the robot's true state to FILE (float64 records, sim_hw/process.py "
+        help="write the robot's true state to FILE (float64 records, sim_hw/runtime/device_process.py "
         "STATE_LOG_FIELDS: times, state, fallen, wheel position; real time only)",
     )
     p.add_argument("--trace", action="store_true",
@@ -406,11 +406,11 @@ def config_args(config: EngineConfig, profile: str = "ideal") -> list[str]:
 
 def _apply_robot(args: argparse.Namespace) -> Robot:
     """The robot file (``--robot``): its servo IDs replace ``--ids`` for the checks below;
-    the devices' power-on settings are applied by ``power_on`` (sim_hw/robot.py), the one
+    the devices' power-on settings are applied by ``power_on`` (sim_hw/robot_file.py), the one
     mapping every path uses (simavr's too), so each key means the same here and there.
     The board's keys (USARTs, direction pin) describe the board, which sim-hw does not
     simulate: they are the virtual board's and the real board's (docs/robot-file.md)."""
-    from .robot import RobotFileError, load_robot
+    from ..robot_file import RobotFileError, load_robot
 
     try:
         robot = load_robot(args.robot)
@@ -511,7 +511,7 @@ def serve(config: EngineConfig, lockstep: bool = False, control: str | None = No
     config : EngineConfig
         The simulated robot.
     lockstep : bool
-        Time moves only on the control socket's requests (sim_hw/lockstep.py).
+        Time moves only on the control socket's requests (sim_hw/runtime/lockstep.py).
     control : str or None
         The control socket's path (lockstep; None: one in the temporary directory).
     out : TextIO or None
@@ -572,7 +572,7 @@ def serve(config: EngineConfig, lockstep: bool = False, control: str | None = No
         if server is not None:
             announce()
             server.run()
-        else:  # the ports once both devices answer (sim_hw/realtime_loop.py FirstAnswers)
+        else:  # the ports once both devices answer (sim_hw/runtime/realtime_loop.py FirstAnswers)
             run_realtime(proc, ready=announce)
     except StopRequestedError:
         pass
@@ -584,7 +584,7 @@ def serve(config: EngineConfig, lockstep: bool = False, control: str | None = No
 
 
 def main(argv: Sequence[str] | None = None, out: TextIO | None = None) -> int:
-    parser = _Parser(prog="python -m omburo.sim_hw.cli", description=process.__doc__)
+    parser = _Parser(prog="python -m omburo.sim_hw.runtime.cli", description=process.__doc__)
     add_arguments(parser)
     args = parser.parse_args(argv)
     try:

@@ -2,8 +2,8 @@
 
 Sources: sim_hw/simavr/harness.c on Debian's libsimavr (libsimavr-dev 1.6: headers in
 /usr/include/simavr) and libelf. Declarations: harness.h between the cffi markers.
-Out of tree: ``ffibuilder.compile(tmpdir=...)`` (sim_hw/avr.py does this when the module
-is not installed); ``python sim_hw/simavr_ffi_build.py --outdir DIR [--sanitize]`` builds
+Out of tree: ``ffibuilder.compile(tmpdir=...)`` (sim_hw/avr/chip.py does this when the module
+is not installed); ``python sim_hw/ffi/simavr_build.py --outdir DIR [--sanitize]`` builds
 ``DIR/_simavr*.so`` (``--sanitize``: harness.c with ASan and UBSan, extensions.SANITIZE;
 libsimavr itself stays as Debian built it), which the import uses when
 ``OMBURO_FFI_DIR=DIR`` (``make test-sanitized``).
@@ -30,7 +30,7 @@ def _cdef(header: Path) -> str:
 
 
 def _extensions() -> ModuleType:
-    """sim_hw/extensions.py (stamps), by path: the package is not importable while pip builds."""
+    """sim_hw/ffi/extensions.py (stamps), by path: the package is not importable while pip builds."""
     spec = importlib.util.spec_from_file_location("_omb_extensions", HERE / "extensions.py")
     assert spec is not None and spec.loader is not None
     module = importlib.util.module_from_spec(spec)

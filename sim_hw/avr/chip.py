@@ -1,11 +1,11 @@
 """The ATmega2560 firmware in libsimavr, cycle by cycle: the Python side of sim_hw/simavr.
 
-``AvrTarget(elf_path)`` loads an ELF (or an Intel HEX: a bootloader) into a simulated
+``Mega2560(elf_path)`` loads an ELF (or an Intel HEX: a bootloader) into a simulated
 ATmega2560 at 16 MHz and runs it deterministically, single-threaded, as fast as the host
 allows. USARTs 0..3 are bridged byte by byte with cycle stamps, GPIOR0 writes are
 markers, port pins can be watched, and the stack's deepest point is measured by painting.
 
-The compiled part is ``omburo.sim_hw._simavr`` (sim_hw/simavr_ffi_build.py). When it is not
+The compiled part is ``omburo.sim_hw._simavr`` (sim_hw/ffi/simavr_build.py). When it is not
 installed, :func:`load_ffi` builds it once into ``build/simavr`` of the checkout (or into
 ``OMBURO_SIMAVR_DIR``) and imports it from there. This module never imports omburo.host.
 """
@@ -22,7 +22,7 @@ from pathlib import Path
 from types import ModuleType
 from typing import Any
 
-from omburo.sim_hw.extensions import OutOfTreeBuildError
+from omburo.sim_hw.ffi.extensions import OutOfTreeBuildError
 
 F_CPU = 16_000_000
 CPU_STATES = {
@@ -204,7 +204,7 @@ def _check_hex(data: bytes) -> None:
         raise AvrError("Intel HEX without its end-of-file record (cut short?)")
 
 
-class AvrTarget:
+class Mega2560:
     """One simulated ATmega2560 running one firmware image."""
 
     def __init__(
@@ -454,14 +454,14 @@ class AvrTarget:
 
 
 class UartPty:
-    """One USART of an :class:`AvrTarget` on a pseudo-terminal (``name``), for tools that
+    """One USART of an :class:`Mega2560` on a pseudo-terminal (``name``), for tools that
     want a serial port (avrdude, pyserial clients). Single-threaded: call :meth:`pump`
     in a loop; it moves bytes both ways and runs the simulation, never ahead of the wall
     clock when ``realtime`` (the other end times out in wall-clock seconds), and not at
     all until the first byte arrives when ``wait_for_input``.
     """
 
-    def __init__(self, target: AvrTarget, uart: int, wait_for_input: bool = True) -> None:
+    def __init__(self, target: Mega2560, uart: int, wait_for_input: bool = True) -> None:
         import pty
         import termios
         import tty

@@ -26,7 +26,7 @@ from functools import cache
 
 import sympy as sp
 
-# Parameter symbols, named as PlantParams' fields (sim_hw/params.py), plus the incline.
+# Parameter symbols, named as PlantParams' fields (sim_hw/plant/params.py), plus the incline.
 PARAM_NAMES = (
     "R", "r", "l", "m_w", "m_b", "I_wx", "I_wy", "I_wz", "I_bx", "I_by", "I_bz", "I_rx",
     "mu_g", "mu_1", "mu_2", "g",
@@ -288,7 +288,7 @@ def linearized_state_space(dv: Derivation | None = None) -> tuple[sp.Matrix, sp.
 
 @dataclass(frozen=True)
 class SlipDerivation:
-    """The robot with its contact point free to slide (sim_hw/omniwheel.py, "wheel_slip").
+    """The robot with its contact point free to slide (sim_hw/plant/omniwheel.py, "wheel_slip").
 
     Two more coordinates, s = [s_x, s_y]: how far the contact has slid on the ground. The
     roller frame sits at [R psi1 + s_x, r psi2 + s_y, r] (Appendix A's position plus s), so

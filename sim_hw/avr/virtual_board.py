@@ -3,7 +3,7 @@ USART on a pseudo-terminal of its own.
 
 It stands in for a real board wherever one is expected: ``omburo monitor`` on its telemetry
 port, ``omburo sim-hw --dxl-port --imu-port`` on its bus and IMU ports, ``omburo run
---target board``. The roles and USARTs come from a robot file (sim_hw/robot.py): the
+--target board``. The roles and USARTs come from a robot file (sim_hw/robot_file.py): the
 ``dynamixel`` pty is the servo USART, ``imu`` the IMU's, ``telemetry`` the command port.
 
 Pacing: the simulation runs in slices of ``slice_s`` (default 0.2 ms) and never ahead of
@@ -35,9 +35,9 @@ import tty
 from collections.abc import Callable
 from pathlib import Path
 
-from .avr import AvrTarget
-from .avr_bridge import DirectionGate
-from .robot import Robot
+from ..robot_file import Robot
+from .bridge import DirectionGate
+from .chip import Mega2560
 
 BEHIND_REPORT_S = 0.02  # more than this behind the wall clock is reported
 SLICE_S = 200e-6
@@ -85,7 +85,7 @@ class VirtualBoard:
         image: str | os.PathLike[str],
         robot: Robot,
         slice_s: float = SLICE_S,
-        prepare: Callable[[AvrTarget], None] | None = None,
+        prepare: Callable[[Mega2560], None] | None = None,
         eeprom_file: str | os.PathLike[str] | None = None,
     ):
         self.image = image
@@ -98,7 +98,7 @@ class VirtualBoard:
         self.eeprom_file = Path(eeprom_file) if eeprom_file is not None else None
         self._eeprom = b""
         if self.eeprom_file is not None and self.eeprom_file.exists():
-            self._eeprom = self.eeprom_file.read_bytes()[: AvrTarget.EEPROM_SIZE]
+            self._eeprom = self.eeprom_file.read_bytes()[: Mega2560.EEPROM_SIZE]
         self.target = self._load()
         self.resets = 0  # B0 pulses seen on the telemetry pty
         self.slice_s = slice_s
@@ -140,8 +140,8 @@ class VirtualBoard:
             tmp.write_bytes(self._eeprom)
             os.replace(tmp, self.eeprom_file)
 
-    def _load(self) -> AvrTarget:
-        target = AvrTarget(self.image)
+    def _load(self) -> Mega2560:
+        target = Mega2560(self.image)
         if self._eeprom:
             target.load_eeprom(self._eeprom)
         self._eeprom_writes_saved = 0
@@ -247,7 +247,7 @@ PTY_DXL_TIMEOUT_US = 7000
 """The servo bus timeout of this firmware's build for the virtual board (``make firmware
 DXL_TIMEOUT_US=7000``): measured on this two-core VM under load, the default build's 1.6 ms
 (3 ms at boot) timed out in every try, 7000 armed and held the robot (docs/hil.md, "Measured
-here"). Below the 8 ms period, as app_config.h requires."""
+here"). Below the 8 ms period, as firmware/options.h requires."""
 
 
 def image_dxl_timeout_us(image: Path) -> int | None:

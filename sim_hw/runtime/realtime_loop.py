@@ -19,7 +19,7 @@ from omburo.protocol import mip
 from .transport import PtyEnd
 
 if TYPE_CHECKING:
-    from .process import DeviceProcess
+    from .device_process import DeviceProcess
 
 MAX_PENDING = 1 << 16  # bytes kept for a host that does not read (then dropped)
 REALTIME_MAX_SLEEP_S = 0.005  # the real-time loop looks at least this often
@@ -29,7 +29,7 @@ PROBE_GIVE_UP_S = 10.0  # then the ports are announced anyway, with a note (faul
 
 class FirstAnswers:
     """Asks each device once, on the client ends of its ptys (the slaves the process holds,
-    sim_hw/transport.py): a PING to each servo in turn (one at a time: the bus is half
+    sim_hw/runtime/transport.py): a PING to each servo in turn (one at a time: the bus is half
     duplex) and a MIP ping to the IMU. ``poll`` is True once every one answered, so that the
     ports are announced only when a client's first request will be answered (the first
     answer came 0.1-0.4 s after start-up, and DynamixelSDK waits 34 ms for a status).

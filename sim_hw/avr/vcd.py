@@ -1,6 +1,6 @@
 """Value change dumps of a simulated ATmega2560: its pins and the bytes on its USARTs.
 
-:func:`write_vcd` writes what an :class:`~omburo.sim_hw.avr.AvrTarget` recorded since it
+:func:`write_vcd` writes what an :class:`~omburo.sim_hw.avr.chip.Mega2560` recorded since it
 was loaded as a four-state VCD file (IEEE 1364-2005, section 18.2: the declaration commands,
 then ``#time`` lines and value changes; ``$timescale 1 ps``), which GTKWave and PulseView
 open. docs/debugging.md shows it.
@@ -18,7 +18,7 @@ IRQ). Per USART a scope ``usartN`` with:
   firmware writes UDRn, or when the previous frame ends if that is later (the chip's
   transmit buffer and shift register), a received one when the harness hands the byte to
   the chip, and the bit time is simavr's byte time over the 11 bits it counts per byte
-  (sim_hw/avr.py, ``uart_cycles_per_byte``). The transmit complete interrupt (TXC), and with it the
+  (sim_hw/avr/chip.py, ``uart_cycles_per_byte``). The transmit complete interrupt (TXC), and with it the
   RS-485 direction pin's fall, comes on simavr's own transmitter clock, which ticks a byte
   time from a burst's first byte and not from each frame: it can come before the end of
   the burst's last drawn frame (by up to a byte time).
@@ -31,12 +31,12 @@ from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from omburo.sim_hw.avr import AvrTarget
-from omburo.sim_hw.robot import Robot, parse_pin
+from omburo.sim_hw.avr.chip import Mega2560
+from omburo.sim_hw.robot_file import Robot, parse_pin
 
 MAX_PINS = 8  # OMB_AVR_MAX_PINS, sim_hw/simavr/harness.h
 PS_PER_S = 10**12  # $timescale 1 ps
-SIMAVR_BITS_PER_BYTE = 11  # simavr counts a parity bit for 8N1 (sim_hw/avr.py)
+SIMAVR_BITS_PER_BYTE = 11  # simavr counts a parity bit for 8N1 (sim_hw/avr/chip.py)
 FRAME_BITS = 10  # 8N1 on the wire: start, 8 data, stop
 IDLE, START, STOP = 1, 0, 1  # line levels (an idle UART line is high)
 
@@ -102,7 +102,7 @@ def check_trace_options(path: Path, names: Iterable[str]) -> None:
 
 
 def watch_trace_pins(
-    target: AvrTarget, robot: Robot, names: Iterable[str] = ()
+    target: Mega2560, robot: Robot, names: Iterable[str] = ()
 ) -> dict[str, tuple[str, int]]:
     """Watch the RS-485 direction pin of ``robot`` and the pins ``names`` (e.g. "PH5") on
     ``target`` from now on; returns them as :func:`write_vcd`'s ``pins``.
@@ -127,7 +127,7 @@ def watch_trace_pins(
 
 def write_vcd(
     path: str | os.PathLike[str],
-    target: AvrTarget,
+    target: Mega2560,
     pins: dict[str, tuple[str, int]],
     usarts: dict[int, str],
 ) -> Path:
@@ -137,7 +137,7 @@ def write_vcd(
     ----------
     path : path-like
         The file to write.
-    target : AvrTarget
+    target : Mega2560
         The chip; each pin of ``pins`` must be watched (``watch_pin``) from its load on.
     pins : dict
         Wire name -> (port letter, bit), e.g. ``{"PA0_servo_direction": ("A", 0)}``.
@@ -168,7 +168,7 @@ def write_vcd(
         scopes.append((f"usart{n}_{role}", sigs))
     every = top + [s for _, group in scopes for s in group]
     codes = {id(s): _code(i) for i, s in enumerate(every)}
-    head = ["$version omburo sim_hw/vcd.py $end", "$timescale 1 ps $end",
+    head = ["$version omburo sim_hw/avr/vcd.py $end", "$timescale 1 ps $end",
             "$scope module atmega2560 $end"]  # fmt: skip
 
     def declare(sig: _Signal) -> str:

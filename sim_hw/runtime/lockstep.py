@@ -1,6 +1,6 @@
 """The lockstep control protocol, server side: time moves only when a client says so.
 
-The client (sim_hw/client.py, LockstepClient) talks over a Unix socket, printed as
+The client (sim_hw/runtime/client.py, LockstepClient) talks over a Unix socket, printed as
 "control" in the device process's JSON line. One JSON object per line each way:
 
     -> {"op": "advance", "t": T, "dxl": N or [[t_start, n], ..], "imu": ..., "times": false}
@@ -42,8 +42,8 @@ import tempfile
 from collections.abc import Callable, Sequence
 from typing import Any, NamedTuple
 
-from .devices.engine import DeviceFault, Engine
-from .process import DeviceProcess, Devices
+from ..devices.engine import DeviceFault, Engine
+from .device_process import DeviceProcess, Devices
 from .transport import wait_readable
 
 LOCKSTEP_READ_TIMEOUT_S = 5.0  # for the announced bytes of a request to reach the pty
@@ -119,7 +119,7 @@ class Snapshot(NamedTuple):
     t : float
         Simulated time (s).
     theta1, theta2, phi1, phi2 : float
-        The generalized coordinates q (rad; sim_hw/plant.py: pitch, roll, the wheel's and
+        The generalized coordinates q (rad; sim_hw/plant/dynamics.py: pitch, roll, the wheel's and
         the rollers' angles).
     theta1_dot, theta2_dot, phi1_dot, phi2_dot : float
         Their rates (rad/s).
@@ -226,7 +226,7 @@ class LockstepCore:
     Parameters
     ----------
     devices : Devices
-        The engine and its fall and reset bookkeeping (sim_hw/process.py).
+        The engine and its fall and reset bookkeeping (sim_hw/runtime/device_process.py).
     """
 
     def __init__(self, devices: Devices) -> None:

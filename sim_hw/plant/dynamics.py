@@ -18,7 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ._plant import ffi, lib
+from .._plant import ffi, lib
 from .omniwheel import GROUND_FRICTION, Omniwheel
 from .params import PAPER, PlantParams
 
@@ -69,7 +69,7 @@ class Plant:
     (Section III-B lists the assumptions); the default 0.6 makes tan(gamma) <= mu_s hold up
     to 31 degrees, the paper's largest feasible slope (Section V-E: "presumably limited by
     the ground friction"). ``omniwheel`` adds the wheel's discrete rollers, their rolling
-    resistance and its slip (sim_hw/omniwheel.py); None or its default: the paper's smooth
+    resistance and its slip (sim_hw/plant/omniwheel.py); None or its default: the paper's smooth
     wheel, rolling without slip. With slip on, the contact's slip state (``slip_state``:
     slid distance, slip velocity, friction work) is the plant's, carried from call to call.
     """

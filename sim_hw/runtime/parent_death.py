@@ -3,7 +3,7 @@
 On Linux the kernel does it: ``prctl(PR_SET_PDEATHSIG, SIGTERM)`` (prctl(2)) sends the child
 SIGTERM when the thread that created it exits, and every program here stops cleanly on
 SIGTERM. Elsewhere a daemon thread watches the parent's pid. Used by the device process
-(sim_hw/client.py, both when forked and when started as ``python -m``) and by the campaigns'
+(sim_hw/runtime/client.py, both when forked and when started as ``python -m``) and by the campaigns'
 pool workers (host/campaigns/executor.py); docs/reliability.md lists who ends when.
 """
 

@@ -34,11 +34,11 @@ from typing import Any
 
 import numpy as np
 
-from ._plant import lib
-from .devices.drivetrain import SERVO_RANGES, ServoImperfections
-from .devices.motor import MotorModel
-from .devices.mx64 import ServoMode, ServoRig
-from .params import MX64
+from .._plant import lib
+from ..plant.params import MX64
+from .drivetrain import SERVO_RANGES, ServoImperfections
+from .motor import MotorModel
+from .mx64_bus import ServoMode, ServoRig
 
 COLUMNS = ("t_s", "goal_speed_rad_s", "present_position_count", "present_speed_rad_s")
 HEADER = re.compile(

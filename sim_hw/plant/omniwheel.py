@@ -17,7 +17,7 @@ roller-passing frequency 16 |dpsi/dt| / (2 pi).
 
 Values:
 - 16 rollers: Section II ("Among the sixteen rollers, only four of them are directly
-  driven via the helical gears"); R = 0.101 m, r = 0.0142 m: Table II (sim_hw/params.py).
+  driven via the helical gears"); R = 0.101 m, r = 0.0142 m: Table II (sim_hw/plant/params.py).
 - The gap: the paper gives no figure (Section II: "the gap between them is smaller" than in
   earlier designs; Section VI: future work to "minimize the gap"). Assumption: 5 mm of arc
   at radius R (g = 0.050 rad), plausible range 2..10 mm. The rollers' length is then
@@ -29,7 +29,7 @@ Values:
   while the force that rolling without slip needs lies inside the friction cone
   |F_t| <= mu_s N; outside it the contact slides, the rolling constraint is released in
   both directions (s = [s_x, s_y], the contact's slid distance, and its rate join the state:
-  sim_hw.derivation.derive_slip) and the ground's force is Coulomb friction mu_k N against
+  sim_hw.plant.derivation.derive_slip) and the ground's force is Coulomb friction mu_k N against
   the slip velocity; when the slip velocity turns past zero the contact sticks again and the
   cone is checked anew. A stick-slip switch, not a regularised (tanh) law: with the robot's
   1.85 kg a tanh narrow enough to keep a sticking wheel from creeping is far too stiff for
@@ -42,7 +42,7 @@ Values:
   0.6..1.0). mu_k = 0.8 mu_s: an assumption, range 0.7..0.95 of mu_s (rubber's kinetic
   coefficient below its static one). ``scale`` multiplies both: below 1 a slipperier floor.
   Off, the plant keeps its rolling constraint and only flags a step as slipped where the
-  friction it needs exceeds the coefficient (sim_hw.plant.Plant, ContactReport.slipped).
+  friction it needs exceeds the coefficient (sim_hw.plant.dynamics.Plant, ContactReport.slipped).
 """
 
 from __future__ import annotations
@@ -160,7 +160,7 @@ class WheelSlip:
 
 @dataclass(frozen=True)
 class Omniwheel:
-    """The wheel's imperfections together (what sim_hw.plant.Plant takes)."""
+    """The wheel's imperfections together (what sim_hw.plant.dynamics.Plant takes)."""
 
     rollers: OmniwheelRollers = field(default_factory=OmniwheelRollers)
     friction: RollerFriction = field(default_factory=RollerFriction)
@@ -176,7 +176,7 @@ class Omniwheel:
 
     def load(self, p: Any, R: float) -> None:
         """Set the omniwheel fields of a ``plant_params_t`` (cffi); nothing when off. The
-        slip's coefficients and state are the plant's (sim_hw.plant.Plant)."""
+        slip's coefficients and state are the plant's (sim_hw.plant.dynamics.Plant)."""
         if self.rollers.enabled:
             p.n_rollers = self.rollers.n_rollers
             p.roller_gap = self.rollers.gap_angle(R)

@@ -1,7 +1,7 @@
 """The ATmega2560 in simavr and the simulated devices on one clock, met only at events.
 
 ``AvrDeviceBridge(target, engine, dxl_uart, imu_uart).run_to(t)`` runs the chip
-(sim_hw/avr.py) and the devices (sim_hw.devices.Engine) to simulated time ``t``. Every byte
+(sim_hw/avr/chip.py) and the devices (sim_hw.devices.Engine) to simulated time ``t``. Every byte
 the chip writes to a bridged USART goes to the devices stamped with the cycle of its UDRn
 write; every byte the devices send is queued on the chip's USART at its exact cycle (its
 start: one 8N1 byte time before its arrival), so the chip's cycle counter stays the one
@@ -11,7 +11,7 @@ Where the two meet (one round trip into Python each): the chip runs in C until t
 earliest moment the devices could act (``Engine.next_output_start``: the IMU's next
 packet, a fault, the arrival of a host byte that ends a bus packet), or until it writes
 such a byte itself, which the harness recognises by its framing alone
-(``AvrTarget.run_until_event``: the last byte of a Dynamixel 1.0 packet on the bus; on the
+(``Mega2560.run_until_event``: the last byte of a Dynamixel 1.0 packet on the bus; on the
 IMU's USART a byte that may end a MIP packet, or any byte while the IMU holds a partial
 packet or its rate differs from the chip's). Nothing the chip sends in between can make a
 device answer, so the devices' output is queued on the chip before its first byte starts.
@@ -33,11 +33,11 @@ from __future__ import annotations
 
 import math
 
-from .avr import AvrTarget
-from .devices.engine import Engine
-from .devices.gx4 import packet_timeout_s
-from .devices.uart_bits import resample
-from .devices.wire import Link
+from ..devices.engine import Engine
+from ..devices.gx4 import packet_timeout_s
+from ..devices.uart_bits import resample
+from ..devices.wire import Link
+from .chip import Mega2560
 
 # A receiver further off the sender's rate than this decodes garbage (uart_bits.py; the
 # ATmega2560 datasheet's "Asynchronous Operational Range": about +-4 % for 8N1 at double
@@ -45,7 +45,7 @@ from .devices.wire import Link
 BAUD_MATCH = 0.03
 
 
-def chip_baud(target: AvrTarget, uart: int) -> float:
+def chip_baud(target: Mega2560, uart: int) -> float:
     """The bit rate the firmware set on a USART (simavr times 11 bits a byte); 0 before."""
     cpb = target.uart_cycles_per_byte(uart)
     return 11.0 * target.frequency / cpb if cpb else 0.0
@@ -67,11 +67,11 @@ class DirectionGate:
     the line from DI only while DE is high and gives RO only while /RE is low (Maxim
     MAX481/MAX485 datasheet, Function Tables; the 74LS241-style buffer of the Dynamixel TTL
     circuit in ROBOTIS's e-Manual likewise). The receive side is the harness's
-    (``AvrTarget.uart_direction_pin``); the transmit side is :meth:`driven`, by the pin's
+    (``Mega2560.uart_direction_pin``); the transmit side is :meth:`driven`, by the pin's
     level at each byte's UDRn write. ASSUMPTION: a byte whose frame the pin cuts is lost whole.
     """
 
-    def __init__(self, target: AvrTarget, uart: int, pin: tuple[str, int]) -> None:
+    def __init__(self, target: Mega2560, uart: int, pin: tuple[str, int]) -> None:
         self.target, self.pin = target, pin
         target.uart_direction_pin(uart, *pin, transmit_level=1)
         self._level = 0  # the pin's level as of the last change applied
@@ -100,7 +100,7 @@ class AvrDeviceBridge:
 
     Parameters
     ----------
-    target : AvrTarget
+    target : Mega2560
         The chip, at cycle 0 or wherever it is.
     engine : Engine
         The devices, at the chip's time.
@@ -116,7 +116,7 @@ class AvrDeviceBridge:
 
     def __init__(
         self,
-        target: AvrTarget,
+        target: Mega2560,
         engine: Engine,
         dxl_uart: int,
         imu_uart: int,

@@ -39,7 +39,7 @@ from . import checks
 from .devices.engine import EngineConfig
 from .devices.gx4 import BAUD_RATES as IMU_BAUD_RATES
 from .devices.gx4 import FILTER_BASE_RATE_HZ
-from .sensors import DEFAULT_MOUNTING, MOUNTINGS
+from .devices.sensors import DEFAULT_MOUNTING, MOUNTINGS
 
 # the highest ID a servo of the robot may have: 253 is reserved and 254 the broadcast ID
 # (MX-64 e-manual, Protocol 1.0, ID (3)); one limit for the robot file and sim-hw --ids
@@ -363,14 +363,14 @@ def render_wiring_header(robot: Robot) -> str:
 
     firmware/board/avr/pins.h includes it: the USART of each hal port, the RX pins that get
     their pull-up, and the RS-485 direction pin. Generated from the robot file, never
-    edited by hand (``python -m omburo.sim_hw.robot --header FILE``).
+    edited by hand (``python -m omburo.sim_hw.robot_file --header FILE``).
     """
     b = robot.board
     if b.telemetry_usart is None:
         raise RobotFileError("board.telemetry_usart: this project's firmware needs it")
     check_for_this_firmware(robot)
     lines = [
-        "/* GENERATED from a robot file by sim_hw/robot.py (render_wiring_header): do not edit.",
+        "/* GENERATED from a robot file by sim_hw/robot_file.py (render_wiring_header): do not edit.",
         f" * Source: {Path(robot.source).name or 'a robot file'}; docs/robot-file.md. */",
         "#ifndef OMBURO_BOARD_AVR_WIRING_GENERATED_H",
         "#define OMBURO_BOARD_AVR_WIRING_GENERATED_H",
@@ -401,7 +401,7 @@ def check_for_this_firmware(robot: Robot, motor_dir: tuple[int, int] | None = No
     """Refuse a robot file this project's firmware cannot balance.
 
     The firmware reads the IMU as it sits on OmBURo (``z-down-x-back``: the controller's
-    angles are the GX4's roll and pitch, sim_hw/sensors.py) and has no other mounting; it
+    angles are the GX4's roll and pitch, sim_hw/devices/sensors.py) and has no other mounting; it
     takes the servos' directions from its design (host/gains.toml ``motor.dir``, compiled
     into firmware/core/gains_generated.h), not from the wiring header.
 
@@ -431,11 +431,13 @@ def check_for_this_firmware(robot: Robot, motor_dir: tuple[int, int] | None = No
 
 
 def main(argv: list[str] | None = None) -> int:
-    """``python -m omburo.sim_hw.robot FILE [--header OUT]``: check a robot file."""
+    """``python -m omburo.sim_hw.robot_file FILE [--header OUT]``: check a robot file."""
     import argparse
     import sys
 
-    ap = argparse.ArgumentParser(prog="python -m omburo.sim_hw.robot", description=main.__doc__)
+    ap = argparse.ArgumentParser(
+        prog="python -m omburo.sim_hw.robot_file", description=main.__doc__
+    )
     ap.add_argument("robot", help="the robot file (TOML)")
     ap.add_argument("--header", help="write the firmware's wiring header here")
     args = ap.parse_args(argv)

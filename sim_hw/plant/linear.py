@@ -71,7 +71,7 @@ def linearize(p: PlantParams) -> tuple[np.ndarray, np.ndarray]:
     phi1 and phi2 themselves do not enter on flat ground (Section III-B), which is why the
     paper's state keeps only their rates; tests check that their columns vanish.
     """
-    from .plant import Plant  # the C extension; imported here to keep this module light
+    from .dynamics import Plant  # the C extension; imported here to keep this module light
 
     plant = Plant(p)
     d_q, d_qd, d_u = plant.rhs_jacobians(np.zeros(8), (0.0, 0.0))

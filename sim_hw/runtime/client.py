@@ -1,8 +1,8 @@
 """For clients (tests, runners): the device process as a context manager, its control channel.
 
-``SimHwProcess`` starts ``python -m omburo.sim_hw.cli`` (or forks the same program);
-``LockstepClient`` speaks the control protocol of sim_hw/lockstep.py; ``wait_readable``
-polls before it sleeps (sim_hw/transport.py).
+``SimHwProcess`` starts ``python -m omburo.sim_hw.runtime.cli`` (or forks the same program);
+``LockstepClient`` speaks the control protocol of sim_hw/runtime/lockstep.py; ``wait_readable``
+polls before it sleeps (sim_hw/runtime/transport.py).
 """
 
 from __future__ import annotations
@@ -39,7 +39,7 @@ from .lockstep import (
     U16,
     Snapshot,
 )
-from .parent import end_with_parent
+from .parent_death import end_with_parent
 from .transport import wait_readable
 
 __all__ = ["LockstepClient", "SimHwProcess", "wait_readable"]
@@ -103,7 +103,7 @@ class _ForkedServer:
 
 
 class SimHwProcess:
-    """``python -m omburo.sim_hw.cli ARGS`` in a child process; ``.info`` is its line.
+    """``python -m omburo.sim_hw.runtime.cli ARGS`` in a child process; ``.info`` is its line.
 
     ``fork=True``: the same program in a child forked from this one (``_ForkedServer``),
     without a new interpreter's start-up; the lockstep runner (host/targets/fil.py) uses it."""
@@ -115,7 +115,7 @@ class SimHwProcess:
             self.proc = _ForkedServer(args, self._stderr.fileno())
         else:
             self.proc = subprocess.Popen(
-                [sys.executable, "-m", "omburo.sim_hw.cli", *args],
+                [sys.executable, "-m", "omburo.sim_hw.runtime.cli", *args],
                 stdout=subprocess.PIPE,
                 stderr=self._stderr,
                 # a parent killed outright (e.g. `run --clock realtime`): SIGTERM to the child
@@ -229,7 +229,7 @@ class LockstepClient:
         dxl, imu : tuple of (float, int)
             Each link's one chunk: its first byte's start (s) and its byte count.
         flags : int
-            ``ADVANCE_UNTIL_OUTPUT`` | ``ADVANCE_STATE_AT_T`` (sim_hw/lockstep.py).
+            ``ADVANCE_UNTIL_OUTPUT`` | ``ADVANCE_STATE_AT_T`` (sim_hw/runtime/lockstep.py).
         """
         self.sock.sendall(_ADVANCE_HEAD + ADVANCE.pack(t, t_at, *dxl, *imu, flags))
 

@@ -1,13 +1,13 @@
 """What the 3DM-GX4-25 measures, from the plant's state: angles, rates, specific force.
 
-Frames. The plant's geometry (Appendix A positions, sim_hw/plant.py) puts the body's axis at
+Frames. The plant's geometry (Appendix A positions, sim_hw/plant/dynamics.py) puts the body's axis at
 (sin theta1, cos theta1 sin theta2, cos theta1 cos theta2) in the ground frame (X forward,
 Y left, Z up): a positive theta2 tilts the body towards +Y, which is a rotation by -theta2
 about +X. So the body's rotation in the ground frame is R_gb = Rx(-theta2) Ry(theta1). The
 ground is tilted by gamma towards azimuth beta (plant.Incline: "falling towards azimuth
 beta"), so the ground frame sits in the gravity frame (z up) as
 R_wg = Rz(beta) Ry(gamma) Rz(-beta); world "up" seen from the ground frame is
-[-sin g cos b, -sin g sin b, cos g], as in sim_hw/incline.py.
+[-sin g cos b, -sin g sin b, cos g], as in sim_hw/plant/incline.py.
 
 Mounting (the one place this is decided): the GX4 is mounted z down, as the real one sits,
 with its x axis pointing backwards (-X of the body) and y to the body's left: IMU axes =
@@ -48,7 +48,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from .plant import FLAT, Incline
+from ..plant.dynamics import FLAT, Incline
 
 G0 = 9.80665  # m/s^2 per g (the unit of the MIP scaled accelerometer field)
 

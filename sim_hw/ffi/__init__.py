@@ -1,0 +1,1 @@
+"""The cffi extensions: their builds, their source stamps and the checked import."""
