@@ -12,7 +12,7 @@ VPY := $(VENV)/bin/python
 OMBURO := $(VENV)/bin/omburo
 STAMP := $(VENV)/.installed
 # What the editable install compiles (cffi extensions): a change here rebuilds them.
-COMPILED := $(shell find firmware sim_hw host -name '*.c' -o -name '*.h' -o -name '*ffi_build.py' -o -name build.py -o -name extensions.py 2>/dev/null)
+COMPILED := $(shell find firmware sim_hw host -name '*.c' -o -name '*.h' -o -name '*_build.py' -o -name build.py -o -name extensions.py 2>/dev/null)
 # Debian packages: the AVR toolchain and simavr (firmware, simavr runs, the harness that
 # pip builds), the Mega's bootloader (flashing tested end to end), clang (libFuzzer).
 DEBIAN_PACKAGES := gcc-avr avr-libc binutils-avr avrdude simavr libsimavr-dev libelf-dev gdb-avr \

@@ -370,7 +370,8 @@ def render_wiring_header(robot: Robot) -> str:
         raise RobotFileError("board.telemetry_usart: this project's firmware needs it")
     check_for_this_firmware(robot)
     lines = [
-        "/* GENERATED from a robot file by sim_hw/robot_file.py (render_wiring_header): do not edit.",
+        "/* GENERATED from a robot file by sim_hw/robot_file.py (render_wiring_header): do not",
+        " * edit.",
         f" * Source: {Path(robot.source).name or 'a robot file'}; docs/robot-file.md. */",
         "#ifndef OMBURO_BOARD_AVR_WIRING_GENERATED_H",
         "#define OMBURO_BOARD_AVR_WIRING_GENERATED_H",

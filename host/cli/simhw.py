@@ -1,4 +1,5 @@
-"""``omburo sim-hw``: the simulated servos and IMU on pseudo-terminals (sim_hw/runtime/device_process.py)."""
+"""``omburo sim-hw``: the simulated servos and IMU on pseudo-terminals
+(sim_hw/runtime/device_process.py)."""
 
 from __future__ import annotations
 

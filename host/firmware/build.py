@@ -51,7 +51,8 @@ def firmware_headers(dirs: list[str] = SOURCE_DIRS) -> list[Path]:
 
 
 def _extensions() -> ModuleType:
-    """sim_hw/ffi/extensions.py (stamps), by path: the package is not importable while pip builds."""
+    """sim_hw/ffi/extensions.py (stamps), by path: the package is not importable while pip
+    builds."""
     path = ROOT / "sim_hw" / "ffi" / "extensions.py"
     spec = importlib.util.spec_from_file_location("_omb_extensions", path)
     assert spec is not None and spec.loader is not None

@@ -37,7 +37,8 @@ CPU_STATES = {
 }
 
 
-_HERE = Path(__file__).resolve().parent
+_HERE = Path(__file__).resolve().parent  # sim_hw/avr
+_SIM = _HERE.parent
 _module: ModuleType | None = None
 
 
@@ -45,7 +46,7 @@ def _build_dir() -> Path:
     env = os.environ.get("OMBURO_SIMAVR_DIR")
     if env:
         return Path(env)
-    return _HERE.parent / "build" / "simavr"
+    return _SIM.parent / "build" / "simavr"
 
 
 def load_ffi() -> ModuleType:
@@ -64,9 +65,9 @@ def load_ffi() -> ModuleType:
         pass
     outdir = _build_dir()
     sources = [
-        _HERE / "simavr" / "harness.c",
-        _HERE / "simavr" / "harness.h",
-        _HERE / "simavr_ffi_build.py",
+        _SIM / "simavr" / "harness.c",
+        _SIM / "simavr" / "harness.h",
+        _SIM / "ffi" / "simavr_build.py",
     ]
     outdir.mkdir(parents=True, exist_ok=True)
     with open(outdir / ".lock", "w") as lock:  # parallel test workers build it once
@@ -75,7 +76,7 @@ def load_ffi() -> ModuleType:
         newest = max(p.stat().st_mtime for p in sources)
         if not found or found[0].stat().st_mtime < newest:
             spec = importlib.util.spec_from_file_location(
-                "_omb_simavr_ffi_build", _HERE / "simavr_ffi_build.py"
+                "_omb_simavr_ffi_build", _SIM / "ffi" / "simavr_build.py"
             )
             assert spec is not None and spec.loader is not None
             builder = importlib.util.module_from_spec(spec)

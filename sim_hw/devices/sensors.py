@@ -1,6 +1,7 @@
 """What the 3DM-GX4-25 measures, from the plant's state: angles, rates, specific force.
 
-Frames. The plant's geometry (Appendix A positions, sim_hw/plant/dynamics.py) puts the body's axis at
+Frames. The plant's geometry (Appendix A positions, sim_hw/plant/dynamics.py) puts the body's
+axis at
 (sin theta1, cos theta1 sin theta2, cos theta1 cos theta2) in the ground frame (X forward,
 Y left, Z up): a positive theta2 tilts the body towards +Y, which is a rotation by -theta2
 about +X. So the body's rotation in the ground frame is R_gb = Rx(-theta2) Ry(theta1). The

@@ -23,9 +23,9 @@ from types import ModuleType
 
 import cffi
 
-HERE = Path(__file__).resolve().parent
-CSRC = HERE / "csrc"
-ROOT = HERE.parent
+HERE = Path(__file__).resolve().parent  # sim_hw/ffi
+CSRC = HERE.parent / "csrc"
+ROOT = HERE.parents[1]
 
 
 def _cdef(header: Path) -> str:
@@ -34,7 +34,8 @@ def _cdef(header: Path) -> str:
 
 
 def _extensions() -> ModuleType:
-    """sim_hw/ffi/extensions.py (stamps), by path: the package is not importable while pip builds."""
+    """sim_hw/ffi/extensions.py (stamps), by path: the package is not importable while pip
+    builds."""
     spec = importlib.util.spec_from_file_location("_omb_extensions", HERE / "extensions.py")
     assert spec is not None and spec.loader is not None
     module = importlib.util.module_from_spec(spec)

@@ -18,9 +18,9 @@ from types import ModuleType
 
 import cffi
 
-HERE = Path(__file__).resolve().parent
-CSRC = HERE / "simavr"
-ROOT = HERE.parent
+HERE = Path(__file__).resolve().parent  # sim_hw/ffi
+CSRC = HERE.parent / "simavr"
+ROOT = HERE.parents[1]
 SIMAVR_INCLUDE = "/usr/include/simavr"
 
 
@@ -30,7 +30,8 @@ def _cdef(header: Path) -> str:
 
 
 def _extensions() -> ModuleType:
-    """sim_hw/ffi/extensions.py (stamps), by path: the package is not importable while pip builds."""
+    """sim_hw/ffi/extensions.py (stamps), by path: the package is not importable while pip
+    builds."""
     spec = importlib.util.spec_from_file_location("_omb_extensions", HERE / "extensions.py")
     assert spec is not None and spec.loader is not None
     module = importlib.util.module_from_spec(spec)
@@ -46,7 +47,8 @@ def sources_present() -> bool:
 def source_stamp() -> str:
     """Hash of what the extension is compiled from: the harness's C files, this script."""
     # the Dynamixel framer it shares with the servos' bus (csrc/dxl_frame.h)
-    files = [*sorted(CSRC.glob("*.[ch]")), HERE / "csrc" / "dxl_frame.h", Path(__file__).resolve()]
+    framer = HERE.parent / "csrc" / "dxl_frame.h"
+    files = [*sorted(CSRC.glob("*.[ch]")), framer, Path(__file__).resolve()]
     return _extensions().source_stamp(files, ROOT)
 
 

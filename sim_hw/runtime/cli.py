@@ -1,4 +1,5 @@
-"""The command line of the device process: ``omburo sim-hw`` and ``python -m omburo.sim_hw.runtime.cli``.
+"""The command line of the device process: ``omburo sim-hw`` and
+``python -m omburo.sim_hw.runtime.cli``.
 
 The options (``add_arguments``), their mapping to the simulated robot
 (``config_from_args``), ``serve`` (the process on its ports with either clock) and
@@ -303,8 +304,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "--state-log",
         default=None,
         metavar="FILE",
-        help="write the robot's true state to FILE (float64 records, sim_hw/runtime/device_process.py "
-        "STATE_LOG_FIELDS: times, state, fallen, wheel position; real time only)",
+        help="write the robot's true state to FILE (float64 records, "
+        "sim_hw/runtime/device_process.py STATE_LOG_FIELDS: times, state, fallen, wheel "
+        "position; real time only)",
     )
     p.add_argument("--trace", action="store_true",
                    help="print the host's bytes (and the servos' replies) on stderr")  # fmt: skip

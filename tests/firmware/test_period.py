@@ -28,7 +28,7 @@ def _copy_checkout(dst: Path) -> Path:
     (sim_hw/ffi/extensions.py)."""
     shutil.copytree(ROOT / "firmware", dst / "firmware")
     (dst / "host" / "firmware").mkdir(parents=True)
-    (dst / "sim_hw").mkdir()
+    (dst / "sim_hw" / "ffi").mkdir(parents=True)
     shutil.copy(ROOT / "host" / "gains.toml", dst / "host" / "gains.toml")
     shutil.copy(ROOT / "host" / "firmware" / "build.py", dst / "host" / "firmware" / "build.py")
     shutil.copytree(ROOT / "host" / "firmware" / "csrc", dst / "host" / "firmware" / "csrc")

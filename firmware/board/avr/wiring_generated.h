@@ -1,4 +1,5 @@
-/* GENERATED from a robot file by sim_hw/robot_file.py (render_wiring_header): do not edit.
+/* GENERATED from a robot file by sim_hw/robot_file.py (render_wiring_header): do not
+ * edit.
  * Source: omburo.toml; docs/robot-file.md. */
 #ifndef OMBURO_BOARD_AVR_WIRING_GENERATED_H
 #define OMBURO_BOARD_AVR_WIRING_GENERATED_H
