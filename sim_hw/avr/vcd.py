@@ -19,9 +19,9 @@ IRQ). Per USART a scope ``usartN`` with:
   transmit buffer and shift register), a received one when the harness hands the byte to
   the chip, and the bit time is simavr's byte time over the 11 bits it counts per byte
   (sim_hw/avr/chip.py, ``uart_cycles_per_byte``). The transmit complete interrupt (TXC), and
-  with it the RS-485 direction pin's fall, comes on simavr's own transmitter clock, which ticks a byte
-  time from a burst's first byte and not from each frame: it can come before the end of
-  the burst's last drawn frame (by up to a byte time).
+  with it the RS-485 direction pin's fall, comes on simavr's own transmitter clock, which
+  ticks a byte time from a burst's first byte and not from each frame: it can come before
+  the end of the burst's last drawn frame (by up to a byte time).
 """
 
 from __future__ import annotations
