@@ -455,7 +455,7 @@ class Mega2560:
 
 
 class UartPty:
-    """One USART of an :class:`Mega2560` on a pseudo-terminal (``name``), for tools that
+    """One USART of a :class:`Mega2560` on a pseudo-terminal (``name``), for tools that
     want a serial port (avrdude, pyserial clients). Single-threaded: call :meth:`pump`
     in a loop; it moves bytes both ways and runs the simulation, never ahead of the wall
     clock when ``realtime`` (the other end times out in wall-clock seconds), and not at
