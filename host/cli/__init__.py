@@ -99,6 +99,22 @@ class OneLineParser(argparse.ArgumentParser):
     def error(self, message: str) -> NoReturn:
         self.exit(2, f"{self.prog}: {message}\n")
 
+    def add_subparsers(self, **kwargs: Any) -> Any:
+        """Subcommands whose ``--help`` opens with a description: their one-line help when
+        they have none of their own (subcommands of subcommands too: they are of this class)."""
+        kwargs.setdefault("parser_class", OneLineParser)
+        commands = super().add_subparsers(**kwargs)
+        add_parser = commands.add_parser
+
+        def add_described(name: str, **options: Any) -> argparse.ArgumentParser:
+            text = options.get("help")
+            if not options.get("description") and text:
+                options["description"] = str(text)[:1].upper() + str(text)[1:] + "."
+            return add_parser(name, **options)
+
+        commands.add_parser = add_described
+        return commands
+
 
 # ----------------------------------------------------------------------------------------
 # Shared option types: every command takes its seeds, durations, paths and bit rates through
@@ -383,20 +399,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     for name in COMMAND_MODULES:
         importlib.import_module(name).register(sub)
-    _describe(parser)
     return parser
-
-
-def _describe(parser: argparse.ArgumentParser) -> None:
-    """Every subcommand's ``--help`` opens with a description: its one-line help when it
-    has none of its own."""
-    for action in parser._actions:
-        if isinstance(action, argparse._SubParsersAction):
-            helps = {a.dest: a.help for a in action._choices_actions}
-            for name, child in action.choices.items():
-                if not child.description and helps.get(name):
-                    child.description = str(helps[name])[:1].upper() + str(helps[name])[1:] + "."
-                _describe(child)
 
 
 def main(argv: Sequence[str] | None = None) -> int:

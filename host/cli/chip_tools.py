@@ -11,8 +11,7 @@ import sys
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from omburo.host.cli import UsageError
-from omburo.sim_hw.runtime.cli import _integer
+from omburo.host.cli import UsageError, integer
 
 if TYPE_CHECKING:
     from omburo.host.live import LiveView
@@ -22,7 +21,7 @@ def add_gdb_argument(p: argparse.ArgumentParser, only: str = "") -> None:
     """Add ``--gdb PORT`` to ``p`` (``omburo compare`` has it alone)."""
     p.add_argument(
         "--gdb",
-        type=_integer(1, 65535),
+        type=integer(1, 65535),
         metavar="PORT",
         help=f"{only}start simavr's gdb stub on TCP PORT and hold the chip at reset until "
         "avr-gdb connects (target remote :PORT) and continues; simulated time stops while "

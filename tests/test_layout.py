@@ -1,0 +1,194 @@
+"""The layout's rules (issue 23), read from the source with ``ast``: one direction of
+dependency between the packages, no import circle, no private name imported across a package.
+
+The graph is of the ``omburo`` modules in host/, protocol/ and sim_hw/ (the folders
+pyproject.toml maps to ``omburo.host``, ``omburo.protocol``, ``omburo.sim_hw``). An edge is
+an import a module runs: at its top level, or in a function (a deferred import is still a
+dependency: deferring it only hides a circle until the function runs). An import under
+``if TYPE_CHECKING:`` is not run and is no edge.
+"""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+PACKAGES = {"host": "omburo.host", "protocol": "omburo.protocol", "sim_hw": "omburo.sim_hw"}
+
+
+def module_name(path: Path) -> tuple[str, bool]:
+    """The dotted name of a source file, and whether it is a package's ``__init__``."""
+    rel = path.relative_to(ROOT)
+    parts = [PACKAGES[rel.parts[0]], *rel.with_suffix("").parts[1:]]
+    is_pkg = parts[-1] == "__init__"
+    return ".".join(parts[:-1] if is_pkg else parts), is_pkg
+
+
+def sources() -> dict[str, tuple[Path, bool]]:
+    out = {}
+    for folder in PACKAGES:
+        for path in sorted((ROOT / folder).rglob("*.py")):
+            name, is_pkg = module_name(path)
+            out[name] = (path, is_pkg)
+    return out
+
+
+def _type_checking(node: ast.If) -> bool:
+    test = node.test
+    return (isinstance(test, ast.Name) and test.id == "TYPE_CHECKING") or (
+        isinstance(test, ast.Attribute) and test.attr == "TYPE_CHECKING"
+    )
+
+
+def imports(name: str, path: Path, is_pkg: bool) -> list[tuple[str, list[str], int]]:
+    """(module, names imported from it, line) of every import the module runs."""
+    package = name if is_pkg else name.rpartition(".")[0]
+    found: list[tuple[str, list[str], int]] = []
+
+    def visit(node: ast.AST) -> None:
+        for child in ast.iter_child_nodes(node):
+            if isinstance(child, ast.If) and _type_checking(child):
+                for other in child.orelse:
+                    visit(other)
+                continue
+            if isinstance(child, ast.Import):
+                found.extend((a.name, [], child.lineno) for a in child.names)
+            elif isinstance(child, ast.ImportFrom):
+                if child.level:
+                    base = package.split(".")
+                    base = base[: len(base) - (child.level - 1)]
+                    mod = ".".join([*base, child.module] if child.module else base)
+                else:
+                    mod = child.module or ""
+                found.append((mod, [a.name for a in child.names], child.lineno))
+            visit(child)
+
+    visit(ast.parse(path.read_text(), str(path)))
+    return found
+
+
+def graph() -> dict[str, set[str]]:
+    """Module -> the omburo modules it imports (``from pkg import mod`` is an edge to mod)."""
+    mods = sources()
+    edges: dict[str, set[str]] = {m: set() for m in mods}
+    for name, (path, is_pkg) in mods.items():
+        for mod, names, _ in imports(name, path, is_pkg):
+            if not mod.startswith("omburo."):
+                continue
+            targets = [f"{mod}.{n}" for n in names if f"{mod}.{n}" in mods]
+            if mod in mods and (len(targets) < len(names) or not names):
+                targets.append(mod)
+            edges[name].update(t for t in targets if t in mods and t != name)
+    return edges
+
+
+def cycles(edges: dict[str, set[str]]) -> list[list[str]]:
+    """The strongly connected components with more than one module (Tarjan)."""
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    on: set[str] = set()
+    out: list[list[str]] = []
+
+    def strong(v: str) -> None:
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        on.add(v)
+        for w in sorted(edges[v]):
+            if w not in index:
+                strong(w)
+                low[v] = min(low[v], low[w])
+            elif w in on:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            comp = []
+            while True:
+                w = stack.pop()
+                on.discard(w)
+                comp.append(w)
+                if w == v:
+                    break
+            if len(comp) > 1:
+                out.append(sorted(comp))
+
+    for v in sorted(edges):
+        if v not in index:
+            strong(v)
+    return out
+
+
+# Circles known and left to their own change, each with why. A new circle fails the test; a
+# listed one that is gone fails it too, so that the entry goes with it.
+KNOWN_CIRCLES = [
+    # deferred imports both ways: the Target classes in host/targets/__init__.py run their
+    # targets' modules, and fil.py, sil.py and simavr.py build a Target again to check a
+    # scenario (issue 23, "run_fil builds a second HostTarget": the typed path's change)
+    [
+        "omburo.host.targets",
+        "omburo.host.targets.fil",
+        "omburo.host.targets.sil",
+        "omburo.host.targets.simavr",
+    ],
+]
+
+
+def test_no_import_circle() -> None:
+    found = cycles(graph())
+    new = [c for c in found if c not in KNOWN_CIRCLES]
+    assert not new, "import circles: " + "; ".join(" <-> ".join(c) for c in new)
+    gone = [c for c in KNOWN_CIRCLES if c not in found]
+    assert not gone, f"no longer circles (remove them from KNOWN_CIRCLES): {gone}"
+
+
+def test_the_cycle_finder_finds_a_planted_circle() -> None:
+    # a test that cannot fail is a defect: the finder sees a circle of three and a self-free DAG
+    planted = {"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}}
+    assert cycles(planted) == [["a", "b", "c"]]
+    assert cycles({"a": {"b"}, "b": set()}) == []
+
+
+@pytest.mark.parametrize(
+    ("package", "never"),
+    [
+        ("omburo.sim_hw", "omburo.host"),
+        ("omburo.protocol", "omburo.host"),
+        ("omburo.protocol", "omburo.sim_hw"),
+    ],
+)
+def test_one_direction_of_dependency(package: str, never: str) -> None:
+    edges = graph()
+    wrong = sorted(
+        f"{m} -> {t}"
+        for m, ts in edges.items()
+        if m.startswith(package)
+        for t in ts
+        if t == never or t.startswith(never + ".")
+    )
+    assert not wrong, f"{package} imports {never}: {wrong}"
+
+
+# Compiled extensions: private modules by their leading underscore, imported by the package
+# that builds them and the tests; not a private name of another module.
+EXTENSIONS = {"omburo.sim_hw._plant", "omburo.sim_hw._simavr", "omburo.host._firmware"}
+
+
+def _top(name: str) -> str:
+    """The sub-package a module belongs to: omburo.sim_hw.plant.dynamics -> omburo.sim_hw.plant."""
+    parts = name.split(".")
+    return ".".join(parts[:3])
+
+
+def test_no_private_name_imported_across_a_package() -> None:
+    mods = sources()
+    wrong = []
+    for name, (path, is_pkg) in mods.items():
+        for mod, names, line in imports(name, path, is_pkg):
+            if not mod.startswith("omburo.") or _top(mod) == _top(name):
+                continue
+            for n in names:
+                if n.startswith("_") and f"{mod}.{n}" not in EXTENSIONS:
+                    wrong.append(f"{path.relative_to(ROOT)}:{line}: {mod}.{n}")
+    assert not wrong, "private names imported across a package: " + ", ".join(wrong)
