@@ -53,7 +53,7 @@ def add_foxglove_argument(p: argparse.ArgumentParser, only: str = "") -> None:
     """Add ``--foxglove [PORT]`` (the live view, host/live.py) to ``p``."""
     from omburo.host.live import DEFAULT_PORT, HELP
 
-    p.add_argument("--foxglove", type=_integer(0, 65535), nargs="?", const=DEFAULT_PORT,
+    p.add_argument("--foxglove", type=integer(0, 65535), nargs="?", const=DEFAULT_PORT,
                    metavar="PORT", help=only + HELP)  # fmt: skip
 
 
