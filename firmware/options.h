@@ -1,11 +1,33 @@
-/* Compile-time configuration of the application, with defaults.
+/* The firmware's build options, all of them, with their defaults: the one place.
  *
- * Override any of these with -D on the compiler's command line (for example
- * -DAPP_DXL_RETRIES=5). app_config_get() (app.h) reports the values a build was made with,
- * so the host tests read them instead of copying them. Sources of the facts in brackets.
+ * Override a value with -D on the compiler's command line (for example -DAPP_DXL_RETRIES=5);
+ * app_config_get() (app.h) reports the values a build was made with, so the host tests read
+ * them instead of copying them. Sources of the facts in brackets. What the design decides
+ * (gains, period, limits, the actuation mode) is not an option: it is generated into
+ * core/gains_generated.h from host/gains.toml (make generate).
+ *
+ * Switches, defined or not (no default), and who sets them:
+ *
+ *   F_CPU                the AVR's clock, required by board/avr (mk/firmware.mk:
+ *                        -DF_CPU=16000000UL, the Mega 2560's crystal).
+ *   OMB_FLOAT_LAW        core/controller.c: the same law in float, for comparison only
+ *                        (make firmware FLOAT_LAW=1; tests/firmware/test_core_float_law.py).
+ *   OMB_PORTABLE_SAT16   core/fixed.h: the C form of the saturating add and subtract on the
+ *                        AVR instead of the inline assembly (the tests compare both).
+ *   OMB_PORTABLE_MUL     core/fixed.h: the C 16 x 16 -> 32 product on the AVR instead of the
+ *                        inline AVR201 sequence (the tests compare both).
+ *   OMB_AVR_MARKERS      board/avr/main.c: GPIOR0 markers around app_poll, for cycle counts
+ *                        in simavr (make firmware-markers).
+ *   OMB_ROBOT_WIRING     board/avr/pins.h: the wiring header generated from another robot
+ *                        file into the build's folder (make firmware ROBOT=FILE) instead of
+ *                        board/avr/wiring_generated.h.
+ *   APP_DXL_TIMEOUT_US   below: the servos' timeouts for a bus behind USB adapters (make
+ *                        firmware DXL_TIMEOUT_US=N, docs/hil.md).
+ *   SELFTEST_DXL_BAUD, SELFTEST_IMU_BAUD   board/avr/selftest_echo.c: a baud rate to set
+ *                        before echoing (the self-test images of tests/firmware).
  */
-#ifndef OMBURO_APP_APP_CONFIG_H
-#define OMBURO_APP_APP_CONFIG_H
+#ifndef OMBURO_OPTIONS_H
+#define OMBURO_OPTIONS_H
 
 #include "core/gains_generated.h"
 
@@ -156,6 +178,19 @@
  * line brings (a MIP data packet is 38 bytes). */
 #ifndef APP_RX_BUDGET
 #define APP_RX_BUDGET 96u
+#endif
+
+/* How app_idle batches an IMU packet's middle bytes (app.c, APP_IMU_WAKE_TAIL). A pass
+ * parsing a batch costs about a byte's parse more than the batch (measured in simavr: a pass
+ * of one MIP byte ~1,000 cycles, each further byte ~510, i.e. ~32 us at 16 MHz; docs/avr.md),
+ * so a batch of APP_IMU_WAKE_BATCH is parsed within (BATCH + 1) * 32 us. */
+#ifndef APP_IMU_WAKE_BATCH
+#define APP_IMU_WAKE_BATCH 8u
+#endif
+
+/* The idle self-test (board/avr/selftest_idle.c): the IMU bytes it waits for per sleep. */
+#ifndef SELFTEST_IMU_BYTES
+#define SELFTEST_IMU_BYTES 4u
 #endif
 
 #endif

@@ -862,15 +862,10 @@ void app_poll(app_t *a)
     if (a->torque_off_due && !a->bus.waiting) send_torque_off(a);
 }
 
-/* How app_idle batches an IMU packet's middle bytes. A pass parsing a batch costs about a
- * byte's parse more than the batch (measured in simavr: a pass of one MIP byte ~1,000
- * cycles, each further byte ~510, i.e. ~32 us at 16 MHz; docs/avr.md), so a batch of
- * APP_IMU_WAKE_BATCH is parsed within (BATCH + 1) * 32 us; the tail is the bytes that take
- * at least that long to arrive at APP_IMU_BAUD (10 bits a byte), plus one for margin. At
- * 115200: 9 * 32 us over 86.8 us a byte, 4 bytes, plus 1. */
-#ifndef APP_IMU_WAKE_BATCH
-#define APP_IMU_WAKE_BATCH 8u
-#endif
+/* How app_idle batches an IMU packet's middle bytes: a batch of APP_IMU_WAKE_BATCH
+ * (options.h) is parsed within (BATCH + 1) * 32 us; the tail is the bytes that take at least
+ * that long to arrive at APP_IMU_BAUD (10 bits a byte), plus one for margin. At 115200:
+ * 9 * 32 us over 86.8 us a byte, 4 bytes, plus 1. */
 #define APP_IMU_PARSE_US 32UL /* assumption, measured: see above (ATmega2560 at 16 MHz) */
 #define APP_IMU_WAKE_TAIL                                                                   \
     ((((APP_IMU_WAKE_BATCH + 1UL) * APP_IMU_PARSE_US * APP_IMU_BAUD + 9999999UL) / 10000000UL) + 1UL)

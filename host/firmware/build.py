@@ -71,8 +71,10 @@ def sources_present() -> bool:
 
 
 def source_stamp(dirs: list[str] = SOURCE_DIRS) -> str:
-    """Hash of what the extension is compiled from: C files, headers, this script."""
-    files = [*firmware_sources(dirs), *firmware_headers(dirs), Path(__file__).resolve()]
+    """Hash of what the extension is compiled from: C files, headers (those of firmware/ itself
+    too: options.h, static_assert.h), this script."""
+    files = [*firmware_sources(dirs), *firmware_headers(dirs), *sorted(FIRMWARE.glob("*.h"))]
+    files.append(Path(__file__).resolve())
     files += RUNNER if "app" in dirs else []
     return _extensions().source_stamp(files, ROOT)
 

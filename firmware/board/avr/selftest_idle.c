@@ -9,10 +9,7 @@
 
 #include "board/avr/hal_avr.h"
 #include "board/hal.h"
-
-#ifndef SELFTEST_IMU_BYTES
-#define SELFTEST_IMU_BYTES 4u
-#endif
+#include "options.h" /* SELFTEST_IMU_BYTES */
 
 int main(void) {
     hal_init();
