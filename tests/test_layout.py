@@ -11,6 +11,8 @@ dependency: deferring it only hides a circle until the function runs). An import
 from __future__ import annotations
 
 import ast
+import re
+import subprocess
 from pathlib import Path
 
 import pytest
@@ -192,3 +194,68 @@ def test_no_private_name_imported_across_a_package() -> None:
                 if n.startswith("_") and f"{mod}.{n}" not in EXTENSIONS:
                     wrong.append(f"{path.relative_to(ROOT)}:{line}: {mod}.{n}")
     assert not wrong, "private names imported across a package: " + ", ".join(wrong)
+
+
+# ---- A README per folder, naming what is in it --------------------------------------------
+
+# Inputs named by their hash, described by their folder's parent (tests/fuzz/regressions/)
+UNNAMED = ("tests/fuzz/regressions/",)
+
+
+def tracked_files() -> list[str]:
+    try:
+        out = subprocess.run(
+            ["git", "-C", str(ROOT), "ls-files", "-z"], capture_output=True, text=True, check=True
+        ).stdout
+    except (OSError, subprocess.CalledProcessError):
+        pytest.skip("not a git checkout: the tracked files are unknown")
+    return [f for f in out.split("\0") if f and (ROOT / f).exists()]
+
+
+def folder_entries() -> dict[str, set[str]]:
+    """Folder (relative, '' the root) -> the names of its tracked files and sub-folders."""
+    entries: dict[str, set[str]] = {}
+    for f in tracked_files():
+        parts = f.split("/")
+        for k in range(len(parts)):
+            folder = "/".join(parts[:k])
+            entries.setdefault(folder, set())
+            if k < len(parts) - 1:
+                entries[folder].add(parts[k] + "/")
+            else:
+                entries[folder].add(parts[k])
+    return entries
+
+
+def _needs_naming(name: str) -> bool:
+    """Entries a README must name: not itself, a package's __init__, a test file (its own
+    docstring says what it checks) or a dotfile."""
+    return not (
+        name in ("README.md", "__init__.py")
+        or (name.startswith("test_") and name.endswith(".py"))
+        or name.startswith(".")
+    )
+
+
+def _named(name: str, text: str) -> bool:
+    """A folder by ``name/``, a file by its whole name (not inside a longer one)."""
+    if name.endswith("/"):
+        return name in text
+    return re.search(rf"(?<![\w.-]){re.escape(name)}(?![\w-])", text) is not None
+
+
+def test_every_folder_has_a_readme_naming_what_is_in_it() -> None:
+    missing, unnamed = [], []
+    for folder, names in sorted(folder_entries().items()):
+        if folder.startswith(UNNAMED) and folder.rstrip("/") + "/" != UNNAMED[0]:
+            continue
+        readme = ROOT / folder / "README.md"
+        if not readme.is_file():
+            missing.append(folder or ".")
+            continue
+        text = readme.read_text()
+        for name in sorted(names):
+            if _needs_naming(name) and not _named(name, text):
+                unnamed.append(f"{folder or '.'}/{name}")
+    assert not missing, f"folders without a README.md: {missing}"
+    assert not unnamed, f"not named in their folder's README.md: {unnamed}"
