@@ -48,10 +48,12 @@ def gains() -> dict[Path, str]:
 
 def wiring() -> dict[Path, str]:
     """The AVR board's wiring header from this project's robot file (sim_hw/robot_file.py)."""
-    from omburo.sim_hw import robot_file as robot
+    from omburo.sim_hw import robot_file
 
     header = ROOT / "firmware" / "board" / "avr" / "wiring_generated.h"
-    return {header: robot.render_wiring_header(robot.load_robot(robot.DEFAULT_ROBOT))}
+    return {
+        header: robot_file.render_wiring_header(robot_file.load_robot(robot_file.DEFAULT_ROBOT))
+    }
 
 
 # The imports are inside the generators: sympy (the plant) and the firmware's extension

@@ -49,7 +49,7 @@ def _is_sanitized(so: Path) -> bool:
     [
         ("from omburo.sim_hw import _plant", "sim_hw/ffi/plant_build.py"),
         # sim_hw/avr/chip.py would otherwise build its own harness when the import fails
-        ("from omburo.sim_hw.avr import chip as avr; avr.load_ffi()", "sim_hw/ffi/simavr_build.py"),
+        ("from omburo.sim_hw.avr import chip; chip.load_ffi()", "sim_hw/ffi/simavr_build.py"),
     ],
 )
 def test_a_folder_without_the_build_is_refused_not_replaced(
@@ -71,12 +71,12 @@ def test_the_command_says_it_in_one_line_and_exits_2(tmp_path: Path) -> None:
 
 def test_a_build_of_other_sources_is_refused(tmp_path: Path) -> None:
     from omburo.sim_hw import _plant  # type: ignore[attr-defined]
-    from omburo.sim_hw.ffi import plant_build as plant_ffi_build  # type: ignore[attr-defined]
+    from omburo.sim_hw.ffi import plant_build  # type: ignore[attr-defined]
 
     loaded = Path(str(_plant.__file__))  # a build of the checkout's sources, as loaded here
     data = loaded.read_bytes()
     at = data.find(extensions.MARKER) + len(extensions.MARKER)
-    assert data[at : at + extensions.STAMP_DIGITS].decode() == plant_ffi_build.source_stamp()
+    assert data[at : at + extensions.STAMP_DIGITS].decode() == plant_build.source_stamp()
     other = data[:at] + b"0" * extensions.STAMP_DIGITS + data[at + extensions.STAMP_DIGITS :]
     (tmp_path / loaded.name).write_bytes(other)  # the same file, another stamp
     done = _python("from omburo.sim_hw import _plant", _plain_env(OMBURO_FFI_DIR=str(tmp_path)))
@@ -87,14 +87,14 @@ def test_a_build_of_other_sources_is_refused(tmp_path: Path) -> None:
 
 def test_an_out_of_tree_build_is_skipped_when_unchanged(tmp_path: Path) -> None:
     """The second build of the same sources and flags returns the first build's file."""
-    from omburo.sim_hw.ffi import plant_build as plant_ffi_build
+    from omburo.sim_hw.ffi import plant_build
 
-    first = extensions.build_out_of_tree(plant_ffi_build, "omburo.sim_hw._plant", tmp_path, False)
+    first = extensions.build_out_of_tree(plant_build, "omburo.sim_hw._plant", tmp_path, False)
     mtime = first.stat().st_mtime_ns
-    again = extensions.build_out_of_tree(plant_ffi_build, "omburo.sim_hw._plant", tmp_path, False)
+    again = extensions.build_out_of_tree(plant_build, "omburo.sim_hw._plant", tmp_path, False)
     assert again == first and again.stat().st_mtime_ns == mtime
     assert not _is_sanitized(first)
-    assert extensions.stamp_of_file(first) == plant_ffi_build.source_stamp()
+    assert extensions.stamp_of_file(first) == plant_build.source_stamp()
 
 
 needs_sanitized_run = pytest.mark.skipif(
@@ -106,10 +106,10 @@ needs_sanitized_run = pytest.mark.skipif(
 def test_the_sanitized_builds_are_the_ones_loaded() -> None:
     from omburo.host.firmware import loader
     from omburo.sim_hw import _plant  # type: ignore[attr-defined]
-    from omburo.sim_hw.avr import chip as avr  # type: ignore[attr-defined]
+    from omburo.sim_hw.avr import chip
 
     assert OUTDIR is not None
-    for module in (_plant, avr.load_ffi(), loader._module):
+    for module in (_plant, chip.load_ffi(), loader._module):
         so = Path(str(module.__file__)).resolve()
         assert so.parent == Path(OUTDIR).resolve(), so
         assert _is_sanitized(so), so

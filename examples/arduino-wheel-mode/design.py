@@ -23,7 +23,7 @@ from pathlib import Path
 import control
 import numpy as np
 
-from omburo.sim_hw.devices import mx64_bus as mx64
+from omburo.sim_hw.devices import mx64_bus
 from omburo.sim_hw.plant.linear import linearize
 from omburo.sim_hw.plant.params import PAPER
 
@@ -34,7 +34,7 @@ Q_DIAG = 1.0 / np.array([0.02, 0.02, 0.5, 0.5, 4.0, 40.0, 0.3, 2.0]) ** 2
 R_DIAG = 1.0 / np.array([6.0, 6.0]) ** 2
 
 
-def speed_commanded_plant(p=PAPER, k_wheel: float = mx64.WHEEL_MODE_K_NM_S_PER_RAD):
+def speed_commanded_plant(p=PAPER, k_wheel: float = mx64_bus.WHEEL_MODE_K_NM_S_PER_RAD):
     """(A, B) of the robot with both servos' speed loops closed, 8 states, 2 motor speeds."""
     A6, B6 = linearize(p)
     n = p.n

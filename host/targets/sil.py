@@ -41,8 +41,7 @@ from omburo.host.targets.result import TARGET_COLUMNS as LOG_COMMAND_COLUMNS
 from omburo.host.targets.result import Progress, Run
 from omburo.host.targets.robot import SimulatedRobot, robot_for, switch_off_pi
 from omburo.host.targets.scenario import Scenario
-from omburo.sim_hw.devices import motor
-from omburo.sim_hw.devices import mx64_bus as mx64
+from omburo.sim_hw.devices import motor, mx64_bus
 from omburo.sim_hw.devices.sensors import true_euler
 from omburo.sim_hw.plant import kinematics
 from omburo.sim_hw.plant.dynamics import Plant
@@ -79,8 +78,10 @@ class ServoModel:
     def torque(self, word: int, speed: float) -> float:
         if self.wheel:
             w_goal = motor.from_sign_magnitude(word) * motor.SPEED_UNIT_RAD_S
-            law = mx64.TorqueLaw(mx64.ServoMode.WHEEL, w_goal=w_goal, cap=self.model.stall_torque)
-            return law.torque(self.model, mx64.Measured(omega=speed))
+            law = mx64_bus.TorqueLaw(
+                mx64_bus.ServoMode.WHEEL, w_goal=w_goal, cap=self.model.stall_torque
+            )
+            return law.torque(self.model, mx64_bus.Measured(omega=speed))
         current = motor.from_sign_magnitude(word) * motor.GOAL_TORQUE_UNIT_A
         return self.model.limit(self.model.torque_for_current(current), speed)
 

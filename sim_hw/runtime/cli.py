@@ -26,7 +26,7 @@ from ..plant.dynamics import Incline
 from ..plant.params import PAPER
 from ..profile import Profile, apply_profile
 from ..robot_file import SERVO_ID_MAX, Robot, power_on
-from . import device_process as process
+from . import device_process
 from .device_process import RESET_SIGNAL, DeviceProcess
 from .lockstep import LockstepServer, check_control_path
 from .realtime_loop import run_realtime
@@ -586,7 +586,7 @@ def serve(config: EngineConfig, lockstep: bool = False, control: str | None = No
 
 
 def main(argv: Sequence[str] | None = None, out: TextIO | None = None) -> int:
-    parser = _Parser(prog="python -m omburo.sim_hw.runtime.cli", description=process.__doc__)
+    parser = _Parser(prog="python -m omburo.sim_hw.runtime.cli", description=device_process.__doc__)
     add_arguments(parser)
     args = parser.parse_args(argv)
     try:
