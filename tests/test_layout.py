@@ -259,3 +259,48 @@ def test_every_folder_has_a_readme_naming_what_is_in_it() -> None:
                 unnamed.append(f"{folder or '.'}/{name}")
     assert not missing, f"folders without a README.md: {missing}"
     assert not unnamed, f"not named in their folder's README.md: {unnamed}"
+
+
+# ---- The C: no include circle between modules (a module: X.c with X.h) --------------------
+
+C_FOLDERS = ("firmware", "sim_hw/csrc", "sim_hw/simavr", "host/firmware/csrc")
+INCLUDE = re.compile(r'^\s*#\s*include\s+"([^"]+)"', re.M)
+
+# Left to the change that moves the engine's grid step out of plant.c (issue 23, "each
+# behaviour in one place"): plant.c runs the drive train and the IMU's errors in that step,
+# and their headers take the plant's types from plant.h.
+KNOWN_C_CIRCLES = [
+    ["sim_hw/csrc/drivetrain", "sim_hw/csrc/imu_error", "sim_hw/csrc/plant"],
+    # the telemetry builder (generated from telemetry.toml) reads app_t from app.h, and
+    # app.c calls it: app_t in a header of its own would end it
+    ["firmware/app/app", "firmware/app/telemetry"],
+]
+
+
+def c_graph() -> dict[str, set[str]]:
+    """Module (path without suffix) -> the modules its .c and .h include; a header is looked
+    for beside the includer, then under firmware/ (the firmware's -I)."""
+    files = [p for folder in C_FOLDERS for p in sorted((ROOT / folder).rglob("*.[ch]"))]
+    edges: dict[str, set[str]] = {}
+    for path in files:
+        name = path.relative_to(ROOT).with_suffix("").as_posix()
+        edges.setdefault(name, set())
+        for inc in INCLUDE.findall(path.read_text()):
+            for base in (path.parent, ROOT / "firmware"):
+                target = (base / inc).resolve()
+                if target.is_file():
+                    dep = target.relative_to(ROOT).with_suffix("").as_posix()
+                    if dep != name:
+                        edges[name].add(dep)
+                    break
+    for deps in edges.values():
+        deps &= edges.keys()
+    return edges
+
+
+def test_no_include_circle_in_the_c() -> None:
+    found = cycles(c_graph())
+    new = [c for c in found if c not in KNOWN_C_CIRCLES]
+    assert not new, "include circles: " + "; ".join(" <-> ".join(c) for c in new)
+    gone = [c for c in KNOWN_C_CIRCLES if c not in found]
+    assert not gone, f"no longer circles (remove them from KNOWN_C_CIRCLES): {gone}"
