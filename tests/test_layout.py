@@ -137,12 +137,16 @@ KNOWN_CIRCLES = [
 ]
 
 
+def assert_only_known(found: list[list[str]], known: list[list[str]], what: str) -> None:
+    """No circle but the known ones, and each known one still there (else its entry goes)."""
+    new = [c for c in found if c not in known]
+    assert not new, f"{what} circles: " + "; ".join(" <-> ".join(c) for c in new)
+    gone = [c for c in known if c not in found]
+    assert not gone, f"no longer {what} circles (remove them from the known list): {gone}"
+
+
 def test_no_import_circle() -> None:
-    found = cycles(graph())
-    new = [c for c in found if c not in KNOWN_CIRCLES]
-    assert not new, "import circles: " + "; ".join(" <-> ".join(c) for c in new)
-    gone = [c for c in KNOWN_CIRCLES if c not in found]
-    assert not gone, f"no longer circles (remove them from KNOWN_CIRCLES): {gone}"
+    assert_only_known(cycles(graph()), KNOWN_CIRCLES, "import")
 
 
 def test_the_cycle_finder_finds_a_planted_circle() -> None:
@@ -299,8 +303,4 @@ def c_graph() -> dict[str, set[str]]:
 
 
 def test_no_include_circle_in_the_c() -> None:
-    found = cycles(c_graph())
-    new = [c for c in found if c not in KNOWN_C_CIRCLES]
-    assert not new, "include circles: " + "; ".join(" <-> ".join(c) for c in new)
-    gone = [c for c in KNOWN_C_CIRCLES if c not in found]
-    assert not gone, f"no longer circles (remove them from KNOWN_C_CIRCLES): {gone}"
+    assert_only_known(cycles(c_graph()), KNOWN_C_CIRCLES, "include")
