@@ -187,6 +187,39 @@ def _top(name: str) -> str:
     return ".".join(parts[:3])
 
 
+def private_attributes(name: str, path: Path, is_pkg: bool) -> list[tuple[str, int]]:
+    """``alias._name`` where ``alias`` is an omburo module this one imported (any form)."""
+    mods = sources()
+    package = name if is_pkg else name.rpartition(".")[0]
+    tree = ast.parse(path.read_text(), str(path))
+    alias: dict[str, str] = {}
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            for a in node.names:
+                if a.asname and a.name in mods:
+                    alias[a.asname] = a.name
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = package.split(".")
+                base = base[: len(base) - (node.level - 1)]
+                mod = ".".join([*base, node.module] if node.module else base)
+            else:
+                mod = node.module or ""
+            for a in node.names:
+                if f"{mod}.{a.name}" in mods:
+                    alias[a.asname or a.name] = f"{mod}.{a.name}"
+    return [
+        (f"{alias[n.value.id]}.{n.attr}", n.lineno)
+        for n in ast.walk(tree)
+        if isinstance(n, ast.Attribute)
+        and isinstance(n.value, ast.Name)
+        and n.value.id in alias
+        and n.attr.startswith("_")
+        and not n.attr.startswith("__")
+        and _top(alias[n.value.id]) != _top(name)
+    ]
+
+
 def test_no_private_name_imported_across_a_package() -> None:
     mods = sources()
     wrong = []
@@ -197,6 +230,8 @@ def test_no_private_name_imported_across_a_package() -> None:
             for n in names:
                 if n.startswith("_") and f"{mod}.{n}" not in EXTENSIONS:
                     wrong.append(f"{path.relative_to(ROOT)}:{line}: {mod}.{n}")
+        for what, line in private_attributes(name, path, is_pkg):
+            wrong.append(f"{path.relative_to(ROOT)}:{line}: {what}")
     assert not wrong, "private names imported across a package: " + ", ".join(wrong)
 
 

@@ -76,7 +76,7 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     return 0 if result["passed"] else 1
 
 
-def register(sub: argparse._SubParsersAction) -> None:
+def register(sub: Any) -> None:
     p = sub.add_parser(
         "demo",
         help="the main job: the firmware balancing the simulated robot",

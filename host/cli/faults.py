@@ -108,7 +108,7 @@ def _campaign(args: argparse.Namespace, journal: Journal | None) -> int:
     return 0 if result["all_rules_met"] else 1
 
 
-def register(sub: argparse._SubParsersAction) -> None:
+def register(sub: Any) -> None:
     p = sub.add_parser("faults", help="fault campaign: kind x rate, the firmware against faults")
     # the fault comes at 2 s (host/campaigns/faults.py FAULT_AT) and needs time to act
     p.add_argument("--duration", type=number(FAULT_AT + 1.0, DURATION_MAX_S, low_open=True),

@@ -253,7 +253,7 @@ def _velocity(text: str) -> tuple[float, float]:
     return v[0], v[1]
 
 
-def register(sub: argparse._SubParsersAction) -> None:
+def register(sub: Any) -> None:
     p = sub.add_parser("monitor", help="decode a board's telemetry live (dashboard + CSV log)")
     p.add_argument("port", help="serial port, e.g. /dev/ttyACM0 (the Mega's USB serial)")
     p.add_argument("--baud", type=baud, default=TELEMETRY_BAUD, help="default 115200")

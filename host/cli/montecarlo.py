@@ -230,7 +230,7 @@ def _campaign(
     return 0 if summary["passed"] else 1  # a success rate under --min-success: exit 1
 
 
-def register(sub: argparse._SubParsersAction) -> None:
+def register(sub: Any) -> None:
     p = sub.add_parser(
         "montecarlo",
         help="station keeping with the firmware's gains against randomly perturbed robots",

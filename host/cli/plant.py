@@ -112,7 +112,7 @@ def _cmd_incline(args: argparse.Namespace) -> int:
     return 0
 
 
-def register(sub: argparse._SubParsersAction) -> None:
+def register(sub: Any) -> None:
     plant = sub.add_parser("plant", help="the plant model: linearization, incline balance")
     plant_sub = plant.add_subparsers(dest="plant_command", metavar="WHAT", required=True)
 

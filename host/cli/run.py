@@ -388,7 +388,7 @@ def add_scenario_arguments(p: argparse.ArgumentParser) -> None:
     )
 
 
-def register(sub: argparse._SubParsersAction) -> None:
+def register(sub: Any) -> None:
     p = sub.add_parser(
         "run",
         help="run one of the paper's experiments (or all, or a scenario of one's own)",

@@ -33,7 +33,7 @@ class _SilOptions:
         return getattr(self.parser, name)
 
 
-def register(sub: argparse._SubParsersAction) -> None:
+def register(sub: Any) -> None:
     p = sub.add_parser(
         "sil",
         help="omburo run --target sil: the C core alone against the nonlinear plant",

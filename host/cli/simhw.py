@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import argparse
+from typing import Any
 
 from omburo.host.cli import UsageError
 from omburo.host.cli.chip_tools import add_foxglove_argument, open_live_view
@@ -28,7 +29,7 @@ def _run(args: argparse.Namespace) -> int:
             view.close()
 
 
-def register(sub: argparse._SubParsersAction) -> None:
+def register(sub: Any) -> None:
     p = sub.add_parser(
         "sim-hw",
         help="two MX-64 servos and a 3DM-GX4-25 on ptys, moved by the simulated robot",
