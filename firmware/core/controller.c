@@ -12,10 +12,10 @@
 /* controller.h: cfg comes after the state the step reads (cfg_const is the state's last). */
 OMB_STATIC_ASSERT(offsetof(omb_core_t, cfg) > offsetof(omb_core_t, cfg_const), core_cfg_last);
 #ifdef __AVR__
-/* controller.h: the per-period state from mode to w lies within the AVR's 63-byte ldd reach
- * of the core pointer (57 bytes in this build). */
-OMB_STATIC_ASSERT(offsetof(omb_core_t, w) + sizeof(((omb_core_t *)0)->w) <= 64,
-                  core_state_to_w_within_ldd_reach);
+/* controller.h: the per-period state from mode to held lies within the AVR's 63-byte ldd
+ * reach of the core pointer (58 bytes in this build). */
+OMB_STATIC_ASSERT(offsetof(omb_core_t, held) + sizeof(((omb_core_t *)0)->held) <= 64,
+                  core_state_to_held_within_ldd_reach);
 #endif
 
 /* Half a revolution of the 12-bit position register: a step of more than this between two
@@ -150,6 +150,7 @@ static void restart_loops(omb_core_t *c)
         c->enc_delta[i] = 0;
         c->w[i] = 0;
     }
+    c->held = 0;
     /* vel_ref == vel_cmd == 0, and psidot_ref and ref_adv are the zero they are formed
      * from: settled (the trapezoid and the products would give these zeros again) */
     c->vel_settled = 3u;
@@ -354,6 +355,12 @@ OMB_INLINE void unwrap_encoders(omb_core_t *c, const omb_config_t *g, const omb_
     unwrap_axis(c, g, s, 1);
     c->enc_valid = 1;
 }
+
+/* The held-body check's thresholds (held_body, below, says why these) */
+#define OMB_HELD_RATE 61    /* |dtheta| below 0.03 rad/s (Q4.11) on both axes */
+#define OMB_RELEASE_RATE 102 /* |dtheta| above 0.05 rad/s (Q4.11) on either: released */
+#define OMB_HELD_DW 77      /* |w - w_prev| above 0.3 rad/s per period (Q7.8) */
+#define OMB_HELD_PERIODS 3  /* 24 ms in a row */
 
 /* Motor speed w (Q7.8 rad/s) of each present-speed word's low 11 bits (the bits
  * signmag_to_int reads: magnitude 0-9, bit 10 clockwise): round(units x OMB_SPEED_MUL /
@@ -875,6 +882,66 @@ static void float_law(omb_core_t *c, const omb_sensors_t *s, uint8_t enc_fresh,
 }
 #endif
 
+/* A held body (docs/controller.md, "A held start"). A hand or a stand holding the body
+ * upright with the wheel free on the ground leaves the law driving a free wheel: its
+ * wheel-speed gain (u1 grows with dphi1, the sign that balances a free body) spins the
+ * wheel up to the motor's no-load speed and the PI integrates the wheel's run as position
+ * error, so at the release the robot starts with the wheel at full speed and a saturated
+ * correction, and is thrown. The signature: the body's rates stay near zero on both axes
+ * while a motor's speed jumps by more than a free robot's wheel can in a period, for
+ * OMB_HELD_PERIODS periods in a row. A free body cannot show it: a wheel torque turns the
+ * body by its reaction (1 N m on the body's ~0.1 kg m^2 is 0.08 rad/s within a period),
+ * and a wheel accelerating under a still, leaning body (gravity balancing the reaction)
+ * needs a lean of atan(a / g): 0.3 rad/s per period is 3.8 m/s^2 of wheel, a 21 deg lean,
+ * never held while the trapezoid ramps at 0.5 m/s^2. Measured on the realistic robot
+ * (every experiment, host target, seed 0) the signature never lasted two periods; held
+ * at 3 deg it lasts from the law's first period until the release. While held: zero
+ * torque (the wheel coasts down in the gearbox's friction), PI and position error
+ * restarted each period; the first rate above OMB_RELEASE_RATE (either axis; the body
+ * released from 3 deg reaches it by gravity within ~20 ms) ends it. The thresholds are
+ * ten times the GX4-25's rate noise in the realistic model (0.003 rad/s per sample). */
+
+OMB_INLINE uint8_t held_body(omb_core_t *c, const omb_sensors_t *s, int16_t w0, int16_t w1)
+{
+    uint16_t r0 = omb_abs16(s->dtheta[0]);
+    uint16_t r1 = omb_abs16(s->dtheta[1]);
+    uint8_t n = c->held;
+    if (n >= OMB_HELD_PERIODS) {
+        if (r0 > OMB_RELEASE_RATE || r1 > OMB_RELEASE_RATE) {
+            c->held = 0;
+            return 0;
+        }
+        return 1;
+    }
+    if (r0 < OMB_HELD_RATE && r1 < OMB_HELD_RATE &&
+        (omb_abs16(omb_sub_sat16(c->w[0], w0)) > OMB_HELD_DW ||
+         omb_abs16(omb_sub_sat16(c->w[1], w1)) > OMB_HELD_DW)) {
+        n++;
+    } else {
+        n = 0;
+    }
+    c->held = n;
+    return (uint8_t)(n >= OMB_HELD_PERIODS);
+}
+
+/* While held: no torque (the law is not evaluated: x keeps its last), and the PI starts
+ * again from zero at the release. */
+static void held_output(omb_core_t *c, omb_output_t *out)
+{
+    c->pos_err[0] = 0;
+    c->pos_err[1] = 0;
+    c->pi_iterm[0] = 0;
+    c->pi_iterm[1] = 0;
+    c->theta_corr[0] = 0;
+    c->theta_corr[1] = 0;
+    out->goal_torque[0] = 0;
+    out->goal_torque[1] = 0;
+    out->u[0] = 0;
+    out->u[1] = 0;
+    out->tau[0] = 0;
+    out->tau[1] = 0;
+}
+
 OMB_INLINE void core_step(omb_core_t *c, const omb_config_t *g, uint8_t kind,
                           const omb_sensors_t *s, omb_output_t *out)
 {
@@ -882,6 +949,8 @@ OMB_INLINE void core_step(omb_core_t *c, const omb_config_t *g, uint8_t kind,
     uint8_t enc_fresh = (uint8_t)((s->flags & OMB_ENC_FRESH) != 0);
     uint8_t fault;
     uint8_t moved;
+    int16_t w0 = c->w[0]; /* the last period's motor speeds (held_body) */
+    int16_t w1 = c->w[1];
 
     c->imu_age = imu_fresh ? 0 : (uint8_t)(c->imu_age < 255 ? c->imu_age + 1 : 255);
     c->enc_age = enc_fresh ? 0 : (uint8_t)(c->enc_age < 255 ? c->enc_age + 1 : 255);
@@ -914,9 +983,17 @@ OMB_INLINE void core_step(omb_core_t *c, const omb_config_t *g, uint8_t kind,
 #ifdef OMB_FLOAT_LAW
     (void)moved; /* the float law forms psidot_ref every step */
     (void)kind;
-    float_law(c, s, enc_fresh, out);
+    float_law(c, s, enc_fresh, out); /* it forms w: the held check after it */
+    if (held_body(c, s, w0, w1)) {
+        held_output(c, out);
+    }
 #else
-    fixed_law(c, g, kind, s, moved, out);
+    if (held_body(c, s, w0, w1)) {
+        psidot_reference(c, g, kind, moved); /* psidot_ref follows vel_ref (settled) */
+        held_output(c, out);
+    } else {
+        fixed_law(c, g, kind, s, moved, out);
+    }
 #endif
     out->torque_on = 1;
     out->mode = c->mode;

@@ -23,6 +23,8 @@
  *   6. PI: theta_corr = kp e + sum(ki e), clamped, with anti-windup
  *   7. x = [theta - theta_corr, dtheta, dphi]; u = -K x + H psidot_ref
  *   8. tau = T^T u -> goal torque (sign + magnitude), saturated at torque_limit
+ *   9. held body (a hand or a stand, the wheel free): zero torque, PI restarted, until the
+ *      body moves (controller.c, held_body; docs/controller.md "A held start")
  */
 #ifndef OMBURO_CORE_CONTROLLER_H
 #define OMBURO_CORE_CONTROLLER_H
@@ -99,12 +101,14 @@ typedef struct {
     int16_t vel_ref[2];       /* trapezoid output, Q3.12 m/s */
     int16_t psidot_ref[2];    /* Q7.8 rad/s */
     int16_t w[2];             /* motor speeds beta-dot, Q7.8 rad/s */
+    uint8_t held;             /* periods the held-body signature has lasted; at
+                               * OMB_HELD_PERIODS the body is taken as held (controller.c) */
     int16_t x[6];             /* state used in the last law evaluation */
     int32_t ref_adv[2];       /* psidot_ref's phi advance per period, 2^-8 counts (eq. 2) */
     uint8_t vel_settled;      /* bit i: vel_ref[i] == vel_cmd[i] after the last trapezoid */
     uint8_t cfg_const;        /* 1: cfg equals the defaults, the step has them as constants */
     /* Last: the step with the defaults as constants (the firmware's) never reads it, so it
-     * pushes no state away from the core pointer; on the AVR the state from mode to w is
+     * pushes no state away from the core pointer; on the AVR the state from mode to held is
      * within the 63-byte ldd reach of it, x and what follows beyond (controller.c checks
      * both at compile time) */
     omb_config_t cfg;         /* read only: change it with omb_core_configure */

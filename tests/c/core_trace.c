@@ -98,6 +98,7 @@ static void mix_state(const omb_core_t *c, const omb_output_t *o)
     mix(c->imu_age, 1);
     mix(c->enc_age, 1);
     mix(c->enc_valid, 1);
+    mix(c->held, 1);
     for (i = 0; i < 2; i++) {
         mix(c->enc_raw[i], 2);
         mix((uint32_t)c->enc_count[i], 4);

@@ -77,6 +77,36 @@ def test_pi_anti_windup() -> None:
     assert abs(core.raw.theta_corr[0]) <= lim
 
 
+def test_a_held_body_gets_no_torque_until_it_is_released() -> None:
+    """Held 3 deg over with the wheel free (a hand or a stand, controller.c held_body): the
+    law spins the wheel up (speed words up 40 units, 0.48 rad/s, a period) while the body's
+    rates stay zero; after three such periods the torque is zero and the PI restarted each
+    period, until a rate of 0.06 rad/s (above the 0.05 release threshold) says the body
+    moves. A still, leaning body whose wheel does not run (a slope) keeps its torque."""
+    th = round(math.radians(3.0) * 2**13)
+    core = Core()
+    core.arm()
+    words = []
+    for k in range(8):
+        words.append(core.step_raw(th, 0, 0, 0, 2048, 2048, 40 * k, 0)[0])
+    assert words[1] != 0 and words[2] != 0  # the signature has lasted 1 and 2 periods
+    assert words[3:] == [0] * 5 and core.raw.held >= 3
+    assert list(core.raw.pos_err) == [0, 0] and list(core.raw.theta_corr) == [0, 0]
+    rate = round(0.06 * 2**11)
+    assert core.step_raw(th, 0, rate, 0, 2048, 2048, 320, 0)[0] != 0  # released
+    assert core.raw.held == 0
+    # a wheel jumping under a body that turns is not held (0.04 rad/s > 0.03)
+    core = Core()
+    core.arm()
+    for k in range(20):
+        assert core.step_raw(th, 0, round(0.04 * 2**11), 0, 2048, 2048, 40 * k, 0)[0] != 0
+    # nor a still body over a still wheel (the law's steady torque on a slope)
+    core = Core()
+    core.arm()
+    assert all(core.step_raw(th, 0, 0, 0, 2048, 2048, 0, 0)[0] != 0 for _ in range(200))
+    assert core.raw.held == 0
+
+
 def test_fall_pitch_and_roll_cut_torque() -> None:
     for axis, code in ((0, lib.OMB_FAULT_FALL_PITCH), (1, lib.OMB_FAULT_FALL_ROLL)):
         core = Core()

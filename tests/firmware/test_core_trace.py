@@ -7,6 +7,9 @@ speed work (commit 1d78a7b, 2,971 cycles), with this repository's gains_generate
 conversion constants (OMB_*_MUL, OMB_*_SHIFT) and the default gains enter the trace, so a
 deliberate change of the design changes them too (then record them again from the step of
 the commit before the change: build tests/c/core_trace.c with that commit's firmware/core).
+Recorded again when the step learnt the held body (controller.c, held_body: a deliberate
+change of what the step computes; the trace's random rates and speed words hold the body
+now and then) and the digest took its counter.
 """
 
 from __future__ import annotations
@@ -20,8 +23,8 @@ from avr_vectors import C_DIR, FIRMWARE, FLAGS, ROOT, build_and_run
 CORE_SOURCES = sorted((FIRMWARE / "core").glob("*.c"))
 BUILD = ROOT / "build" / "core-trace"
 # (steps, digest) as the program prints them, in hex (vp_hex ends each number with a space)
-RECORDED_SHORT = "00000bb8  399716d3"  # 3,000 steps: host and ATmega2560
-RECORDED_LONG = "000493e0  09810a6a"  # 300,000 steps: host, ASan and UBSan
+RECORDED_SHORT = "00000bb8  cc4689e1"  # 3,000 steps: host and ATmega2560
+RECORDED_LONG = "000493e0  a4b6d94b"  # 300,000 steps: host, ASan and UBSan
 
 
 def test_trace_unchanged_on_host_and_avr() -> None:

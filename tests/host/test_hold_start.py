@@ -79,3 +79,15 @@ def test_a_scenario_file_holds_too(tmp_path) -> None:
     assert custom_scenario(load_scenario_file(f)).hold_s == 0.25
     with pytest.raises(ValueError, match="hold_s: a time >= 0"):
         with_options(station_keeping(), {"hold_s": -1})
+
+
+def test_our_firmware_held_at_the_start_does_not_fall() -> None:
+    """Held 3 deg over for 0.3 s (as compare holds a firmware that boots), this firmware
+    gives no torque once it finds the body held (controller.c, held_body) and balances from
+    the release. Before, it spun the free wheel to full speed against the hand and was
+    thrown 1.5 s after the release. 2 s after the release is past that fall; the 10 deg bound
+    is three times the start's lean (a thrown robot passes 25 deg and faults)."""
+    sc = station_keeping().with_(duration_s=2.3, hold_s=0.3)
+    run = make_target("host").run(sc, 0).released()
+    assert not run.metrics()["fell"]
+    assert np.degrees(np.max(np.abs(run.state[:, :2]))) < 10.0
