@@ -405,7 +405,7 @@ def paper_comparison(name: str, r: dict[str, Any]) -> list[tuple[str, str, str]]
     elif name == "path-following":
         rows.append(
             (
-                "path RMS error (triangle, circle)",
+                "path RMS error (triangle, circle, the paper's triangle)",
                 ", ".join(
                     f"{x['path_rms_error_m'] * 100:.1f} cm" + (" (fell)" if x.get("fell") else "")
                     for x in r["runs"]

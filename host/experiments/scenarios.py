@@ -9,7 +9,8 @@ the firmware against the simulated devices), and the simulated chip.
 - disturbance (V-B, Fig. 6): pushes on the body in +X near 8 s and in -Y near 17 s (errata
   E4); the paper's robot recovered within 3 s.
 - velocity-tracking (V-C, Fig. 7): a trapezoidal velocity reference in X, then in Y.
-- path-following (V-D, Fig. 8): a triangle and a circle driven as velocity references.
+- path-following (V-D, Fig. 8): a triangle and a circle driven as velocity references at
+  10 cm/s, and the triangle as the paper's authors drove it (5 cm/s legs, 2 s stops).
 - incline (V-E, Fig. 9): released on slopes of 0..30 degrees; the steady lean against eq. (13).
 """
 
@@ -67,6 +68,35 @@ def _triangle_reference(t: float) -> tuple[float, float]:
     return x, y
 
 
+# The triangle as the paper's authors drove it (their published sketch's path function,
+# restated in docs/fil.md): legs of 15 s at about 5 cm/s, steps without ramps (the core's
+# trapezoid ramps them), a 2 s stop at each corner; (vx, vy) in m/s. Their sketch starts it
+# 6 s after boot; here at PATH_START, as the other paths.
+PAPER_TRIANGLE_LEGS = ((15.0, (0.0, -0.05)), (15.0, (0.04, 0.025)), (15.0, (-0.04, 0.025)))
+PAPER_TRIANGLE_STOP_S = 2.0
+
+
+def _paper_triangle_steps() -> list[tuple[float, float, tuple[float, float]]]:
+    steps, t = [], PATH_START
+    for length, v in PAPER_TRIANGLE_LEGS:
+        steps.append((t, t + length, v))
+        t += length + PAPER_TRIANGLE_STOP_S
+    return steps
+
+
+def _paper_triangle_velocity(t: float) -> tuple[float, float]:
+    return trapezoid_steps(t, _paper_triangle_steps())
+
+
+def _paper_triangle_reference(t: float) -> tuple[float, float]:
+    """Where the commanded steps lead (the integral of the velocity commands)."""
+    x = y = 0.0
+    for start, end, (vx, vy) in _paper_triangle_steps():
+        d = min(max(t - start, 0.0), end - start)
+        x, y = x + vx * d, y + vy * d
+    return x, y
+
+
 def _circle_velocity(t: float) -> tuple[float, float]:
     w = PATH_SPEED / CIRCLE_RADIUS
     if t < PATH_START or t > PATH_START + 2 * math.pi / w:
@@ -120,6 +150,18 @@ def path_triangle() -> Scenario:
     )
 
 
+def path_paper_triangle() -> Scenario:
+    end = _paper_triangle_steps()[-1][1]
+    return Scenario(
+        "path-paper-triangle",
+        end + 4.0,
+        imu_bias_deg=BIAS_DEG,
+        com_offset_m=COM_OFFSET_M,
+        velocity=_paper_triangle_velocity,
+        reference_path=_paper_triangle_reference,
+    )
+
+
 def path_circle() -> Scenario:
     return Scenario(
         "path-circle",
@@ -152,7 +194,7 @@ EXPERIMENTS: dict[str, Callable[[], list[Scenario]]] = {
     "station-keeping": lambda: [station_keeping()],
     "disturbance": lambda: [disturbance()],
     "velocity-tracking": lambda: [velocity_tracking()],
-    "path-following": lambda: [path_triangle(), path_circle()],
+    "path-following": lambda: [path_triangle(), path_circle(), path_paper_triangle()],
     "incline": lambda: [incline(g) for g in INCLINE_SLOPES_DEG],
 }
 
