@@ -924,8 +924,8 @@ OMB_INLINE uint8_t held_body(omb_core_t *c, const omb_sensors_t *s, int16_t w0, 
     return (uint8_t)(n >= OMB_HELD_PERIODS);
 }
 
-/* While held: no torque (the law is not evaluated: x keeps its last), and the PI starts
- * again from zero at the release. */
+/* While held: no torque (the law is not evaluated: x keeps its last; the caller then sets
+ * torque_on, the core still runs), and the PI starts again from zero at the release. */
 static void held_output(omb_core_t *c, omb_output_t *out)
 {
     c->pos_err[0] = 0;
@@ -934,12 +934,7 @@ static void held_output(omb_core_t *c, omb_output_t *out)
     c->pi_iterm[1] = 0;
     c->theta_corr[0] = 0;
     c->theta_corr[1] = 0;
-    out->goal_torque[0] = 0;
-    out->goal_torque[1] = 0;
-    out->u[0] = 0;
-    out->u[1] = 0;
-    out->tau[0] = 0;
-    out->tau[1] = 0;
+    torque_off(out);
 }
 
 OMB_INLINE void core_step(omb_core_t *c, const omb_config_t *g, uint8_t kind,
