@@ -10,7 +10,13 @@ compiled-in C core, its gains untouched, against the nonlinear plant):
 - an IMU bias, uniform in +-2 degrees on pitch and on roll;
 - a centre-of-mass offset, uniform in +-5 mm along X and along Y;
 - the initial tilt, uniform in +-3 degrees on each axis (released at rest);
-- the sensor noise of the scenario, from its own seed.
+- the sensor noise of the scenario, from its own seed;
+- with ``Spread.imperfections == "sourced"`` (the default of ``omburo montecarlo`` on the
+  targets with simulated devices, host and simavr): every imperfection over the range its
+  sources allow, uniform (in the logarithm where the range spans more than a decade), on top
+  of the run's profile. The ranges are the model envelope's (``uncertain_values`` in
+  host/experiments/envelope.py, each with its source in docs/model.md), not a copy; Table II's
+  axle viscosity, counted 0..1 times there, scales the drawn mu_1 and mu_2.
 
 Success (``Criterion``): the robot did not fall (tilt from the vertical never beyond 45
 degrees, and the plant stayed within its model) and the wheel stayed within a circle of
@@ -41,6 +47,7 @@ from typing import Any
 import numpy as np
 
 from omburo.host.campaigns.executor import RunSeed, make_executor, run_campaign, run_seeds
+from omburo.host.experiments.envelope import point_run, uncertain_values
 from omburo.host.experiments.scenarios import station_keeping
 from omburo.host.firmware.faults import fault_names
 from omburo.host.targets.metrics import circle_diameter
@@ -64,6 +71,17 @@ DEFAULT_IMU_BIAS_DEG = 2.0
 DEFAULT_COM_OFFSET_M = 0.005
 DEFAULT_TILT_DEG = 3.0
 DEFAULT_DURATION_S = 10.0
+# How a run's imperfections are chosen: the profile as it is, or each over its sourced range.
+IMPERFECTION_MODES = ("fixed", "sourced")
+# The targets whose devices can be made imperfect (sil has ideal torque sources and sensors).
+DEVICE_TARGETS = ("host", "simavr")
+
+
+def default_imperfections(target: str) -> str:
+    """``sourced`` on a target with simulated devices, else ``fixed`` (sil: ideal only)."""
+    return "sourced" if target in DEVICE_TARGETS else "fixed"
+
+
 # The other numbers of a run, after the parameters, in this order.
 EXTRA_NAMES = ("imu_bias_pitch_deg", "imu_bias_roll_deg", "com_offset_x_m", "com_offset_y_m",
                "tilt0_pitch_deg", "tilt0_roll_deg")  # fmt: skip
@@ -124,9 +142,14 @@ class Spread:
     com_offset_m: float = DEFAULT_COM_OFFSET_M  # per axis
     tilt_deg: float = DEFAULT_TILT_DEG  # per axis
     duration_s: float = DEFAULT_DURATION_S
+    imperfections: str = "fixed"  # IMPERFECTION_MODES
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "bounds", check_bounds(dict(self.bounds)))
+        if self.imperfections not in IMPERFECTION_MODES:
+            raise ValueError(
+                f"--imperfections {self.imperfections!r}: one of {', '.join(IMPERFECTION_MODES)}"
+            )
         for what, value, top in (
             ("imu bias (deg)", self.imu_bias_deg, 20.0),
             ("centre-of-mass offset (mm)", self.com_offset_m * 1000, 100.0),
@@ -137,8 +160,9 @@ class Spread:
         if not (math.isfinite(self.duration_s) and 0.5 <= self.duration_s <= 3600.0):
             raise ValueError(f"duration: in [0.5, 3600] s, got {self.duration_s:g}")
 
-    def options(self) -> list[str]:
-        """The command-line options that give this spread (those that differ from defaults)."""
+    def options(self, target: str = "sil") -> list[str]:
+        """The command-line options that give this spread on ``target`` (those that differ
+        from the defaults there)."""
         opts: list[str] = []
         base = default_bounds()
         diff: list[str] = []
@@ -161,6 +185,8 @@ class Spread:
             opts += ["--tilt-deg", f"{self.tilt_deg:g}"]
         if self.duration_s != DEFAULT_DURATION_S:
             opts += ["--duration", f"{self.duration_s:g}"]
+        if self.imperfections != default_imperfections(target):
+            opts += ["--imperfections", self.imperfections]
         return opts
 
 
@@ -186,12 +212,17 @@ def check_target(target: str, spread: Spread) -> None:
     Raises
     ------
     ValueError
-        An unknown target. (Every target takes drawn plant parameters: the host target's
-        device process through ``sim-hw --param``.)
+        An unknown target, or sourced imperfections on a target without simulated devices.
+        (Every target takes drawn plant parameters: the host target's devices through
+        ``PlantParams``, simavr's the same.)
     """
-    del spread
     if target not in CAMPAIGN_TARGETS:
         raise ValueError(f"--target {target!r}: one of {', '.join(CAMPAIGN_TARGETS)}")
+    if spread.imperfections == "sourced" and target not in DEVICE_TARGETS:
+        raise ValueError(
+            f"--imperfections sourced: target {target} has ideal torque sources and sensors, "
+            f"no device models to make imperfect; use --target {' or '.join(DEVICE_TARGETS)}"
+        )
 
 
 _TARGETS: dict[str, Any] = {}  # one per worker process: simavr builds its ELF once
@@ -220,6 +251,8 @@ class Draw:
     relative: dict[str, float]  # drawn parameter / nominal - 1, for the parameters with bounds
     extras: dict[str, float]  # EXTRA_NAMES
     noise_seed: int
+    imperfections: dict[str, float]  # Uncertain.key -> value ({} unless sourced)
+    profile: str  # the run's profile spec
 
 
 def draw(spec: RunSpec) -> Draw:
@@ -237,7 +270,16 @@ def draw(spec: RunSpec) -> Draw:
     e = u[len(BOUNDABLE) :]
     scale = [sp.imu_bias_deg] * 2 + [sp.com_offset_m] * 2 + [sp.tilt_deg] * 2
     extras = {name: float(k * v) for name, k, v in zip(EXTRA_NAMES, scale, e, strict=True)}
-    return Draw(params, relative, extras, spec.seed.int_seed(0))
+    unc = uncertain_values()
+    w = rng.uniform(0.0, 1.0, size=len(unc))  # after the others: their draws do not move
+    if sp.imperfections != "sourced":
+        return Draw(params, relative, extras, spec.seed.int_seed(0), {}, spec.profile)
+    values = {x.key: x.value(float(k)) for x, k in zip(unc, w, strict=True)}
+    profile, plant = point_run(values, spec.profile)
+    table = PAPER.as_dict()  # the envelope's plant changes are fractions of Table II's
+    drawn = params.as_dict()
+    params = params.with_changes(**{k: drawn[k] * v / table[k] for k, v in plant})
+    return Draw(params, relative, extras, spec.seed.int_seed(0), values, profile)
 
 
 def scenario_for(spec: RunSpec, d: Draw) -> Scenario:
@@ -248,7 +290,7 @@ def scenario_for(spec: RunSpec, d: Draw) -> Scenario:
         theta0_deg=(x["tilt0_pitch_deg"], x["tilt0_roll_deg"]),
         imu_bias_deg=(x["imu_bias_pitch_deg"], x["imu_bias_roll_deg"]),
         com_offset_m=(x["com_offset_x_m"], x["com_offset_y_m"]),
-        profile=spec.profile,
+        profile=d.profile,
     )
 
 
@@ -263,6 +305,7 @@ def simulate(spec: RunSpec) -> tuple[dict[str, Any], Run | None]:
         "params": {k: getattr(d.params, k) for k in d.relative},
         **d.extras,
         "noise_seed": d.noise_seed,
+        "imperfections": d.imperfections,
     }
     try:
         run = _target(spec.target).run(sc, seed=d.noise_seed, params=d.params)
@@ -318,14 +361,16 @@ def write_runs_csv(path: Path, summary: dict[str, Any], records: Sequence[dict[s
     """One row per run: outcome, relative parameter errors (of the drawn parameters), the
     other numbers drawn (``EXTRA_NAMES``) and the noise seed; empty cells for None."""
     names = [n for n in BOUNDABLE if n in summary["spread"]["bounds"]]
+    imps = list(records[0].get("imperfections", {})) if records else []
     cols = ["index", "success", "fell", "diverged", "circle_m", "max_tilt_deg",
-            "final_distance_m", *(f"rel_{n}" for n in names), *EXTRA_NAMES,
+            "final_distance_m", *(f"rel_{n}" for n in names), *EXTRA_NAMES, *imps,
             "noise_seed"]  # fmt: skip
     with path.open("w", newline="") as fh:
         w = csv.writer(fh)
         w.writerow(cols)
         for r in records:
-            row = {**r, **{f"rel_{n}": r["relative"].get(n) for n in names}}
+            row = {**r, **{f"rel_{n}": r["relative"].get(n) for n in names},
+                   **r.get("imperfections", {})}  # fmt: skip
             w.writerow(["" if row.get(c) is None else row.get(c) for c in cols])
     return path
 
@@ -333,6 +378,14 @@ def write_runs_csv(path: Path, summary: dict[str, Any], records: Sequence[dict[s
 def run_one(spec: RunSpec) -> dict[str, Any]:
     """The campaign's task: one run's record (top level, so workers import it by name)."""
     return simulate(spec)[0]
+
+
+def drawn_value(record: dict[str, Any], name: str) -> float:
+    """One drawn number of a run's record: a parameter's relative error, an imperfection's
+    value (its ``Uncertain.key``), or one of ``EXTRA_NAMES``."""
+    if name in record["relative"]:
+        return record["relative"][name]
+    return record.get("imperfections", {}).get(name, record.get(name))
 
 
 def badness(record: dict[str, Any]) -> float:
@@ -357,10 +410,11 @@ def influence(records: Sequence[dict[str, Any]], spread: Spread) -> list[dict[st
     spreads = dict(zip(EXTRA_NAMES, (spread.imu_bias_deg,) * 2 + (spread.com_offset_m,) * 2
                        + (spread.tilt_deg,) * 2, strict=True))  # fmt: skip
     names += [n for n in EXTRA_NAMES if spreads[n] > 0]
+    names += list(records[0].get("imperfections", {}))
     if np.ptp(bad) == 0:
         return out
     for name in names:
-        x = np.array([r["relative"][name] if name in r["relative"] else r[name] for r in records])
+        x = np.array([drawn_value(r, name) for r in records])
         if np.ptp(x) == 0:
             continue
         rho = float(spearmanr(x, bad).statistic)
@@ -374,7 +428,7 @@ def replay_command(
     record: dict[str, Any], spread: Spread, criterion: Criterion | None = None,
     target: str = "sil",
 ) -> str:  # fmt: skip
-    opts = " ".join(spread.options())
+    opts = " ".join(spread.options(target))
     if target != "sil":
         opts = f"--target {target} {opts}".strip()
     if criterion is not None and criterion.circle_m != Criterion().circle_m:
@@ -506,8 +560,7 @@ def plot_campaign(path: Path, summary: dict[str, Any], records: Sequence[dict[st
     ok = np.array([r["success"] for r in records], dtype=bool)
     for k, (ax, name) in enumerate(zip(axes[1:], top, strict=False)):
         label, scale = _axis(name)
-        x = np.array([r["relative"][name] if name in r["relative"] else r[name]
-                      for r in records]) * scale  # fmt: skip
+        x = np.array([drawn_value(r, name) for r in records]) * scale
         y = np.array([worst_circle * 1.1 if r["fell"] else r["circle_m"] * 100 for r in records])
         ax.scatter(x[ok], y[ok], s=8, color="tab:green", label="success")
         if (~ok).any():  # no legend entry for what did not happen

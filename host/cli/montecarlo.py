@@ -1,8 +1,10 @@
 """``omburo montecarlo``: the firmware's unchanged gains against robots drawn around the paper's.
 
 Every run is station keeping (host/experiments/scenarios.py) through software-in-the-loop
-with plant parameters, IMU bias, centre-of-mass offset and initial tilt drawn at random
-(host/campaigns/montecarlo.py says how, and what success means); runs are spread over local
+(or the host build, or the ELF in simavr: ``--target``) with plant parameters, IMU bias,
+centre-of-mass offset and initial tilt drawn at random, and on host and simavr every
+imperfection of the simulated hardware over its sourced range (docs/model.md;
+host/campaigns/montecarlo.py says how, and what success means); runs are spread over local
 processes (default), Dask (a LocalCluster, or ``--scheduler ADDRESS``) or run in this process
 (``serial``). ``--replay I`` runs run I of the campaign alone, exactly as the campaign did.
 See docs/campaigns.md.
@@ -26,11 +28,14 @@ from omburo.host.campaigns.montecarlo import (
     DEFAULT_DURATION_S,
     DEFAULT_IMU_BIAS_DEG,
     DEFAULT_TILT_DEG,
+    DEVICE_TARGETS,
     EXTRA_NAMES,
+    IMPERFECTION_MODES,
     Criterion,
     RunSpec,
     Spread,
     check_target,
+    default_imperfections,
     parse_bounds,
     plot_campaign,
     replay,
@@ -63,7 +68,9 @@ def _spread(args: argparse.Namespace) -> Spread:
     try:
         bounds = parse_bounds(args.bounds or [])
         com_offset_m = args.com_offset_mm / 1000  # the option in mm, as `omburo run` takes it
-        return Spread(bounds, args.imu_bias_deg, com_offset_m, args.tilt_deg, args.duration)
+        imperfections = args.imperfections or default_imperfections(args.target)
+        return Spread(bounds, args.imu_bias_deg, com_offset_m, args.tilt_deg, args.duration,
+                      imperfections)  # fmt: skip
     except ValueError as exc:
         raise UsageError(str(exc)) from None
 
@@ -128,7 +135,7 @@ def _identity(args: argparse.Namespace, spread: Spread, criterion: Criterion) ->
     except ValueError as exc:
         raise UsageError(f"--profile {exc}") from None
     return to_jsonable({"command": "montecarlo", "runs": args.runs, "seed": args.seed,
-                        "spread": spread.options(), "circle_m": criterion.circle_m,
+                        "spread": spread.options(args.target), "circle_m": criterion.circle_m,
                         "target": args.target, "profile": profile})  # fmt: skip
 
 
@@ -156,6 +163,8 @@ def _replay(args: argparse.Namespace, spread: Spread, criterion: Criterion) -> i
             lines.append(f"  {k:18s} {v:.6g}  ({r['relative'][k] * 100:+.1f} %)")
         for k in (*EXTRA_NAMES, "noise_seed"):
             lines.append(f"  {k:18s} {r[k]:.6g}")
+        for k, v in r["imperfections"].items():
+            lines.append(f"  {k:18s} {v:.6g}")
         if "plot" in r:
             lines.append(f"plot: {r['plot']}")
         return "\n".join(lines)
@@ -257,7 +266,12 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="success circle diameter (paper, Fig. 5: 4.5 cm)")  # fmt: skip
     p.add_argument("--target", choices=CAMPAIGN_TARGETS, default="sil",
                    help="where each run's firmware runs: sil (the C core), host (the "
-                        "whole firmware, --bounds all=0) or simavr (the ELF)")  # fmt: skip
+                        "whole firmware) or simavr (the ELF)")  # fmt: skip
+    p.add_argument("--imperfections", choices=IMPERFECTION_MODES,
+                   help="sourced: each imperfection of the simulated hardware drawn over its "
+                        "sourced range (docs/model.md) on top of --profile; fixed: --profile "
+                        f"as it is (default: sourced on {' and '.join(DEVICE_TARGETS)}, "
+                        "fixed on sil)")  # fmt: skip
     p.add_argument("--executor", choices=EXECUTORS, default="process")
     p.add_argument("--workers", type=count, help="local workers (default: CPU count)")
     p.add_argument("--scheduler", type=scheduler_address, metavar="ADDRESS",

@@ -24,6 +24,7 @@ from omburo.host.campaigns.montecarlo import (
     Criterion,
     RunSpec,
     Spread,
+    check_target,
     draw,
     parse_bounds,
     run_montecarlo,
@@ -31,7 +32,9 @@ from omburo.host.campaigns.montecarlo import (
     summarize,
 )
 from omburo.host.cli import main
+from omburo.host.experiments.envelope import uncertain_values
 from omburo.sim_hw.params import PAPER
+from omburo.sim_hw.profile import Profile
 
 SHORT = Spread(duration_s=2.0)
 
@@ -98,6 +101,57 @@ def test_different_seeds_give_different_robots() -> None:
     assert a.relative != draw(RunSpec(RunSeed(0, 1))).relative
 
 
+SOURCED = Spread(imperfections="sourced")
+
+
+def test_sourced_imperfections_are_drawn_over_the_envelope_ranges() -> None:
+    # Each imperfection within the range docs/model.md gives it (the envelope's one
+    # definition), set in the run's profile; the ranges are wide (a decade and more), so
+    # 60 runs that all stayed in the lower or upper half of one would mean it is not drawn.
+    ranges = {u.key: (u.low, u.high) for u in uncertain_values()}
+    seen: dict[str, list[float]] = {k: [] for k in ranges}
+    for i in range(60):
+        d = draw(RunSpec(RunSeed(3, i), SOURCED, target="host", profile="realistic"))
+        assert set(d.imperfections) == set(ranges)
+        for key, v in d.imperfections.items():
+            lo, hi = ranges[key]
+            assert lo <= v <= hi, key
+            seen[key].append((v - lo) / (hi - lo))
+        imu = Profile.named(d.profile).setting("imu_filter")
+        assert imu.enabled and dict(imu.values)["time_constant_s"] == pytest.approx(
+            d.imperfections["imu_filter.time_constant_s"]
+        )
+        # Table II's axle viscosity counted 0..1 times, on top of its own +-20 %
+        frac = d.imperfections["plant.axle_viscosity"]
+        assert d.params.mu_1 == pytest.approx(PAPER.mu_1 * (1 + d.relative["mu_1"]) * frac)
+    for key, u in seen.items():
+        assert min(u) < 0.5 < max(u), key
+
+
+def test_sourced_imperfections_do_not_move_the_other_draws() -> None:
+    # drawn after the others: a fixed and a sourced campaign share their robots' plant,
+    # bias, offset, tilt and noise, so a failure is the imperfections', not another robot's
+    fixed = draw(RunSpec(RunSeed(9, 4), Spread(), target="host", profile="realistic"))
+    sourced = draw(RunSpec(RunSeed(9, 4), SOURCED, target="host", profile="realistic"))
+    assert fixed.relative == sourced.relative and fixed.extras == sourced.extras
+    assert fixed.imperfections == {} and fixed.profile == "realistic"
+    assert fixed.noise_seed == sourced.noise_seed
+
+
+def test_sourced_imperfections_need_a_target_with_devices() -> None:
+    for target in ("host", "simavr"):
+        check_target(target, SOURCED)
+    with pytest.raises(ValueError, match="target sil has ideal torque sources"):
+        check_target("sil", SOURCED)
+
+
+def test_replay_command_names_the_imperfections_where_not_the_default() -> None:
+    # the default is sourced on host and simavr, fixed on sil: a replay must say otherwise
+    assert SOURCED.options("host") == [] and SOURCED.options("sil")[-1] == "sourced"
+    assert Spread().options("simavr") == ["--imperfections", "fixed"]
+    assert Spread().options("sil") == []
+
+
 def _record(index: int, fell: bool, circle: float | None, limit: float = 0.045) -> dict[str, Any]:
     return {"index": index, "campaign_seed": 0, "relative": {"l": 0.01 * index},
             "params": {}, "fell": fell, "diverged": False, "circle_m": circle,
@@ -139,6 +193,7 @@ def test_replay_command_carries_the_distribution_options() -> None:
         (["--runs", "4", "--workers", "0"], "--workers: an integer >= 1"),
         (["--runs", "4", "--scheduler", "tcp://x:1"], "--scheduler needs --executor dask"),
         ([], "--runs N is required"),
+        (["--runs", "4", "--imperfections", "sourced"], "target sil has ideal torque"),
     ],
 )
 def test_cli_refuses_bad_options(argv: list[str], message: str, capsys) -> None:
