@@ -28,7 +28,7 @@ needs_avr = pytest.mark.skipif(
     shutil.which("avr-gcc") is None, reason="avr-gcc not installed (make setup installs it)"
 )
 SHORT = Spread(duration_s=1.0)
-FIXED_PLANT = Spread(parse_bounds(["all=0"]), duration_s=1.0)  # what the host target takes
+FIXED_PLANT = Spread(parse_bounds(["all=0"]), duration_s=1.0)  # Table II: runs differ by bias, tilt
 TIMING = {"executor", "workers", "wall_s", "runs_per_s"}
 
 
