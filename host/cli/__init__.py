@@ -27,6 +27,7 @@ import numpy as np
 
 from omburo.host.campaigns.journal import Journal, OutputLock
 from omburo.sim_hw.ffi.extensions import StaleExtensionError
+from omburo.sim_hw.runtime.client import SimHwStartError
 
 # Modules that contribute subcommands, each with register(subparsers) -> None.
 COMMAND_MODULES: tuple[str, ...] = (
@@ -444,6 +445,11 @@ def _main(argv: Sequence[str] | None) -> int:
     except ValueError as exc:  # a model or design input was refused, with its reason
         print(f"omburo {args.command}: {exc}", file=sys.stderr)
         return 2
+    except SimHwStartError as exc:  # the device process could not start: its own words
+        lines = str(exc).strip().splitlines()
+        said = lines[0] if len(lines) == 1 else f"sim-hw did not start: {lines[-1]}"
+        print(f"omburo {args.command}: {said}", file=sys.stderr)
+        return 1
     except BrokenPipeError:  # the reader went away (e.g. `| head`): not an error of ours
         sys.stderr.close()
         return 0

@@ -102,6 +102,10 @@ class _ForkedServer:
         self.send_signal(signal.SIGKILL)
 
 
+class SimHwStartError(RuntimeError):
+    """The device process did not announce its ports (its stderr, or the wait, says why)."""
+
+
 class SimHwProcess:
     """``python -m omburo.sim_hw.runtime.cli ARGS`` in a child process; ``.info`` is its line.
 
@@ -127,9 +131,11 @@ class SimHwProcess:
         if not line:
             self.proc.kill()
             self.proc.wait(timeout)
-            text = self.stderr()
+            text = self.stderr().strip()
             self.close()
-            raise RuntimeError(f"sim-hw did not start: {text}")
+            if not text:  # alive but slow (a loaded machine), or silent
+                text = f"no ports line within {timeout:g} s"
+            raise SimHwStartError(f"sim-hw did not start: {text}")
         self.info: dict[str, Any] = json.loads(line)
 
     def stderr(self) -> str:

@@ -122,3 +122,14 @@ def test_mscl_configures_and_streams(simhw: SimHwProcess) -> None:
         node.setToIdle()
     finally:
         conn.disconnect()
+
+
+def test_a_device_process_that_does_not_announce_its_ports_in_time_is_one_line() -> None:
+    """A loaded machine can delay sim-hw's ports line past the wait: the error says so in
+    one line (host/cli prints it as it is, no traceback)."""
+    from omburo.sim_hw.runtime.client import SimHwProcess, SimHwStartError
+
+    with pytest.raises(
+        SimHwStartError, match=r"^sim-hw did not start: no ports line within 0.01 s$"
+    ):
+        SimHwProcess([], timeout=0.01)
