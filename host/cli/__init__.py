@@ -27,7 +27,6 @@ import numpy as np
 
 from omburo.host.campaigns.journal import Journal, OutputLock
 from omburo.sim_hw.ffi.extensions import StaleExtensionError
-from omburo.sim_hw.runtime.client import SimHwStartError
 
 # Modules that contribute subcommands, each with register(subparsers) -> None.
 COMMAND_MODULES: tuple[str, ...] = (
@@ -429,6 +428,9 @@ def _main(argv: Sequence[str] | None) -> int:
     except StaleExtensionError as exc:
         print(f"omburo: {exc}", file=sys.stderr)
         return 2
+    # after build_parser: it imports the compiled C, whose refusal is handled above
+    from omburo.sim_hw.runtime.client import SimHwStartError
+
     try:
         args = parser.parse_args(argv)
     except SystemExit as exc:  # --help, --version (0) or a refused option (2)

@@ -97,6 +97,11 @@ def _angle_about(q: dict[str, float], axis: str) -> float:
     return 2 * math.atan2(q.get(axis, 0.0), q.get("w", 0.0))
 
 
+# Run in the alone pass (marker realtime: it listens for 2 s of wall time): in the parallel
+# pass of two full runs of the merged tree the client's frame parser read "invalid opcode"
+# once each (at load 2); alone it passed every time. The cause is not found yet (the client's
+# recv cancelled by wait_for, or the forked server): docs/live-view.md says so.
+@pytest.mark.realtime
 def test_a_client_decodes_the_log_channels_and_the_pose_of_what_was_offered() -> None:
     view = LiveView(0)
     state = [0.05, -0.02, 0.3, 0.1, 0.0, 0.0, 0.0, 0.0]
