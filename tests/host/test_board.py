@@ -65,10 +65,10 @@ def test_board_gives_sim_hw_the_scenarios_robot() -> None:
         pushes=station_keeping().pushes, device_faults=("servo_mute:1@0.5",),
         byte_faults=(("dxl_tx", "corrupt=0.01"),), profile="realistic,-battery",
     )  # fmt: skip
-    args = board_sim_hw_args(sc, 3, "/dev/A", "/dev/B", "/tmp/s.bin", "r.toml")
+    args = board_sim_hw_args(sc, 3, "/dev/A", "/dev/B", "state/s.bin", "r.toml")
     assert "--profile=realistic,-battery" in args
     assert args[: len(sim_hw_args(robot_for(sc, 3)))] == sim_hw_args(robot_for(sc, 3))
-    assert args[-4:] == ["--dxl-port=/dev/A", "--imu-port=/dev/B", "--state-log=/tmp/s.bin",
+    assert args[-4:] == ["--dxl-port=/dev/A", "--imu-port=/dev/B", "--state-log=state/s.bin",
                          "--robot=r.toml"]  # fmt: skip
 
 
