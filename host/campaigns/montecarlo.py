@@ -19,10 +19,12 @@ compiled-in C core, its gains untouched, against the nonlinear plant):
   axle viscosity, counted 0..1 times there, scales the drawn mu_1 and mu_2.
 
 Success (``Criterion``): the robot did not fall (tilt from the vertical never beyond 45
-degrees, and the plant stayed within its model) and the wheel stayed within a circle of
+degrees, and the plant stayed within its model), the wheel stayed within a circle of
 4.5 cm diameter (the paper's Fig. 5) over the last 5 s of the run (for runs shorter than
-10 s: the last half). The first seconds are the release transient from the initial tilt,
-which the paper's circle does not judge either.
+10 s: the last half), and over the same window each motor's RMS torque stayed within the
+load a servo can carry (station keeping's criterion, ``metrics.TORQUE_RMS_LIMIT_NM``). The
+first seconds are the release transient from the initial tilt, which the paper's circle
+does not judge either.
 
 Run ``i`` of the campaign seeded ``S`` draws from ``SeedSequence(S, spawn_key=(i,))``
 (host/campaigns/executor.py), every number in a fixed order whatever the bounds, so a run is
@@ -50,7 +52,12 @@ from omburo.host.campaigns.executor import RunSeed, make_executor, run_campaign,
 from omburo.host.experiments.envelope import point_run, uncertain_values
 from omburo.host.experiments.scenarios import station_keeping
 from omburo.host.firmware.faults import fault_names
-from omburo.host.targets.metrics import circle_diameter
+from omburo.host.targets.metrics import (
+    TORQUE_RMS_LIMIT_NM,
+    circle_diameter,
+    torque_rms,
+    torque_within,
+)
 from omburo.host.targets.result import TILT_FELL_DEG, Run
 from omburo.host.targets.scenario import Scenario
 from omburo.sim_hw.plant.params import PAPER, PlantParams
@@ -192,10 +199,13 @@ class Spread:
 
 @dataclass(frozen=True)
 class Criterion:
-    """Success: no fall, and the wheel within ``circle_m`` over the last ``window_s``."""
+    """Success: no fall, the wheel within ``circle_m`` over the last ``window_s``, and each
+    motor's RMS torque over that window within ``torque_rms_Nm``."""
 
     circle_m: float = 0.045  # the paper's station-keeping circle (Section V-A, Fig. 5)
     window_s: float = 5.0
+    # station keeping's: a fifth of the MX-64's stall torque (host/targets/metrics.py)
+    torque_rms_Nm: float = TORQUE_RMS_LIMIT_NM
 
     def window_for(self, duration_s: float) -> float:
         return min(self.window_s, duration_s / 2)
@@ -311,19 +321,22 @@ def simulate(spec: RunSpec) -> tuple[dict[str, Any], Run | None]:
         run = _target(spec.target).run(sc, seed=d.noise_seed, params=d.params)
     except ArithmeticError as exc:  # the plant left its model: a failure, reported as such
         record |= {"diverged": True, "fell": True, "success": False, "circle_m": None,
-                   "max_tilt_deg": None, "final_distance_m": None, "faults": [],
-                   "error": str(exc)}  # fmt: skip
+                   "torque_rms_Nm": None, "max_tilt_deg": None, "final_distance_m": None,
+                   "faults": [], "error": str(exc)}  # fmt: skip
         return record, None
     tilt = run.tilt_deg()
     fell = bool(np.any(tilt > TILT_FELL_DEG))
     window = spec.criterion.window_for(spec.spread.duration_s)
     last = run.t >= run.t[-1] - window + 1e-9
     circle = None if fell else circle_diameter(run.xy[last])
+    rms = None if fell or run.motor_torque is None else torque_rms(run.motor_torque[last])
+    within = circle is not None and circle <= spec.criterion.circle_m
     record |= {
         "diverged": False,
         "fell": fell,
-        "success": (not fell) and circle is not None and circle <= spec.criterion.circle_m,
+        "success": within and torque_within(rms, spec.criterion.torque_rms_Nm),
         "circle_m": circle,
+        "torque_rms_Nm": rms,
         "max_tilt_deg": float(np.max(tilt)),
         "final_distance_m": float(np.hypot(*run.xy[-1])),
         "faults": fault_names(run.faults),
@@ -362,14 +375,16 @@ def write_runs_csv(path: Path, summary: dict[str, Any], records: Sequence[dict[s
     other numbers drawn (``EXTRA_NAMES``) and the noise seed; empty cells for None."""
     names = [n for n in BOUNDABLE if n in summary["spread"]["bounds"]]
     imps = list(records[0].get("imperfections", {})) if records else []
-    cols = ["index", "success", "fell", "diverged", "circle_m", "max_tilt_deg",
-            "final_distance_m", *(f"rel_{n}" for n in names), *EXTRA_NAMES, *imps,
-            "noise_seed"]  # fmt: skip
+    cols = ["index", "success", "fell", "diverged", "circle_m", "torque_rms_1_Nm",
+            "torque_rms_2_Nm", "max_tilt_deg", "final_distance_m",
+            *(f"rel_{n}" for n in names), *EXTRA_NAMES, *imps, "noise_seed"]  # fmt: skip
     with path.open("w", newline="") as fh:
         w = csv.writer(fh)
         w.writerow(cols)
         for r in records:
+            rms = r.get("torque_rms_Nm") or (None, None)
             row = {**r, **{f"rel_{n}": r["relative"].get(n) for n in names},
+                   "torque_rms_1_Nm": rms[0], "torque_rms_2_Nm": rms[1],
                    **r.get("imperfections", {})}  # fmt: skip
             w.writerow(["" if row.get(c) is None else row.get(c) for c in cols])
     return path
@@ -388,23 +403,32 @@ def drawn_value(record: dict[str, Any], name: str) -> float:
     return record.get("imperfections", {}).get(name, record.get(name))
 
 
-def badness(record: dict[str, Any]) -> float:
-    """Larger is worse: a fall beats any circle."""
-    return math.inf if record["fell"] else float(record["circle_m"])
+def badness(record: dict[str, Any], criterion: Criterion | None = None) -> float:
+    """Larger is worse: the run's circle or its motors' RMS torque as a fraction of its
+    limit, whichever is larger (1 is at a limit); a fall beats any of them."""
+    if record["fell"]:
+        return math.inf
+    c = criterion or Criterion()
+    rms = record.get("torque_rms_Nm")
+    torque = 0.0 if rms is None else max(rms) / c.torque_rms_Nm
+    return max(float(record["circle_m"]) / c.circle_m, torque)
 
 
 PERCENTILES = (5, 25, 50, 75, 90, 95, 99)
 
 
-def influence(records: Sequence[dict[str, Any]], spread: Spread) -> list[dict[str, Any]]:
+def influence(
+    records: Sequence[dict[str, Any]], spread: Spread, criterion: Criterion | None = None
+) -> list[dict[str, Any]]:
     """Spearman rank correlation of each drawn number with the badness of the run (falls
-    rank worst), signed and on the number's magnitude; strongest first."""
+    rank worst; ``badness``: the circle or the torque, whichever is nearer its limit),
+    signed and on the number's magnitude; strongest first."""
     from scipy.stats import spearmanr
 
     out: list[dict[str, Any]] = []
     if len(records) < 3:
         return out
-    bad = np.array([badness(r) for r in records])
+    bad = np.array([badness(r, criterion) for r in records])
     bad = np.where(np.isinf(bad), np.nanmax(np.where(np.isinf(bad), 0, bad)) + 1.0, bad)
     names = [n for n in BOUNDABLE if all(n in r["relative"] for r in records)]
     spreads = dict(zip(EXTRA_NAMES, (spread.imu_bias_deg,) * 2 + (spread.com_offset_m,) * 2
@@ -433,6 +457,8 @@ def replay_command(
         opts = f"--target {target} {opts}".strip()
     if criterion is not None and criterion.circle_m != Criterion().circle_m:
         opts = f"{opts} --circle-cm {criterion.circle_m * 100:g}".strip()
+    if criterion is not None and criterion.torque_rms_Nm != Criterion().torque_rms_Nm:
+        opts = f"{opts} --torque-rms-nm {criterion.torque_rms_Nm:g}".strip()
     return (f"omburo montecarlo --seed {record['campaign_seed']} --replay {record['index']}"
             + (f" {opts}" if opts else ""))  # fmt: skip
 
@@ -451,8 +477,21 @@ def summarize(
         dist |= {f"p{p}": float(np.percentile(circles, p)) for p in PERCENTILES}
         dist |= {"min": float(circles.min()), "max": float(circles.max()),
                  "mean": float(circles.mean())}  # fmt: skip
-    ranked = sorted(records, key=lambda r: (-badness(r), r["index"]))[:worst]
+    # the larger of the two motors' RMS torques, over the runs that stood and whose
+    # torques the target knows
+    loads = np.array([max(r["torque_rms_Nm"]) for r in standing
+                      if r.get("torque_rms_Nm") is not None], dtype=float)  # fmt: skip
+    tdist: dict[str, Any] = {"over": "runs that did not fall, the larger motor's",
+                             "runs": len(loads)}  # fmt: skip
+    if len(loads):
+        tdist |= {f"p{p}": float(np.percentile(loads, p)) for p in PERCENTILES}
+        tdist |= {"min": float(loads.min()), "max": float(loads.max()),
+                  "mean": float(loads.mean())}  # fmt: skip
+    ranked = sorted(records, key=lambda r: (-badness(r, criterion), r["index"]))[:worst]
     successes = sum(r["success"] for r in records)
+    outside = sum(r["circle_m"] > criterion.circle_m for r in standing)
+    over = sum(not torque_within(r.get("torque_rms_Nm"), criterion.torque_rms_Nm)
+               for r in standing)  # fmt: skip
     return {
         "runs": n,
         "target": target,
@@ -461,20 +500,24 @@ def summarize(
         "successes": successes,
         "falls": len(fell),
         "diverged": sum(r["diverged"] for r in records),
-        "outside_circle": len(standing) - successes,
+        "outside_circle": outside,  # of the runs that stood (one may also be over_torque)
+        "over_torque": over,
         "criterion": {
             "circle_m": criterion.circle_m,
+            "torque_rms_Nm": criterion.torque_rms_Nm,
             "window_s": criterion.window_for(spread.duration_s),
             "text": (
-                f"did not fall (tilt <= {TILT_FELL_DEG:g} deg, plant within its model) and the "
-                f"wheel within a {criterion.circle_m * 100:g} cm circle over the last "
+                f"did not fall (tilt <= {TILT_FELL_DEG:g} deg, plant within its model), the "
+                f"wheel within a {criterion.circle_m * 100:g} cm circle and each motor's RMS "
+                f"torque within {criterion.torque_rms_Nm:.3g} N m over the last "
                 f"{criterion.window_for(spread.duration_s):g} s of {spread.duration_s:g} s"
             ),
         },
         "spread": asdict(spread),
         "circle_diameter_m": dist,
+        "torque_rms_Nm": tdist,
         "worst": [r | {"replay": replay_command(r, spread, criterion, target)} for r in ranked],
-        "influence": influence(records, spread),
+        "influence": influence(records, spread, criterion),
     }
 
 

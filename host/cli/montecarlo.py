@@ -90,22 +90,31 @@ def _text(s: dict[str, Any]) -> str:
         f"  success rate   {s['success_rate'] * 100:6.2f} %  ({s['successes']} of {s['runs']})",
         f"  falls          {s['falls']:6d}     (plant diverged: {s['diverged']})",
         f"  outside circle {s['outside_circle']:6d}",
+        f"  over torque    {s['over_torque']:6d}",
     ]
     if "p50" in c:
         lines.append(
             f"  circle (cm)    p50 {_pct(c['p50'])}  p90 {_pct(c['p90'])}  p95 {_pct(c['p95'])}"
             f"  p99 {_pct(c['p99'])}  max {_pct(c['max'])}  ({c['over']})"
         )
+    tq = s["torque_rms_Nm"]
+    if "p50" in tq:
+        lines.append(
+            f"  torque (N m)   p50 {tq['p50']:.2f}  p90 {tq['p90']:.2f}  p95 {tq['p95']:.2f}"
+            f"  p99 {tq['p99']:.2f}  max {tq['max']:.2f}  ({tq['over']} RMS)"
+        )
     if s["influence"]:
         lines += ["", "  most influential (Spearman rho against badness; |x| in brackets)"]
         for e in s["influence"][:5]:
             lines.append(f"    {e['name']:20s} {e['rho']:+.2f}  [{e['rho_abs']:+.2f}]")
-    lines += ["", "  worst runs", "    run  fell  circle cm  max tilt  replay"]
+    lines += ["", "  worst runs", "    run  fell  circle cm  torque N m  max tilt  replay"]
     for r in s["worst"]:
         tilt = "-" if r["max_tilt_deg"] is None else f"{r['max_tilt_deg']:6.1f}"
+        rms = r.get("torque_rms_Nm")
+        load = "-" if rms is None else f"{max(rms):.2f}"
         lines.append(
             f"    {r['index']:4d}  {'yes' if r['fell'] else 'no ':4s}  {_pct(r['circle_m']):>8s}"
-            f"  {tilt:>8s}  {r['replay']}"
+            f"  {load:>10s}  {tilt:>8s}  {r['replay']}"
         )
     for key in ("plot", "out"):
         if key in s:
@@ -136,7 +145,8 @@ def _identity(args: argparse.Namespace, spread: Spread, criterion: Criterion) ->
         raise UsageError(f"--profile {exc}") from None
     return to_jsonable({"command": "montecarlo", "runs": args.runs, "seed": args.seed,
                         "spread": spread.options(args.target), "circle_m": criterion.circle_m,
-                        "target": args.target, "profile": profile})  # fmt: skip
+                        "torque_rms_Nm": criterion.torque_rms_Nm, "target": args.target,
+                        "profile": profile})  # fmt: skip
 
 
 def _resume_hint(args: argparse.Namespace) -> str:
@@ -157,7 +167,15 @@ def _replay(args: argparse.Namespace, spread: Spread, criterion: Criterion) -> i
 
     def text(r: dict[str, Any]) -> str:
         lines = [f"run {r['index']} of the campaign seeded {r['campaign_seed']}"]
-        for k in ("success", "fell", "diverged", "circle_m", "max_tilt_deg", "final_distance_m"):
+        for k in (
+            "success",
+            "fell",
+            "diverged",
+            "circle_m",
+            "torque_rms_Nm",
+            "max_tilt_deg",
+            "final_distance_m",
+        ):
             lines.append(f"  {k:18s} {r[k]}")
         for k, v in r["params"].items():
             lines.append(f"  {k:18s} {v:.6g}  ({r['relative'][k] * 100:+.1f} %)")
@@ -182,7 +200,7 @@ def _profile(args: argparse.Namespace) -> str:
 
 def _cmd_montecarlo(args: argparse.Namespace) -> int:
     spread = _spread(args)
-    criterion = Criterion(circle_m=args.circle_cm / 100)
+    criterion = Criterion(circle_m=args.circle_cm / 100, torque_rms_Nm=args.torque_rms_nm)
     try:
         check_target(args.target, spread)
     except ValueError as exc:
@@ -264,6 +282,11 @@ def register(sub: Any) -> None:
                    help="seconds of robot time per run")  # fmt: skip
     p.add_argument("--circle-cm", type=number(0.0, low_open=True), default=4.5,
                    help="success circle diameter (paper, Fig. 5: 4.5 cm)")  # fmt: skip
+    p.add_argument("--torque-rms-nm", type=number(0.0, low_open=True),
+                   default=Criterion().torque_rms_Nm, metavar="T",
+                   help="success limit on each motor's RMS torque over the circle's window "
+                        f"(default {Criterion().torque_rms_Nm:.3g} N m: a fifth of the "
+                        "MX-64's stall torque, docs/fil.md)")  # fmt: skip
     p.add_argument("--target", choices=CAMPAIGN_TARGETS, default="sil",
                    help="where each run's firmware runs: sil (the C core), host (the "
                         "whole firmware) or simavr (the ELF)")  # fmt: skip

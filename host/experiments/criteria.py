@@ -9,7 +9,12 @@ from __future__ import annotations
 
 from typing import Any
 
-from omburo.host.targets.metrics import LEAN_TOLERANCE_DEG, PAPER
+from omburo.host.targets.metrics import (
+    LEAN_TOLERANCE_DEG,
+    PAPER,
+    TORQUE_RMS_LIMIT_NM,
+    torque_within,
+)
 from omburo.host.targets.result import TILT_FELL_DEG
 from omburo.host.targets.scenario import Scenario
 
@@ -36,7 +41,8 @@ def criteria(name: str, runs: list[dict[str, Any]], scenarios: list[Scenario]) -
       in a healthy run; runs with injected faults are judged by ``omburo faults``);
     - station keeping (Fig. 5): the circle of the last 10 s within the paper's 4.5 cm, when
       the run is long enough to have settled (>= 15 s: released 3 degrees off, it takes a
-      few seconds);
+      few seconds), and over the same 10 s each motor's RMS torque within a load the servo
+      can carry (``TORQUE_RMS_LIMIT_NM``; not judged where the target knows no torques);
     - disturbance (Fig. 6): recovered from every push within the paper's 3 s;
     - incline (Fig. 9): held on every slope below the paper's "around 30 degrees", and where
       held the lean within ``LEAN_TOLERANCE_DEG`` of eq. (13); a slope of 30 degrees or more
@@ -80,6 +86,9 @@ def criteria(name: str, runs: list[dict[str, Any]], scenarios: list[Scenario]) -
                 "circle_diameter_m", d, PAPER["circle_diameter_m"], d <= PAPER["circle_diameter_m"]
             )
         )
+        rms = runs[0].get("torque_rms_Nm")  # None: the target knows no torques
+        if rms is not None:
+            out.append(_criterion("torque_rms_Nm", rms, TORQUE_RMS_LIMIT_NM, torque_within(rms)))
     if name == "incline":
         for r, sc in zip(runs, scenarios, strict=True):
             if _judged(name, r):

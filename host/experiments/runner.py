@@ -28,6 +28,7 @@ from omburo.host.experiments.plots import (
 )
 from omburo.host.experiments.scenarios import PAPER, experiment
 from omburo.host.targets import Target
+from omburo.host.targets.metrics import TORQUE_RMS_LIMIT_NM
 from omburo.host.targets.result import TILT_FELL_DEG, Run
 from omburo.host.targets.scenario import Push, Scenario
 from omburo.sim_hw.profile import Profile
@@ -391,6 +392,14 @@ def paper_comparison(name: str, r: dict[str, Any]) -> list[tuple[str, str, str]]
         if not any(c["name"] == "circle_diameter_m" for c in r.get("criteria", [])):
             ours += f", not judged (< {CIRCLE_JUDGED_FROM_S:g} s)"
         rows.append((label, ours, f"about {PAPER['circle_diameter_m'] * 100:.1f} cm"))
+        if (rms := r.get("torque_rms_Nm")) is not None:
+            rows.append(
+                (
+                    f"motor torque RMS 1, 2, last {round(window, 1):g} s",
+                    f"{rms[0]:.2f}, {rms[1]:.2f} N m",
+                    f"- (limit {TORQUE_RMS_LIMIT_NM:.2f} N m: a fifth of stall)",
+                )
+            )
     elif name == "disturbance":
         rec = ", ".join("never" if v is None else f"{v:.2f} s" for v in r["recovery_times_s"])
         rows.append(("recovery after +X, -Y pushes", rec, "within 3 s"))
@@ -483,6 +492,8 @@ def criterion_text(c: dict[str, Any]) -> str:
     """
 
     def num(v: Any) -> Any:
+        if isinstance(v, list) and all(isinstance(x, float) for x in v):
+            return ", ".join(f"{x:.4g}" for x in v)
         return f"{v:.4g}" if isinstance(v, float) else v
 
     return f"{c['name']}: {num(c['value'])} (limit {num(c['limit'])})"

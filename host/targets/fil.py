@@ -656,6 +656,9 @@ def _run(
     recorded: dict[str, Any] = dict(
         zip(TARGET_COLUMNS, np.array(log.cmd, dtype=float).T, strict=True)
     )
+    # the firmware's u through the gear: what it commanded of each motor
+    u = np.array([recorded["u1_Nm"], recorded["u2_Nm"]], dtype=float)
+    torque = kinematics.motor_torques_from_u(params, u).T
     for column, (j, name) in names.items():  # before the first tick: unknown (empty)
         recorded[column] = [name(int(status[k, j])) if k >= 0 else None for k in row]
     return Run(
@@ -669,6 +672,7 @@ def _run(
         faults=board.faults,
         lifted_off=log.lifted,
         slip_time_s=log.slip_periods * CONTROL_PERIOD_US * 1e-6,
+        motor_torque=torque,
         extra={
             # the telemetry bytes are decoded when a log is written
             "log": recorded | {"telemetry": bytes(board.telemetry)},

@@ -9,6 +9,8 @@ from typing import Any
 
 import numpy as np
 
+from omburo.sim_hw.plant.params import MX64
+
 Point = tuple[float, float]
 
 
@@ -127,6 +129,45 @@ RECOVERY_TILT_FLOOR_DEG = 1.0
 # Fig. 9(d) compares eq. (13) with that measured range).
 LEAN_TOLERANCE_DEG = 1.0
 LEAN_WINDOW_S = 3.0
+
+# The motors' torques while the robot stands (the paper gives no figure: a load the servos
+# can carry, as the paper's robot's did for its whole runs). ROBOTIS: the stall torque is an
+# instant's or a standstill's, and robots are designed for loads of at most a fifth of it
+# (docs/reference/dynamixel-mx64.md, "Specifications"). A load here is each motor's RMS
+# torque over the judged window: the winding's copper loss, what heats a motor, goes with
+# the current squared and the current with the torque, so the RMS is the steady torque that
+# heats it alike, a steady lean and a chatter together. At the robot's 14.4 V battery the
+# MX-64's stall torque is 7.11 N m (sim_hw/plant/params.py, MX64), the limit 1.42 N m.
+# Standing asks far less: the body's weight over a 5 mm offset of its centre of mass is
+# m_b g d = 1.13 kg x 9.81 m/s^2 x 0.005 m = 0.06 N m, and its gravity torque at 2 degrees
+# of tilt m_b g l sin(2 deg) = 0.10 N m (Table II's m_b, l); a motor whose torque swings at
+# the control rate near the firmware's 6.5 N m limit (a chatter the circle does not see,
+# docs/fil.md) is over it.
+TORQUE_LOAD_FRACTION = 0.2
+TORQUE_RMS_LIMIT_NM = TORQUE_LOAD_FRACTION * MX64.stall_torque_Nm
+
+
+def torque_rms(tau: np.ndarray | None) -> list[float] | None:
+    """RMS torque (N m) of each motor over the rows of ``tau`` (N x 2, NaN: unknown rows).
+
+    Returns
+    -------
+    list of float or None
+        ``[servo 1, servo 2]``; None when no row is known (a target that does not know the
+        torques, or an empty window).
+    """
+    if tau is None:
+        return None
+    tau = np.asarray(tau, dtype=float).reshape(-1, 2)
+    known = ~np.any(np.isnan(tau), axis=1)
+    if not known.any():
+        return None
+    return [float(v) for v in np.sqrt(np.mean(tau[known] ** 2, axis=0))]
+
+
+def torque_within(rms: list[float] | None, limit_Nm: float = TORQUE_RMS_LIMIT_NM) -> bool:
+    """Whether both motors' RMS torques are within ``limit_Nm`` (unknown: not judged, True)."""
+    return rms is None or max(rms) <= limit_Nm
 
 
 def recovery_times(

@@ -26,6 +26,7 @@ from omburo.host.targets.metrics import (
     incline_lean,
     path_rms_error,
     recovery_times,
+    torque_rms,
 )
 from omburo.host.targets.scenario import Scenario
 from omburo.sim_hw.plant.incline import eq13_lean
@@ -124,6 +125,11 @@ class Run:
     slip_time_s: float = 0.0
     max_friction_ratio: float = 0.0
     firmware: FirmwareRecord | None = None  # None: the core alone (sil)
+    # N x 2 the motors' torques (N m, servo 1 then 2): what the firmware commanded (its u
+    # through the gear, tau = T^T u) where it commands torques and the target knows them,
+    # else what the simulated servos applied (a firmware in wheel mode); NaN rows: unknown
+    # there; None: the target knows neither (``metrics.torque_rms``, docs/fil.md's criteria)
+    motor_torque: np.ndarray | None = None
     extra: dict[str, Any] = field(default_factory=dict)  # the target's own figures
 
     def cut_short(self) -> bool:
@@ -151,7 +157,10 @@ class Run:
             return self
         keep = self.t >= hold
         arrays = ("t", "state", "xy", "v_cmd", "imu_pitch_roll", "attitude")
-        return replace(self, **{name: getattr(self, name)[keep] for name in arrays})
+        cut = {name: getattr(self, name)[keep] for name in arrays}
+        if self.motor_torque is not None:
+            cut["motor_torque"] = self.motor_torque[keep]
+        return replace(self, **cut)
 
     def metrics(self) -> dict[str, Any]:
         """The run's metrics, from the release on (``released``)."""
@@ -165,6 +174,10 @@ class Run:
         cut_short = self.cut_short()
         m: dict[str, Any] = {
             "circle_diameter_m": circle_diameter(self.xy[last]),
+            # over the circle's window: what the motors carried while the robot stood
+            "torque_rms_Nm": torque_rms(
+                None if self.motor_torque is None else self.motor_torque[last]
+            ),
             "max_tilt_deg": float(np.max(tilt)),
             # a run that stopped before its duration stopped because the body lay on the
             # ground (every target ends a run there; sil before logging the state that

@@ -281,5 +281,7 @@ def _run(
         lifted_off=lifted,
         slip_time_s=slip_periods * PERIOD_S,
         max_friction_ratio=max_ratio,
+        # the core's u through the gear: what it commanded of each motor
+        motor_torque=kinematics.motor_torques_from_u(params, cmd_log[:, 2:4].T).T,
         extra={"log": log},
     )

@@ -36,6 +36,7 @@ from omburo.sim_hw.avr.chip import F_CPU, AvrError, Mega2560
 from omburo.sim_hw.avr.vcd import watch_trace_pins, write_vcd
 from omburo.sim_hw.devices.engine import Engine
 from omburo.sim_hw.devices.sensors import true_euler
+from omburo.sim_hw.plant import kinematics
 from omburo.sim_hw.plant.params import PAPER, PlantParams
 from omburo.sim_hw.robot_file import DEFAULT_ROBOT, load_robot, power_on
 from omburo.sim_hw.robot_file import Robot as RobotFile
@@ -228,6 +229,7 @@ def run_simavr(
     v_cmd = (0.0, 0.0)
     next_command = 0.0  # the velocity reference goes out once per period, as a host sends it
     rows_t, rows_s, rows_imu, rows_v, rows_att, rows_xy = [], [], [], [], [], []
+    rows_u, rows_tau = [], []  # the firmware's u (its telemetry), the servos' torques
     lifted = False  # the contact's reports at the logged instants, as the host target's
     slip_periods = 0
     frames = []
@@ -265,6 +267,8 @@ def run_simavr(
             rows_t.append(t)
             rows_s.append(state)
             rows_imu.append(seen)
+            rows_u.append(last.u_Nm if last is not None else (math.nan, math.nan))
+            rows_tau.append((float(eng.tau[0]), float(eng.tau[1])))
             rows_v.append(v_cmd)
             rows_att.append((pitch, roll))
             rows_xy.append(eng.plant.wheel_xy(state))  # with the slid distance, if any
@@ -279,6 +283,14 @@ def run_simavr(
     dxl_byte = target.uart_cycles_per_byte(UART_DXL)
     commands = _torque_commands(target.uart_received(UART_DXL))
     xy = np.array(rows_xy, dtype=float).reshape(-1, 2)  # x = R psi1, y = r psi2, plus slip
+    # what the firmware commanded of each motor where it says (its u through the gear); a
+    # firmware without this project's telemetry (a foreign one: the paper's drives Moving
+    # Speed in wheel mode) is judged by the torques its servos applied
+    if frames:
+        u = np.array(rows_u, dtype=float).reshape(-1, 2).T
+        torque = kinematics.motor_torques_from_u(robot.params, u).T
+    else:
+        torque = np.array(rows_tau, dtype=float).reshape(-1, 2)
     if vcd is not None:
         write_vcd(vcd, target, traced, {u: role for role, u in roles.items()})
     last = frames[-1] if frames else None
@@ -292,6 +304,7 @@ def run_simavr(
         attitude=np.array(rows_att, dtype=float),
         lifted_off=lifted,
         slip_time_s=slip_periods * PERIOD_S,
+        motor_torque=torque,
         faults={FirmwareFault.of(f.app_fault, f.core_fault) for f in frames if f.app_fault},
         firmware=FirmwareRecord(
             state=last.state_name if last else "no telemetry",

@@ -99,6 +99,59 @@ def test_station_keeping_criterion_is_the_circle_of_the_last_10_s() -> None:
         assert c["held"] is ok, f"a {diameter * 100:g} cm circle judged {c}"
 
 
+def _chatter(t: np.ndarray, amplitude_Nm: float, hz: float = 25.0) -> np.ndarray:
+    """The motors' torques of a chattering run: the two counter-rotating at ``hz`` (the
+    observer build's 25 Hz, a period of five control steps), over a steady 0.06 N m lean
+    (the body's weight over a 5 mm offset of its centre of mass, metrics.py)."""
+    swing = amplitude_Nm * np.sin(2 * math.pi * hz * t)
+    return np.column_stack([0.06 + swing, -swing])
+
+
+def test_station_keeping_judges_each_motors_rms_torque_over_the_circles_window() -> None:
+    """A robot keeping a 2 cm circle while its motors chatter at 25 Hz with a 2.7 N m swing
+    (a standard deviation of 1.92 N m, the observer build's u1 in docs/controller.md) fails;
+    the same circle with a 0.34 N m swing (0.24 N m sd, the firmware's on the realistic
+    robot) passes, and so does a chatter before the window (the release). The RMS of a sine
+    of amplitude A over whole periods is A / sqrt(2): with the 0.06 N m lean, sqrt(0.06^2 +
+    A^2 / 2). The window's 1251 samples are not whole periods of 5: the one left over moves
+    the mean square by at most A^2 / 1251, the RMS by 0.04 % (rel 1e-3)."""
+    t = _times(30.0)
+    w = 2 * math.pi * 0.4 * t
+    xy = np.column_stack([0.01 * np.cos(w), 0.01 * np.sin(w)])
+    for sd, ok in ((1.92, False), (0.24, True)):
+        tau = _chatter(t, sd * math.sqrt(2))
+        run = _run(Scenario("station-keeping", 30.0), t, xy)
+        run.motor_torque = tau
+        m = run.metrics()
+        want = [math.hypot(0.06, sd), sd]
+        assert m["torque_rms_Nm"] == pytest.approx(want, rel=1e-3), m["torque_rms_Nm"]
+        (c,) = (c for c in criteria("station-keeping", [m], [run.scenario])
+                if c["name"] == "torque_rms_Nm")  # fmt: skip
+        assert c["held"] is ok, f"a {sd:g} N m sd chatter judged {c}"
+        assert c["limit"] == metrics.TORQUE_RMS_LIMIT_NM
+    run = _run(Scenario("station-keeping", 30.0), t, xy)
+    run.motor_torque = np.where((t < 19.0)[:, None], _chatter(t, 5.0), 0.1)
+    assert run.metrics()["torque_rms_Nm"] == pytest.approx([0.1, 0.1], abs=1e-9)
+
+
+def test_the_torque_limit_is_a_fifth_of_the_mx64s_stall_torque_at_the_battery() -> None:
+    """ROBOTIS: loads of at most a fifth of the stall torque (docs/reference); the MX-64's
+    is 7.11 N m at the robot's 14.4 V (6.0 at 12 V, 7.3 at 14.8 V, linear in the voltage):
+    1.42 N m. A standing robot needs a tenth of it (metrics.py); unknown torques (a target
+    that records none) are not judged."""
+    assert metrics.TORQUE_RMS_LIMIT_NM == pytest.approx(7.3 / 5 - 1.3 * 0.4 / 2.8 / 5)
+    assert metrics.TORQUE_RMS_LIMIT_NM == pytest.approx(1.4229, abs=1e-4)
+    assert metrics.torque_rms(None) is None
+    assert metrics.torque_rms(np.full((5, 2), np.nan)) is None
+    assert metrics.torque_rms(np.array([[3.0, np.nan], [1.0, 1.0]])) == [1.0, 1.0]
+    assert metrics.torque_within(None) and metrics.torque_within([1.42, 0.0])
+    assert not metrics.torque_within([0.0, 1.43])
+    sk = Scenario("station-keeping", 30.0)
+    ok = {"max_tilt_deg": 5.0, "fell": False, "faults": [], "circle_diameter_m": 0.02}
+    names = [c["name"] for c in criteria("station-keeping", [ok | {"torque_rms_Nm": None}], [sk])]
+    assert "torque_rms_Nm" not in names and "circle_diameter_m" in names
+
+
 # -- its shape: theta2 at twice theta1's frequency (Fig. 5(b)) --------------------------------
 
 

@@ -15,6 +15,7 @@ import re
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pytest
 
 from omburo.host.campaigns.executor import RunSeed
@@ -265,6 +266,47 @@ def test_the_criterion_fails_runs_that_fall_or_wander() -> None:
     # the gentle default robot at the paper's spread keeps station in all 8 short runs
     assert all(r["success"] for r in run_montecarlo(8, 21, SHORT, executor="serial",
                                                     progress=False)[1])  # fmt: skip
+
+
+@pytest.mark.ffi
+def test_a_run_whose_motors_chatter_fails_on_its_torque_alone(monkeypatch, capsys) -> None:
+    """The criterion that let a chattering controller pass 300 of 300 (docs/campaigns.md): a
+    real run of the core (its circle well within 4.5 cm) whose motors' torques are replaced
+    by a 25 Hz counter-rotating chatter of 1.92 N m standard deviation (the observer build's
+    u1, docs/controller.md) fails, is counted over the torque limit and not outside the
+    circle, ranks worst, and its replay says so; unchanged, the same run passes with its
+    motors under half the limit (its window, the second second after a release 3 degrees
+    off, still catches the body: 0.42 N m; a settled robot needs about a tenth of the limit,
+    metrics.py)."""
+    from omburo.host.campaigns import montecarlo
+
+    spec = RunSpec(RunSeed(21, 0), SHORT, Criterion())
+    honest, run = simulate(spec)
+    assert run is not None and honest["success"] and honest["circle_m"] < 0.045
+    assert max(honest["torque_rms_Nm"]) < 0.5 * Criterion().torque_rms_Nm
+    real = montecarlo._target("sil")
+
+    class Chattering:
+        def run(self, sc: Any, seed: int, params: Any) -> Any:
+            r = real.run(sc, seed=seed, params=params)
+            swing = 1.92 * math.sqrt(2) * np.sin(2 * math.pi * 25.0 * r.t)
+            r.motor_torque = np.column_stack([swing, -swing])
+            return r
+
+    monkeypatch.setattr(montecarlo, "_target", lambda name: Chattering())
+    record, _ = simulate(spec)
+    assert record["circle_m"] == honest["circle_m"]  # the same wheel path: only the torques
+    assert not record["success"], record
+    # the window (the last 1 s of 2 s) holds 125 samples: 25 whole periods of 5
+    assert record["torque_rms_Nm"] == pytest.approx([1.92, 1.92], rel=1e-9)
+    others = [honest | {"index": i} for i in range(1, 4)]
+    s = summarize([record, *others], SHORT, Criterion(), worst=2)
+    assert (s["successes"], s["over_torque"], s["outside_circle"]) == (3, 1, 0)
+    assert s["worst"][0]["index"] == 0 and s["torque_rms_Nm"]["max"] == pytest.approx(1.92)
+    assert main(["montecarlo", "--seed", "21", "--replay", "0", "--duration", "2",
+                 "--json"]) == 0  # fmt: skip
+    again = json.loads(capsys.readouterr().out)
+    assert again["success"] is False and again["torque_rms_Nm"] == record["torque_rms_Nm"]
 
 
 @pytest.mark.ffi
