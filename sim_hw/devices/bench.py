@@ -16,11 +16,15 @@ bench log")::
 
     # omburo servo bench: wheel mode, load_inertia_kgm2=0.05, voltage_V=14.4
     t_s,goal_speed_rad_s,present_position_count,present_speed_rad_s
-    0.000,0.0,0,0.0
+    0.000,0.0,2048,0.0
 
 ``goal_speed_rad_s``: the Moving Speed commanded (0.114 rpm a unit, e-manual; CW negative);
-``present_position_count``: Present Position (36), 0..4095; ``present_speed_rad_s``:
-Present Speed (38) in rad/s. A real bench writes the same from its own Dynamixel client.
+``present_position_count``: Present Position (36), 0..4095, as the servo reports it (a
+simulated bench's from servo_position_counts in sim_hw/csrc/plant.c, the register's one
+definition: its horn starts at angle 0, count 2048); ``present_speed_rad_s``: Present
+Speed (38) in rad/s.
+A real bench writes the same from its own Dynamixel client, its horn starting wherever it
+stands: the fit takes the angle from the first row's count on (``BenchLog.angle``).
 """
 
 from __future__ import annotations
@@ -78,8 +82,10 @@ class BenchLog:
     true_angle: np.ndarray | None = None  # a simulated log's unquantised angle (rad)
 
     def angle(self) -> np.ndarray:
-        """The unwrapped angle (rad) from the counts (a turn per 4096)."""
-        return np.unwrap(self.position_count * COUNT_RAD, period=2.0 * math.pi)
+        """The unwrapped angle (rad) from the counts (a turn per 4096), from the first row's
+        on: a bench's horn starts where it stands (a simulated one's at count 2048)."""
+        turned = np.unwrap(self.position_count * COUNT_RAD, period=2.0 * math.pi)
+        return turned - turned[0]
 
 
 EXCITATION_S = 10.6  # goal_steps' length
@@ -137,7 +143,7 @@ def simulate(
     for i in range(n):
         law.w_goal = float(goals[i])
         angles[i] = beta
-        counts[i] = round(beta / COUNT_RAD) % MX64.encoder_counts_per_rev
+        counts[i] = lib.servo_position_counts(beta)  # Present Position's one definition
         speeds[i] = law.speed_est if p.measures_speed else omega
         out = lib.sim_servo_step(rig.laws + 0, beta, omega, DT)
         omega = omega + out / load_inertia_kgm2 * DT

@@ -3,12 +3,13 @@ log the simulator wrote with known values (issue 26)."""
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from omburo.sim_hw.devices import bench
+from omburo.sim_hw.devices import bench, motor
 from omburo.sim_hw.devices.drivetrain import ServoImperfections
 
 
@@ -24,6 +25,25 @@ def test_a_log_reads_back_as_written(tmp_path: Path) -> None:
     assert (back.load_inertia_kgm2, back.voltage_V) == (log.load_inertia_kgm2, log.voltage_V)
     # the wheel turns, and the counts wrap at 4096 into an unwrapped angle that follows it
     assert np.max(np.abs(back.angle() - log.true_angle)) <= bench.COUNT_RAD
+
+
+def test_a_bench_log_holds_present_position_as_the_servo_reports_it() -> None:
+    """The log's counts are Present Position (36) itself, from its one definition (the C's
+    servo_position_counts: 2048 at angle 0, a turn per 4096, wrapped): the bus, the position
+    law and the bench read alike. A real bench's horn starts anywhere: the angle the fit
+    compares is from the first row on, so the same motion logged from another start gives
+    the same angle to the count (planted: the bench's own formula without the 2048 fails
+    the first assertion; angle() without its first row taken off fails the last)."""
+    # 5 rad/s for 1.5 s: past half a turn, where the count from 2048 wraps at 4096
+    log = bench.simulate(ServoImperfections.realistic(), lambda t: 5.0, duration=1.5)
+    assert log.true_angle is not None
+    want = [motor.position_counts(b) for b in log.true_angle]
+    assert np.array_equal(log.position_count, want) and log.position_count[0] == 2048
+    assert np.ptp(log.true_angle) > np.pi and np.min(np.diff(log.position_count)) < -4000
+    elsewhere = replace(log, position_count=(log.position_count + 1234) % 4096)
+    assert np.allclose(elsewhere.angle(), log.angle(), rtol=0.0, atol=1e-12)  # to rounding
+    # counts are rounded: one count apart from the true angle at most, the start exact
+    assert np.max(np.abs(elsewhere.angle() - log.true_angle)) <= bench.COUNT_RAD / 2 + 1e-12
 
 
 @pytest.mark.parametrize(
@@ -55,7 +75,6 @@ def test_the_fit_recovers_known_servo_values_from_a_simulated_log(tmp_path: Path
     # the fit must give each back within 10 % (the issue's bound; the log's quantisation
     # to counts is the only noise). Measured: worst 7.4 % (viscous, traded against Coulomb).
     import math
-    from dataclasses import replace
 
     from omburo.sim_hw.devices.drivetrain import ServoImperfections
 
