@@ -323,3 +323,18 @@ def c_graph() -> dict[str, set[str]]:
 
 def test_no_include_circle_in_the_c() -> None:
     assert_only_known(cycles(c_graph()), KNOWN_C_CIRCLES, "include")
+
+
+# ---- The C the plant's cffi reads: a cffi region is one the builder reads ------------------
+
+
+def test_the_plants_cffi_regions_are_the_headers_its_builder_reads() -> None:
+    """A header of sim_hw/csrc with ``// @cffi-begin`` declares what Python calls: its builder
+    (sim_hw/ffi/plant_build.py, CDEF_HEADERS) must read it, and every header it reads must
+    have a region. drivetrain.h kept a region the builder never read, so its declarations
+    looked callable from Python and were not (planted: the markers put back fail this)."""
+    from omburo.sim_hw.ffi import plant_build  # type: ignore[attr-defined]
+
+    marked = {p.name for p in (ROOT / "sim_hw" / "csrc").glob("*.h")
+              if "// @cffi-begin" in p.read_text()}  # fmt: skip
+    assert marked == set(plant_build.CDEF_HEADERS)
