@@ -30,6 +30,7 @@ from __future__ import annotations
 import contextlib
 import itertools
 import json
+import logging
 import math
 import os
 import signal
@@ -400,6 +401,27 @@ class LiveView:
                 time.sleep(0.01)
 
 
+def _own_stdio() -> None:
+    """After the descriptors are closed: print and log to descriptors 1 and 2 only.
+
+    The parent's ``sys.stdout``, ``sys.stderr`` and logging handlers may hold streams on
+    descriptors just closed (a test's captured output; ``configure_logging`` binds the
+    handler to the ``sys.stderr`` of its time), and the server's sockets take the lowest
+    free numbers: the SDK's log lines (its connection messages at INFO, through Python's
+    logging) went into a client's TCP stream, which read them as frames ("invalid opcode",
+    tests/host/test_live_view.py). The handlers' level and format stay the parent's."""
+    for name in ("stdout", "stderr"):
+        fd = 1 if name == "stdout" else 2
+        setattr(sys, name, os.fdopen(fd, "w", buffering=1, closefd=False))
+    root = logging.getLogger()
+    fmt = root.handlers[0].formatter if root.handlers else None
+    handler = logging.StreamHandler(sys.stderr)
+    handler.setFormatter(fmt or logging.Formatter(logging.BASIC_FORMAT))
+    for old in list(root.handlers):
+        root.removeHandler(old)  # not closed: its stream's descriptor is not this process's
+    root.addHandler(handler)
+
+
 def _publisher_process(records: int, answer: int, host: str, port: int) -> int:
     """The forked publisher: its own process group and signals (Ctrl-C and the watched
     process's handlers are not its own: it ends when the pipe ends), no other descriptor
@@ -412,6 +434,7 @@ def _publisher_process(records: int, answer: int, host: str, port: int) -> int:
     keep = sorted({0, 1, 2, records, answer})
     for lo, hi in itertools.pairwise([*keep, os.sysconf("SC_OPEN_MAX")]):
         os.closerange(lo + 1, hi)
+    _own_stdio()
     try:
         pub = _Publisher(port, host)
     except OSError as exc:

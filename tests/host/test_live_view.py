@@ -46,7 +46,9 @@ def _decoder(channel: dict[str, Any]) -> Any:
 
 async def _listen(url: str, seconds: float, poke: Any = None) -> dict[str, Any]:
     """Connect, subscribe to every channel advertised, and collect for ``seconds`` (bounded:
-    the loopback only, a receive timeout on every read): {topic: [decoded message]}."""
+    the loopback only, a receive timeout on every read): {topic: [decoded message]}.
+    ``poke(messages)``, once subscribed: after the subscription, each message and each
+    timeout, with what has come so far (it offers what the test wants served)."""
     import websockets
 
     out: dict[str, Any] = {"channels": {}, "messages": {}}
@@ -59,8 +61,8 @@ async def _listen(url: str, seconds: float, poke: Any = None) -> dict[str, Any]:
             try:
                 raw = await asyncio.wait_for(ws.recv(), min(left, 0.5))
             except TimeoutError:
-                if poke is not None:
-                    poke()
+                if poke is not None and subs:
+                    poke(out["messages"])
                 continue
             if isinstance(raw, str):
                 msg = json.loads(raw)
@@ -73,12 +75,14 @@ async def _listen(url: str, seconds: float, poke: Any = None) -> dict[str, Any]:
                         new.append({"id": sid, "channelId": c["id"]})
                     await ws.send(json.dumps({"op": "subscribe", "subscriptions": new}))
                     if poke is not None:
-                        poke()
+                        poke(out["messages"])
                 continue
             assert raw[0] == MESSAGE_DATA
             sid, _t_ns = struct.unpack_from("<IQ", raw, 1)
             sub = subs[sid]
             out["messages"].setdefault(sub["topic"], []).append(sub["decode"](raw[13:]))
+            if poke is not None:
+                poke(out["messages"])
     return out
 
 
@@ -97,21 +101,21 @@ def _angle_about(q: dict[str, float], axis: str) -> float:
     return 2 * math.atan2(q.get(axis, 0.0), q.get("w", 0.0))
 
 
-# Run in the alone pass (marker realtime: it listens for 2 s of wall time): in the parallel
-# pass of two full runs of the merged tree the client's frame parser read "invalid opcode"
-# once each (at load 2); alone it passed every time. The cause is not found yet (the client's
-# recv cancelled by wait_for, or the forked server): docs/live-view.md says so.
-@pytest.mark.realtime
+# In the parallel pass (it judges what came, not when): it once read "invalid opcode" there,
+# the SDK's log lines written into the client's TCP stream by a publisher that logged to a
+# descriptor it had closed (test_the_publisher_logs_on_its_own_stderr below).
 def test_a_client_decodes_the_log_channels_and_the_pose_of_what_was_offered() -> None:
     view = LiveView(0)
     state = [0.05, -0.02, 0.3, 0.1, 0.0, 0.0, 0.0, 0.0]
-    offered = []
 
-    def poke() -> None:  # after the subscription: one state, then a frame's bytes
-        if not offered:
+    def poke(messages: dict[str, list[Any]]) -> None:
+        # the state and a frame's bytes, offered again until both have come, as a running
+        # loop offers every period: the publisher drops what it drains before the server
+        # has taken the subscription (nothing is kept for no client), which under load
+        # happened to a single offer in 3 of 40 runs (the state never came)
+        if not {"/state", "/telemetry"} <= messages.keys():
             view.offer_state(1.25, state, (0.12, -0.03))
             view.offer_telemetry(encode_frame(_frame(7, 819, (2048, 2100))))
-            offered.append(True)
 
     try:
         got = asyncio.run(_listen(view.url, 2.0, poke))
@@ -123,9 +127,10 @@ def test_a_client_decodes_the_log_channels_and_the_pose_of_what_was_offered() ->
         name, data = channel_schema(topic)
         assert (c["schemaName"], c["schema"]) == (name, data.decode())
     msgs = got["messages"]
-    (st,) = msgs["/state"]
-    assert st == {"t_s": 1.25, "x_m": 0.12, "y_m": -0.03,
-                  **dict(zip(STATE_COLUMNS, state, strict=True))}  # fmt: skip
+    # the same state, once or more (offered until it came); the frame once (the publisher
+    # sends a frame's sequence number once)
+    want = {"t_s": 1.25, "x_m": 0.12, "y_m": -0.03, **dict(zip(STATE_COLUMNS, state, strict=True))}
+    assert msgs["/state"] and all(st == want for st in msgs["/state"])
     (tel,) = msgs["/telemetry"]  # the frame's bytes, decoded on the publisher's thread
     assert tel["seq_count"] == 7 and tel["enc_pos_1_count"] == 2048
     assert tel["imu_pitch_rad"] == pytest.approx(819 / 8192)  # Q2.13
@@ -142,6 +147,38 @@ def test_a_client_decodes_the_log_channels_and_the_pose_of_what_was_offered() ->
         assert tfs["wheel"]["parentFrameId"] == "world"
         pitches.add(round(_angle_about(tfs["body"]["rotation"], "y"), 9))
     assert pitches <= {round(state[0], 9), round(819 / 8192, 9)} and pitches
+
+
+def test_the_publisher_logs_on_its_own_stderr(capfd: pytest.CaptureFixture[str]) -> None:
+    """The root logger's handler on a stream the forked publisher closes (as
+    ``configure_logging`` binds it to a test's captured ``sys.stderr``): the SDK's INFO lines
+    ("Registered client ...") must reach the publisher's own descriptor 2, with the parent's
+    format, and not that stream's number, which the server's sockets reuse. Before: a
+    client connected after ``omburo`` had run in the same pytest worker read those lines as
+    WebSocket frames, "invalid opcode" (the decode test, 25 of 25 after the Monte Carlo's
+    CLI test in the same worker). Planted: without ``_own_stdio`` no line reaches
+    descriptor 2."""
+    import logging
+
+    root = logging.getLogger()
+    saved = (root.handlers[:], root.level)
+    r, w = os.pipe()
+    stream = os.fdopen(w, "w")  # the parent's handler, on a descriptor the publisher closes
+    logging.basicConfig(stream=stream, level=logging.INFO, format="parent: %(message)s",
+                        force=True)  # fmt: skip
+    try:
+        view = LiveView(0)
+        try:
+            asyncio.run(_listen(view.url, 0.5))
+        finally:
+            view.close()
+    finally:
+        root.handlers[:] = saved[0]
+        root.setLevel(saved[1])
+        stream.close()
+        os.close(r)
+    err = capfd.readouterr().err
+    assert "parent: Registered client 127.0.0.1:" in err, err
 
 
 def test_the_pose_follows_the_state_and_the_encoders() -> None:
