@@ -13,9 +13,9 @@
 /* controller.h: cfg comes after the state the step reads (cfg_const is the state's last). */
 OMB_STATIC_ASSERT(offsetof(omb_core_t, cfg) > offsetof(omb_core_t, cfg_const), core_cfg_last);
 #ifdef __AVR__
-/* controller.h: the per-period state from mode to held lies within the AVR's 63-byte ldd
- * reach of the core pointer (58 bytes in this build). */
-OMB_STATIC_ASSERT(offsetof(omb_core_t, held) + sizeof(((omb_core_t *)0)->held) <= 64,
+/* controller.h: the per-period state from mode to jump_dir lies within the AVR's 63-byte
+ * ldd reach of the core pointer (59 bytes in this build). */
+OMB_STATIC_ASSERT(offsetof(omb_core_t, jump_dir) + sizeof(((omb_core_t *)0)->jump_dir) <= 64,
                   core_state_to_held_within_ldd_reach);
 #endif
 
@@ -237,6 +237,7 @@ static void restart_loops(omb_core_t *c)
         c->w[i] = 0;
     }
     c->held = 0;
+    c->jump_dir = 0;
     /* vel_ref == vel_cmd == 0, and psidot_ref and ref_adv are the zero they are formed
      * from: settled (the trapezoid and the products would give these zeros again) */
     c->vel_settled = 3u;
@@ -438,32 +439,10 @@ void omb_law(const omb_config_t *cfg, const int16_t x[6], const int16_t theta_co
 
 /* The per-axis steps below are inline functions of a constant axis index i, called once per
  * axis: on the AVR that gives fixed field offsets instead of a loop's pointer arithmetic. */
-OMB_INLINE void unwrap_axis(omb_core_t *c, const omb_config_t *g, const omb_sensors_t *s,
-                            uint8_t i)
-{
-    uint16_t raw = (uint16_t)(s->enc_pos[i] & (OMB_ENC_COUNTS - 1));
-    int16_t d = 0; /* |raw - enc_raw| < 4096 */
-    if (c->enc_valid) {
-        /* the difference modulo 4096 in -2048..2047: its low 12 bits, sign-extended */
-        d = (int16_t)((int16_t)((((uint16_t)raw - c->enc_raw[i]) & 0x0FFFu) ^ 0x0800u) - 0x0800);
-        d = omb_servo_to_beta(d, g->motor_dir[i]);
-    }
-    c->enc_raw[i] = raw;
-    c->enc_delta[i] = d;
-    c->enc_count[i] = omb_add_sat32_small(c->enc_count[i], d);
-}
-
-OMB_INLINE void unwrap_encoders(omb_core_t *c, const omb_config_t *g, const omb_sensors_t *s)
-{
-    unwrap_axis(c, g, s, 0);
-    unwrap_axis(c, g, s, 1);
-    c->enc_valid = 1;
-}
-
 /* The held-body check's thresholds (held_body, below, says why these) */
 #define OMB_HELD_RATE 61    /* |dtheta| below 0.03 rad/s (Q4.11) on both axes */
 #define OMB_RELEASE_RATE 102 /* |dtheta| above 0.05 rad/s (Q4.11) on either: released */
-#define OMB_HELD_DW 77      /* |w - w_prev| above 0.3 rad/s per period (Q7.8) */
+#define OMB_HELD_DW 77      /* a motor speed change above 0.3 rad/s in a period (Q7.8) */
 #define OMB_HELD_PERIODS 3  /* 24 ms in a row */
 
 /* Motor speed w (Q7.8 rad/s) of each present-speed word's low 11 bits (the bits
@@ -506,24 +485,65 @@ OMB_INLINE uint8_t abs_above(int16_t v, uint16_t m)
     return (uint8_t)((uint16_t)((uint16_t)v + m) > (uint16_t)(2u * m));
 }
 
-/* 1 when a motor's speed moved by more than OMB_HELD_DW since the last period (held_body;
- * a saturated difference is beyond it as the true one is) */
-OMB_INLINE uint8_t speed_jumped(int16_t w_old, int16_t w_new)
+/* held_body's jump, from the counts: a motor's advance over the period changed by more
+ * than OMB_HELD_DW (0.3 rad/s in a period: 1.57 counts, so 2 counts or more) from the last
+ * period's, in the same direction as the last period's change did. From the counts and
+ * not from Present Speed: under a short servo filter (2 ms, of the 2..50 ms assumed:
+ * docs/model.md) Present Speed moves by 0.3 rad/s in a period at rest, and the check took
+ * a balancing robot for a held one and zeroed the PI's position error (docs/controller.md,
+ * "A held start"). The quantisation cannot give two such changes in a row: the sum of two
+ * successive changes is the true one plus e_k - e_(k-1) - e_(k-2) + e_(k-3) of the
+ * positions' quantisation errors (each under half a count), under 2 counts, while two
+ * changes of 2 or more of one sign sum to 4 or more. One change alone it can (a wheel
+ * dithering across a count's edge: advances +1, -1). |d_new - d_old| <= 4096 fits int16.
+ * jump_dir keeps each motor's last change: bit 2i up, bit 2i + 1 down. */
+#define OMB_HELD_DADV ((OMB_HELD_DW * (1L << OMB_DIFF_SHIFT)) / OMB_DIFF_MUL)
+OMB_INLINE uint8_t advance_dir(int16_t d_old, int16_t d_new, uint8_t i)
 {
-    return abs_above(omb_sub_sat16(w_old, w_new), OMB_HELD_DW);
+    int16_t dd = (int16_t)(d_new - d_old);
+    if (dd > OMB_HELD_DADV) {
+        return (uint8_t)(1u << (2u * i));
+    }
+    if (dd < -OMB_HELD_DADV) {
+        return (uint8_t)(2u << (2u * i));
+    }
+    return 0;
 }
 
-/* The motor speeds; returns held_body's jump: either motor's speed moved by more than
- * OMB_HELD_DW (found here, where the old and new speeds are at hand: keeping the old ones
- * to the held check held four more bytes of registers over the step) */
-OMB_INLINE uint8_t motor_speeds(omb_core_t *c, const omb_config_t *g, const omb_sensors_t *s,
-                                uint8_t enc_fresh)
+/* Encoders (step 1): returns the motor's advance_dir bits (held_body) */
+OMB_INLINE uint8_t unwrap_axis(omb_core_t *c, const omb_config_t *g, const omb_sensors_t *s,
+                               uint8_t i)
 {
-    int16_t w0 = c->w[0];
-    int16_t w1 = c->w[1];
+    uint16_t raw = (uint16_t)(s->enc_pos[i] & (OMB_ENC_COUNTS - 1));
+    int16_t d = 0; /* |raw - enc_raw| < 4096 */
+    int16_t d_old = c->enc_delta[i];
+    if (c->enc_valid) {
+        /* the difference modulo 4096 in -2048..2047: its low 12 bits, sign-extended */
+        d = (int16_t)((int16_t)((((uint16_t)raw - c->enc_raw[i]) & 0x0FFFu) ^ 0x0800u) - 0x0800);
+        d = omb_servo_to_beta(d, g->motor_dir[i]);
+    }
+    c->enc_raw[i] = raw;
+    c->enc_delta[i] = d;
+    c->enc_count[i] = omb_add_sat32_small(c->enc_count[i], d);
+    return advance_dir(d_old, d, i);
+}
+
+/* Both encoders; returns held_body's jump (a motor's advance changed in the direction it
+ * changed the last period) and keeps this period's directions */
+OMB_INLINE uint8_t unwrap_encoders(omb_core_t *c, const omb_config_t *g, const omb_sensors_t *s)
+{
+    uint8_t dir = (uint8_t)(unwrap_axis(c, g, s, 0) | unwrap_axis(c, g, s, 1));
+    uint8_t jumped = (uint8_t)(dir & c->jump_dir);
+    c->jump_dir = dir;
+    c->enc_valid = 1;
+    return jumped;
+}
+
+OMB_INLINE void motor_speeds(omb_core_t *c, const omb_config_t *g, const omb_sensors_t *s,
+                             uint8_t enc_fresh)
+{
     motor_speed_axis(c, g, s, enc_fresh, 0);
     motor_speed_axis(c, g, s, enc_fresh, 1);
-    return (uint8_t)(speed_jumped(w0, c->w[0]) | speed_jumped(w1, c->w[1]));
 }
 
 /* vel_ref += clamp(vel_cmd - vel_ref, -acc, acc), saturated; returns 1 when vel_ref then
@@ -1166,22 +1186,20 @@ OMB_INLINE void core_step(omb_core_t *c, const omb_config_t *g, const omb_config
     uint8_t enc_fresh = (uint8_t)((s->flags & OMB_ENC_FRESH) != 0);
     uint8_t fault;
     uint8_t moved;
-    uint8_t jumped; /* a motor's speed jumped (held_body) */
-#ifdef OMB_FLOAT_LAW
-    int16_t w0 = c->w[0]; /* the last period's motor speeds: the float law forms w later */
-    int16_t w1 = c->w[1];
-#endif
+    uint8_t jumped; /* a motor's advance jumped (held_body) */
 
     c->imu_age = imu_fresh ? 0 : (uint8_t)(c->imu_age < 255 ? c->imu_age + 1 : 255);
     c->enc_age = enc_fresh ? 0 : (uint8_t)(c->enc_age < 255 ? c->enc_age + 1 : 255);
     if (enc_fresh) {
-        unwrap_encoders(c, g, s);
+        jumped = unwrap_encoders(c, g, s);
     } else {
         c->enc_delta[0] = 0;
         c->enc_delta[1] = 0;
+        c->jump_dir = 0; /* no reading: no change seen */
+        jumped = 0;
     }
 #ifndef OMB_FLOAT_LAW
-    jumped = motor_speeds(c, g, s, enc_fresh);
+    motor_speeds(c, g, s, enc_fresh);
 #if OMB_SPEED_OBSERVER
     omb_est_update(&c->est, c->enc_count, enc_fresh, c->w); /* w from the observer */
 #endif
@@ -1207,8 +1225,7 @@ OMB_INLINE void core_step(omb_core_t *c, const omb_config_t *g, const omb_config
     (void)moved; /* the float law forms psidot_ref every step */
     (void)kind;
     (void)k;
-    float_law(c, s, enc_fresh, out); /* it forms w: the held check after it */
-    jumped = (uint8_t)(speed_jumped(w0, c->w[0]) | speed_jumped(w1, c->w[1]));
+    float_law(c, s, enc_fresh, out);
     if (held_body(c, s, jumped)) {
         held_output(c, out);
     }

@@ -129,6 +129,8 @@ typedef struct {
     int16_t w[2];             /* motor speeds beta-dot, Q7.8 rad/s */
     uint8_t held;             /* periods the held-body signature has lasted; at
                                * OMB_HELD_PERIODS the body is taken as held (controller.c) */
+    uint8_t jump_dir;         /* held check: the last period's change of each motor's advance
+                               * (bit 2i up, 2i + 1 down; controller.c advance_dir) */
     int16_t x[6];             /* state used in the last law evaluation */
     int32_t ref_adv[2];       /* psidot_ref's phi advance per period, 2^-8 counts (eq. 2) */
     uint8_t vel_settled;      /* bit i: vel_ref[i] == vel_cmd[i] after the last trapezoid */

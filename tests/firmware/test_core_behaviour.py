@@ -79,32 +79,57 @@ def test_pi_anti_windup() -> None:
 
 def test_a_held_body_gets_no_torque_until_it_is_released() -> None:
     """Held 3 deg over with the wheel free (a hand or a stand, controller.c held_body): the
-    law spins the wheel up (speed words up 40 units, 0.48 rad/s, a period) while the body's
-    rates stay zero; after three such periods the torque is zero and the PI restarted each
-    period, until a rate of 0.06 rad/s (above the 0.05 release threshold) says the body
-    moves. A still, leaning body whose wheel does not run (a slope) keeps its torque."""
+    law spins the wheel up (its advance up 3 counts, 0.58 rad/s, a period, as the realistic
+    robot's held wheel does in `omburo run station-keeping --hold-s 0.3`; the speed words
+    with it) while the body's rates stay zero; from the second such change on (two in one
+    direction) for three periods the torque is zero and the PI restarted each period, until
+    a rate of 0.06 rad/s (above the 0.05 release threshold) says the body moves. A still,
+    leaning body whose wheel does not run (a slope) keeps its torque."""
     th = round(math.radians(3.0) * 2**13)
     core = Core()
     core.arm()
     words = []
     for k in range(8):
-        words.append(core.step_raw(th, 0, 0, 0, 2048, 2048, 40 * k, 0)[0])
-    assert words[1] != 0 and words[2] != 0  # the signature has lasted 1 and 2 periods
-    assert words[3:] == [0] * 5 and core.raw.held >= 3
+        pos = 2048 + 3 * k * (k + 1) // 2  # advance 3 k counts in period k
+        words.append(core.step_raw(th, 0, 0, 0, pos, 2048, 48 * k, 0)[0])
+    assert all(w != 0 for w in words[1:4])  # the signature has lasted 0, 1 and 2 periods
+    assert words[4:] == [0] * 4 and core.raw.held >= 3
     assert list(core.raw.pos_err) == [0, 0] and list(core.raw.theta_corr) == [0, 0]
     rate = round(0.06 * 2**11)
-    assert core.step_raw(th, 0, rate, 0, 2048, 2048, 320, 0)[0] != 0  # released
+    assert core.step_raw(th, 0, rate, 0, 2048 + 3 * 36, 2048, 384, 0)[0] != 0  # released
     assert core.raw.held == 0
     # a wheel jumping under a body that turns is not held (0.04 rad/s > 0.03)
     core = Core()
     core.arm()
     for k in range(20):
-        assert core.step_raw(th, 0, round(0.04 * 2**11), 0, 2048, 2048, 40 * k, 0)[0] != 0
+        pos = 2048 + 3 * k * (k + 1) // 2
+        assert core.step_raw(th, 0, round(0.04 * 2**11), 0, pos, 2048, 48 * k, 0)[0] != 0
     # nor a still body over a still wheel (the law's steady torque on a slope)
     core = Core()
     core.arm()
     assert all(core.step_raw(th, 0, 0, 0, 2048, 2048, 0, 0)[0] != 0 for _ in range(200))
     assert core.raw.held == 0
+
+
+def test_a_jumping_present_speed_over_still_counts_is_not_a_held_body() -> None:
+    """A short servo filter (2 ms, docs/model.md "speed_report") makes Present Speed jump by
+    0.48 rad/s (40 units) a period while the robot balances and its counts barely move.
+    The held check looks at the counts' advance (controller.c advance_dir), so the law
+    keeps its torque and its PI: taking those jumps for a held wheel zeroed the position
+    error 8 % of the time and let the robot creep 18 cm (`omburo run station-keeping
+    --profile realistic,speed_report.speed_filter_s=0.002`). Nor is a wheel dithering across
+    a count's edge (advance +1, -1, ...: changes of 2 counts the quantisation makes of a
+    nearly still wheel, their directions alternating), nor one whose advance alternates
+    3, 0, 3 (a stick-slip)."""
+    th = round(math.radians(1.0) * 2**13)
+    core = Core()
+    core.arm()
+    for k in range(200):
+        speed = 40 if k % 2 else 1024 + 40  # +-0.48 rad/s, alternating
+        pos1 = 2048 + (k % 2)  # motor 1's advance +1, -1, +1, ...: changes of 2 counts
+        pos2 = 2048 + 3 * ((k + 1) // 2)  # motor 2's 3, 0, 3, 0, ...: changes of 3
+        assert core.step_raw(th, 0, 0, 0, pos1, pos2, speed, speed)[0] != 0
+    assert core.raw.held == 0 and list(core.raw.pos_err) != [0, 0]
 
 
 def test_fall_pitch_and_roll_cut_torque() -> None:
