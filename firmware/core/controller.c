@@ -917,6 +917,21 @@ OMB_INLINE int16_t angle_error(const omb_config_t *g, uint8_t kind, int16_t thet
     return omb_sub_sat16(theta, corr);
 }
 
+/* Torque mode's Coulomb feed-forward (host/gains.toml motor.friction_ff_Nm, docs/
+ * controller.md "Friction feed-forward"): FF x clamp(w / W0, -1, 1) on a motor's torque,
+ * Q5.10 N m, from its speed w (Q7.8 rad/s), the sign made linear below W0. The clamped
+ * speed times the slope stays below 2^15 (host/design/quantize.py checks W0 x SLOPE). */
+OMB_STATIC_ASSERT((long)OMB_FRICTION_W0 * OMB_FRICTION_SLOPE <= 32767L, friction_ff_16_bits);
+OMB_INLINE int16_t friction_ff(int16_t w)
+{
+    int16_t wc = omb_clamp16(w, -OMB_FRICTION_W0, OMB_FRICTION_W0);
+#if OMB_FRICTION_SLOPE == 256
+    return wc; /* a slope of 1 LSB per LSB: no product */
+#else
+    return (int16_t)((int16_t)(wc * OMB_FRICTION_SLOPE) >> 8);
+#endif
+}
+
 /* Steps 5-8 in fixed point: the firmware's law (after psidot_reference, step 4). */
 OMB_INLINE void fixed_law(omb_core_t *c, const omb_config_t *g, const omb_config_t *k, uint8_t kind,
                           const omb_sensors_t *s, omb_output_t *out)
@@ -958,20 +973,26 @@ OMB_INLINE void fixed_law(omb_core_t *c, const omb_config_t *g, const omb_config
         (void)tau1;
         t0 = out->u[0];
         t1 = omb_sub_sat16(out->u[1], out->u[0]);
-#elif defined(OMB_N_INT)
+#else
+        /* each motor's Coulomb friction fed forward (friction_ff; 0 when off) */
+        int16_t ff0 = OMB_FRICTION_FF > 0 ? friction_ff(c->w[0]) : 0;
+        int16_t ff1 = OMB_FRICTION_FF > 0 ? friction_ff(c->w[1]) : 0;
+#if defined(OMB_N_INT)
         int16_t u1 = out->u[1];
-        if (u1 <= INT16_MAX / OMB_N_INT && u1 >= INT16_MIN / OMB_N_INT) {
-            /* n u2 fits int16 (the truncated bounds, as omb_n_times): 16-bit sums, exact */
-            t1 = (int16_t)(u1 * OMB_N_INT);
-            t0 = omb_add_sat16(out->u[0], t1);
+        if (u1 <= (INT16_MAX - OMB_FRICTION_FF) / OMB_N_INT &&
+            u1 >= (INT16_MIN + OMB_FRICTION_FF) / OMB_N_INT) {
+            /* n u2 plus a feed-forward (|ff| <= OMB_FRICTION_FF) fits int16 (the truncated
+             * bounds, as omb_n_times): 16-bit sums, exact */
+            int16_t nu = (int16_t)(u1 * OMB_N_INT);
+            t1 = (int16_t)(nu + ff1);
+            t0 = omb_add_sat16(out->u[0], (int16_t)(nu + ff0));
         } else
 #endif
-#if !OMB_ACTUATION_WHEEL
         {
             tau1 = omb_n_u(out->u[1]);
-            tau0 = (int32_t)out->u[0] + tau1;
+            tau0 = (int32_t)out->u[0] + tau1 + ff0;
             t0 = omb_sat16(tau0);
-            t1 = omb_sat16(tau1);
+            t1 = omb_sat16(tau1 + ff1);
         }
 #endif
         /* Saturating tau to +-32 N m first changes no result: 32767 LSB is 5064 goal units,
@@ -1103,6 +1124,11 @@ static void float_law(omb_core_t *c, const omb_sensors_t *s, uint8_t enc_fresh,
 #else
     tau[1] = OMB_F_N * u[1];
     tau[0] = u[0] + tau[1];
+#if OMB_FRICTION_FF > 0
+    for (i = 0; i < 2; i++) { /* friction_ff in float (tau and w in their LSBs here) */
+        tau[i] += f_clamp((float)c->w[i] / (float)OMB_FRICTION_W0, 1.0f) * (float)OMB_FRICTION_FF;
+    }
+#endif
 #endif
     for (i = 0; i < 2; i++) {
         int16_t units = f_round16(f_clamp(tau[i] * OMB_F_SCALE(OMB_TAU_MUL, OMB_TAU_SHIFT), lim));

@@ -132,6 +132,11 @@ def render_header(d: Design) -> str:
         f"#define OMB_ENC_STALE_LIMIT {i.enc_stale_periods}",
         f"#define OMB_MOTOR_DIR_INIT {_c_pair(i.motor_dir)}",
         f"#define OMB_SPEED_FROM_SERVO {1 if i.speed_from_servo else 0}",
+        "/* torque mode's Coulomb feed-forward FF x clamp(w / W0, -1, 1) (controller.c"
+        " friction_ff) */",
+        f"#define OMB_FRICTION_FF {c['FRICTION_FF']} /* Q5.10 N m; 0: off */",
+        f"#define OMB_FRICTION_W0 {c['FRICTION_W0']} /* Q7.8 rad/s */",
+        f"#define OMB_FRICTION_SLOPE {c['FRICTION_SLOPE']} /* FF / W0, Q8 */",
         "",
         "#endif",
         "",

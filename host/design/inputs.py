@@ -165,6 +165,12 @@ SCHEMA: dict[str, dict[str, tuple[Check, bool]]] = {
         "torque_limit_units": (integer(1, 1023), True),
         "dir": (pair(integer(-1, 1)), True),
         "speed_from_servo": (boolean, True),
+        # torque mode: the gearbox's Coulomb friction fed forward on each motor's torque,
+        # N m (at most 0.5: three times the largest sourced breakaway, docs/model.md), with
+        # a linear sign below friction_ff_speed_rad_s (> 0; 10 rad/s is near the no-load
+        # speed); 0 turns it off
+        "friction_ff_Nm": (number(0.0, 0.5), False),
+        "friction_ff_speed_rad_s": (number(0.0, 10.0, low_open=True), False),
     },
     "wheel": {
         # motor.mode = "wheel": the law's gains per axis, [theta, dtheta, dphi] of c = -k x
@@ -269,6 +275,8 @@ class DesignInputs:
     motor_dir: tuple[int, int]
     speed_from_servo: bool
     mode: str = "torque"
+    friction_ff_Nm: float = 0.0
+    friction_ff_speed_rad_s: float = 0.19
     wheel_k: tuple[tuple[float, float, float], tuple[float, float, float]] | None = None
     source: dict[str, Any] = field(default_factory=dict, compare=False)
 
@@ -370,6 +378,8 @@ def inputs_from_dict(data: dict[str, Any]) -> DesignInputs:
         motor_dir=mo["dir"],
         speed_from_servo=mo["speed_from_servo"],
         mode=mode,
+        friction_ff_Nm=mo.get("friction_ff_Nm", 0.0),
+        friction_ff_speed_rad_s=mo.get("friction_ff_speed_rad_s", 0.19),
         wheel_k=wheel_k,
         source=data,
     )

@@ -230,4 +230,13 @@ def conversion_constants(inputs: DesignInputs) -> tuple[dict[str, int], dict[str
         if any(v < 1 or v > INT16_MAX for v in vals):
             raise ValueError(f"trapezoid: {name.lower()} {list(pair)} outside Q3.12 (1..32767 LSB)")
         consts[f"{name}_X"], consts[f"{name}_Y"] = vals
+    # torque mode's Coulomb feed-forward: F x clamp(w / w0, -1, 1) with F in Q5.10 N m, w0
+    # in Q7.8 rad/s and the slope F / w0 in Q8, so that the step forms it as one 16-bit
+    # product of the clamped speed (|w0 x slope| < 2^15: checked)
+    ff = round(inputs.friction_ff_Nm / TORQUE_LSB) if inputs.mode != "wheel" else 0
+    w0 = max(1, round(inputs.friction_ff_speed_rad_s / WRATE_LSB))
+    slope = round(ff / w0 * 256)
+    if w0 * slope > INT16_MAX or w0 > INT16_MAX:
+        raise ValueError("motor.friction_ff_Nm / friction_ff_speed_rad_s: slope beyond 16 bits")
+    consts["FRICTION_FF"], consts["FRICTION_W0"], consts["FRICTION_SLOPE"] = ff, w0, slope
     return consts, const_err

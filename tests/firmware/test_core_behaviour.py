@@ -132,6 +132,32 @@ def test_a_jumping_present_speed_over_still_counts_is_not_a_held_body() -> None:
     assert core.raw.held == 0 and list(core.raw.pos_err) != [0, 0]
 
 
+@pytest.mark.parametrize(("word", "motor"), [(100, 0), (1024 + 100, 0), (3, 0), (1024 + 100, 1)])
+def test_coulomb_friction_is_fed_forward_in_the_direction_of_motion(word: int, motor: int) -> None:
+    """Torque mode (host/gains.toml motor.friction_ff_Nm, controller.c friction_ff): each
+    motor's torque is the law's T^T u plus F clamp(w / w0, -1, 1) from that motor's own
+    speed, F the gearbox's Coulomb friction. 100 speed units (1.19 rad/s, beyond w0) give
+    the whole F in the direction of motion; 3 units (0.036 rad/s, inside w0) a fraction
+    w / w0 of it; the other motor gets none. Tolerance: the commanded torque is read back
+    from the goal word, 1 unit = 6.3 mN m (half a unit of rounding), and T^T u is formed
+    from u rounded to 2^-10 N m (n = 4: up to 2.5 LSB, 2.4 mN m): 6 mN m, a ninth of F."""
+    ff = DESIGN.consts["FRICTION_FF"] / 2**10  # N m
+    w0 = DESIGN.consts["FRICTION_W0"] / 2**8  # rad/s
+    assert ff > 0.05  # the design has it on
+    units = -(word & 0x3FF) if word & 0x400 else word
+    w = units * 0.114 * 2 * math.pi / 60  # rad/s (Present Speed: 0.114 rpm a unit)
+    speeds = [0, 0]
+    speeds[motor] = word
+    core = Core()
+    core.arm()
+    out = core.step_raw(0, 0, 0, 0, 2048, 2048, speeds[0], speeds[1]) and core.last_output()
+    law = (out.u[0] + 4 * out.u[1], 4 * out.u[1])  # T^T u, n = 4
+    expect = [0.0, 0.0]
+    expect[motor] = ff * max(-1.0, min(1.0, w / w0))
+    for i in range(2):
+        assert out.tau[i] - law[i] == pytest.approx(expect[i], abs=0.006)
+
+
 def test_fall_pitch_and_roll_cut_torque() -> None:
     for axis, code in ((0, lib.OMB_FAULT_FALL_PITCH), (1, lib.OMB_FAULT_FALL_ROLL)):
         core = Core()
