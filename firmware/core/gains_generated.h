@@ -27,7 +27,7 @@
  *   motor.torque_limit_units = 1023
  *   motor.dir = [1, 1]
  *   motor.speed_from_servo = True
- *   motor.friction_ff_Nm = 0.0561
+ *   motor.friction_ff_Nm = 0.0
  *   motor.friction_ff_speed_rad_s = 0.2227
  *   wheel.k_x = [-50.0, -4.5, -2.0]
  *   wheel.k_y = [-71.6, -4.55, -0.337]
@@ -102,8 +102,8 @@
 #define OMB_MOTOR_DIR_INIT {1, 1}
 #define OMB_SPEED_FROM_SERVO 1
 /* torque mode's Coulomb feed-forward FF x clamp(w / W0, -1, 1) (controller.c friction_ff) */
-#define OMB_FRICTION_FF 57 /* Q5.10 N m; 0: off */
+#define OMB_FRICTION_FF 0 /* Q5.10 N m; 0: off */
 #define OMB_FRICTION_W0 57 /* Q7.8 rad/s */
-#define OMB_FRICTION_SLOPE 256 /* FF / W0, Q8 */
+#define OMB_FRICTION_SLOPE 0 /* FF / W0, Q8 */
 
 #endif

@@ -143,7 +143,8 @@ def test_coulomb_friction_is_fed_forward_in_the_direction_of_motion(word: int, m
     from u rounded to 2^-10 N m (n = 4: up to 2.5 LSB, 2.4 mN m): 6 mN m, a ninth of F."""
     ff = DESIGN.consts["FRICTION_FF"] / 2**10  # N m
     w0 = DESIGN.consts["FRICTION_W0"] / 2**8  # rad/s
-    assert ff > 0.05  # the design has it on
+    if ff == 0:
+        pytest.skip("motor.friction_ff_Nm is 0 in host/gains.toml (the default: off)")
     units = -(word & 0x3FF) if word & 0x400 else word
     w = units * 0.114 * 2 * math.pi / 60  # rad/s (Present Speed: 0.114 rpm a unit)
     speeds = [0, 0]

@@ -11,8 +11,9 @@ Recorded again when the step learnt the held body (controller.c, held_body: a de
 change of what the step computes; the trace's random rates and speed words hold the body
 now and then) and the digest took its counter; and again when the held check's jump moved
 from Present Speed to the counts' advance (controller.c advance_dir: the trace's random
-speed words no longer hold the body, its random positions do), and when the torques took
-the gearbox's Coulomb friction fed forward (controller.c friction_ff).
+speed words no longer hold the body, its random positions do); the Coulomb
+feed-forward (controller.c friction_ff) is off in the design, and the digests are those of
+the step without it (with it on they change).
 """
 
 from __future__ import annotations
@@ -26,8 +27,8 @@ from avr_vectors import C_DIR, FIRMWARE, FLAGS, ROOT, build_and_run
 CORE_SOURCES = sorted((FIRMWARE / "core").glob("*.c"))
 BUILD = ROOT / "build" / "core-trace"
 # (steps, digest) as the program prints them, in hex (vp_hex ends each number with a space)
-RECORDED_SHORT = "00000bb8  c54ed73f"  # 3,000 steps: host and ATmega2560
-RECORDED_LONG = "000493e0  7212f625"  # 300,000 steps: host, ASan and UBSan
+RECORDED_SHORT = "00000bb8  6fb94e06"  # 3,000 steps: host and ATmega2560
+RECORDED_LONG = "000493e0  6a599799"  # 300,000 steps: host, ASan and UBSan
 
 
 def test_trace_unchanged_on_host_and_avr() -> None:
