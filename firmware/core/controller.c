@@ -367,6 +367,17 @@ OMB_INLINE uint32_t law_row_abs_sum(const int16_t g[8])
     if (g[j] != 0) {                              \
         acc += omb_mul16(g[j], v[j]);             \
     }
+/* The bounded step's saturating rows through omb_dot8_sat (fixed.h) where its terms are
+ * assembly: with gains of any size the bounded step's worst 2,740 -> 2,583 cycles, and
+ * 2,574 -> 2,603 with coupled gains below 2^16, 2,185 -> 2,216 with a limit set, through
+ * the register allocation of the whole step (tests/bench/bench_avr_step.py; each of the
+ * other forms through it was worse: coupled 2,763, a limit set 2,353) */
+#if defined(__AVR__) && defined(__AVR_HAVE_MUL__) && !defined(OMB_PORTABLE_MUL) &&            \
+    defined(__GNUC__)
+#define OMB_LAW_DOT8 1
+#else
+#define OMB_LAW_DOT8 0
+#endif
 OMB_INLINE int16_t law_row(const int16_t g[8], uint8_t kind, uint8_t form, const int16_t v[8],
                            uint8_t r)
 {
@@ -376,6 +387,12 @@ OMB_INLINE int16_t law_row(const int16_t g[8], uint8_t kind, uint8_t form, const
     } else if (kind == OMB_KIND_GAINS) {
         form = OMB_LAW_OWN_AXIS; /* cfg_gains: both rows */
     }
+#if OMB_LAW_DOT8
+    if (kind == OMB_KIND_BOUNDED && form == OMB_LAW_SATURATING) {
+        /* omb_dot8_sat: the saturating sum in assembly */
+        return omb_shr_round_sat16(omb_dot8_sat(g, v), OMB_GAIN_FRAC);
+    }
+#endif
     if (form == OMB_LAW_OWN_AXIS) {
         /* law_form_of: the axis's own four terms, plain sum */
         acc = omb_mul16(g[r], v[r]) + omb_mul16(g[r + 2u], v[r + 2u]) +
@@ -1262,14 +1279,15 @@ OMB_INLINE void core_step(omb_core_t *c, const omb_config_t *g, const omb_config
  * pressure: gains 2,046 -> 1,963, constant 1,943 -> 1,932, but bounded +16 (not taken there);
  * no partial redundancy elimination: constant a further -1 to -3 (neutral elsewhere);
  * no if-conversion: bounded -17 to -18 (constant +13, not taken there); no forward propagation
- * on trees and no cross-jumping: bounded a further -26 to -32. Host builds: none. */
+ * on trees and no cross-jumping: bounded a further -26 to -32, before its saturating rows in
+ * assembly; with those, no cross-jumping alone is better (2,216, 2,603, 2,583 against 2,250,
+ * 2,640, 2,614 with both: a limit set, coupled gains, any gains). Host builds: none. */
 #if defined(__AVR__) && defined(__GNUC__) && !defined(__clang__)
 #define OMB_OPT_CONST                                                                          \
     __attribute__((optimize("rename-registers", "no-ira-hoist-pressure", "no-tree-pre")))
 #define OMB_OPT_GAINS __attribute__((optimize("rename-registers", "no-ira-hoist-pressure")))
 #define OMB_OPT_BOUNDED                                                                        \
-    __attribute__((optimize("rename-registers", "no-if-conversion", "no-tree-forwprop",     \
-                            "no-crossjumping")))
+    __attribute__((optimize("rename-registers", "no-if-conversion", "no-crossjumping")))
 #else
 #define OMB_OPT_CONST
 #define OMB_OPT_GAINS
