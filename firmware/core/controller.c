@@ -512,7 +512,8 @@ OMB_INLINE void motor_speed_axis(omb_core_t *c, const omb_config_t *g, const omb
 
 /* |v| < m (abs_below) and |v| > m (abs_above) for 0 < m < 2^14, as one unsigned compare of
  * v + m (two's complement: -m..m maps to 0..2m, everything else above it); the held check's
- * tests, a few cycles each against omb_abs16 and a compare */
+ * tests, a few cycles each against omb_abs16 and a compare. abs_above holds for m = 0 too
+ * (v + 0 > 0 unsigned: v != 0), which the bounded step's fall limit may be. */
 OMB_INLINE uint8_t abs_below(int16_t v, uint16_t m)
 {
     return (uint8_t)((uint16_t)((uint16_t)v + (m - 1u)) <= (uint16_t)(2u * (m - 1u)));
@@ -873,11 +874,13 @@ static void torque_off(omb_output_t *out)
     out->torque_on = 0;
 }
 
-/* |theta| > lim: with a constant limit within abs_above's range, its one compare */
+/* |theta| > lim: with a constant limit within abs_above's range, its one compare; in the
+ * bounded step too, whose fall limit is in 0..2^14 - 1 (limits_bounded): -3 to -7 cycles
+ * (tests/bench/bench_avr_step.py) */
 OMB_INLINE uint8_t beyond_fall(int16_t theta, int16_t lim, uint8_t kind)
 {
-    if (OMB_LIMITS_CONST(kind) && lim > 0 && lim < 16384) {
-        return abs_above(theta, (uint16_t)lim);
+    if ((OMB_LIMITS_CONST(kind) && lim > 0 && lim < 16384) || kind == OMB_KIND_BOUNDED) {
+        return abs_above(theta, (uint16_t)lim); /* limits_bounded: 0 <= lim < 2^14 */
     }
     return (uint8_t)(omb_abs16(theta) > (uint16_t)lim);
 }

@@ -63,7 +63,7 @@ def test_every_case_ran_one_kind_the_parameters_can_select(
             marks=pytest.mark.xfail(
                 strict=True,
                 reason="issue 29, open: the bounded step (any limit, direction, speed source "
-                "or coupled gains set as a parameter) takes up to 2,603 cycles (docs/avr.md)",
+                "or coupled gains set as a parameter) takes up to 2,598 cycles (docs/avr.md)",
             ),
         ),
     ],
