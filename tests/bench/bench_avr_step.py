@@ -207,8 +207,7 @@ def main(argv: list[str] | None = None) -> None:
          "coupled gains (all 16 nonzero, rows below 2^16), the largest velocity limits, a"
          " mirrored motor, the differenced speed: the bounded step"),
         ("stress_params_saturating", "core step with gains of any size, random words, median",
-         "the same with rows summing beyond 2^16 (the saturating sum): the bounded step's"
-         " worst case"),
+         "the same with rows summing beyond 2^16 (the saturating sum): the bounded step"),
     ]  # fmt: skip
     for case, name, note in rows:
         med, mx = f[f"{case}_step_cycles_median"], f[f"{case}_step_cycles_max_case"]
