@@ -368,16 +368,12 @@ OMB_INLINE uint32_t law_row_abs_sum(const int16_t g[8])
         acc += omb_mul16(g[j], v[j]);             \
     }
 /* The bounded step's saturating rows through omb_dot8_sat (fixed.h) where its terms are
- * assembly: with gains of any size the bounded step's worst 2,740 -> 2,583 cycles, and
- * 2,574 -> 2,603 with coupled gains below 2^16, 2,185 -> 2,216 with a limit set, through
- * the register allocation of the whole step (tests/bench/bench_avr_step.py; each of the
- * other forms through it was worse: coupled 2,763, a limit set 2,353) */
-#if defined(__AVR__) && defined(__AVR_HAVE_MUL__) && !defined(OMB_PORTABLE_MUL) &&            \
-    defined(__GNUC__)
-#define OMB_LAW_DOT8 1
-#else
-#define OMB_LAW_DOT8 0
-#endif
+ * assembly (OMB_DOT8_ASM; elsewhere it is the chain of OMB_LAW_TERM): with gains of any
+ * size the bounded step's worst 2,740 -> 2,583 cycles, and 2,574 -> 2,603 with coupled
+ * gains below 2^16, 2,185 -> 2,216 with a limit set, through the register allocation of
+ * the whole step (tests/bench/bench_avr_step.py; each of the other forms through it was
+ * worse: coupled 2,763, a limit set 2,353; the run-time step's rows through it too moved
+ * the bounded step to 2,255, 2,635, 2,638) */
 OMB_INLINE int16_t law_row(const int16_t g[8], uint8_t kind, uint8_t form, const int16_t v[8],
                            uint8_t r)
 {
@@ -387,7 +383,7 @@ OMB_INLINE int16_t law_row(const int16_t g[8], uint8_t kind, uint8_t form, const
     } else if (kind == OMB_KIND_GAINS) {
         form = OMB_LAW_OWN_AXIS; /* cfg_gains: both rows */
     }
-#if OMB_LAW_DOT8
+#if OMB_DOT8_ASM
     if (kind == OMB_KIND_BOUNDED && form == OMB_LAW_SATURATING) {
         /* omb_dot8_sat: the saturating sum in assembly */
         return omb_shr_round_sat16(omb_dot8_sat(g, v), OMB_GAIN_FRAC);

@@ -220,6 +220,7 @@ OMB_INLINE int32_t omb_mac_sat(int32_t acc, int16_t a, int16_t b)
  * tests/c/fixed_props.c). */
 #if defined(__AVR__) && defined(__AVR_HAVE_MUL__) && !defined(OMB_PORTABLE_MUL) &&            \
     defined(__GNUC__)
+#define OMB_DOT8_ASM 1 /* omb_dot8_sat's terms are assembly */
 /* acc + a b saturated to int32 (omb_add_sat32 of omb_mul16): see omb_dot8_sat */
 OMB_INLINE int32_t omb_mac_sat_v(int32_t acc, int16_t a, int16_t b)
 {
@@ -268,6 +269,7 @@ OMB_INLINE int32_t omb_dot8_sat(const int16_t g[8], const int16_t v[8])
 }
 #undef OMB_DOT8_TERM
 #else
+#define OMB_DOT8_ASM 0
 OMB_INLINE int32_t omb_dot8_sat(const int16_t g[8], const int16_t v[8])
 {
     int32_t acc = 0;
