@@ -148,6 +148,8 @@ typedef struct {
     int16_t tau_above;        /* torques above this give more than torque_lim goal units */
     int16_t tau_below;        /* ... below this less than -torque_lim (controller.c) */
     int32_t pi_ilim;          /* the PI integral's limit from corr_max (pi_integral_limit) */
+    uint8_t bounded_copy;     /* the bounded step's copy: bit 0 motor_dir[0] < 0, bit 1
+                                 motor_dir[1] < 0, bit 2 speed_from_servo (controller.c) */
     /* Last: the step with the defaults as constants (the firmware's) never reads it, so it
      * pushes no state away from the core pointer; on the AVR the state from mode to held is
      * within the 63-byte ldd reach of it, x and what follows beyond (controller.c checks

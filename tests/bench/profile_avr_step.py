@@ -31,7 +31,7 @@ from bench_avr_step import FW, markers
 
 # (line of omb_core_step, marker before it, marker after it)
 PLACES = [
-    ("    jumped = motor_speeds(c, g, s, enc_fresh);", 10, 11),
+    ("    jumped = motor_speeds(c, g, kind, s, enc_fresh);", 10, 11),
     ("    trapezoid(c, g, kind, moved);", 12, 13),
     (
         "    psidot_reference(c, g, kind, moved); /* psidot_ref follows vel_ref, held or not */",

@@ -19,9 +19,10 @@
  *  38, 39 the random steps again with those gains and a fall limit of its own: the
  *         parameters' step (a limit or option set on the board)
  *  40, 41 the random steps with every parameter changed, each at the end of its range that
- *         costs most: coupled gains (every column nonzero, rows summing below 2^16), the
- *         largest velocity limits, a mirrored motor, the differenced speed
- *  42, 43 the same with gains of any size (rows summing beyond 2^16: the saturating sum)
+ *         costs most: decoupled gains (coupled ones are refused: firmware/app/params.c),
+ *         the largest velocity limits, a mirrored motor, the differenced speed
+ *  42, 43 the same with gains at the ends of their range (rows summing beyond 2^16: the
+ *         saturating terms), the other motor mirrored, the servo's speed
  *  50-53 after omb_core_init and each omb_core_configure: the kind of step it picked
  *  32, 33 2,000 steps of random and edge sensor words (any angle short of a fall, rates and
  *         speed words of any bits, encoder jumps and wraps) with a new velocity command in
@@ -257,11 +258,13 @@ int main(void)
     configure(&cfg);
     stress(38, 39);
     /* every parameter away from its default, at the far end of its range where that costs
-     * most (firmware/app/params.c): coupled gains (all 16 nonzero) whose rows sum below
-     * 2^16, then (42, 43) gains of any size (the saturating sum) */
+     * most (firmware/app/params.c): the law's own-axis gains halved (the off-block ones are
+     * 0, the only value the board takes), a mirrored motor, the differenced speed; then
+     * (42, 43) own-axis gains at the ends of their range (rows beyond 2^16: the saturating
+     * terms saturate), the other motor mirrored, the servo's speed */
     for (k = 0; k < 8u; k++) {
-        cfg.gain[0][k] = (int16_t)(k & 1u ? 1000 - (int16_t)k : cfg.gain[0][k] / 2);
-        cfg.gain[1][k] = (int16_t)(k & 1u ? cfg.gain[1][k] : 500 + (int16_t)k);
+        cfg.gain[0][k] = (int16_t)(k & 1u ? 0 : cfg.gain[0][k] / 2);
+        cfg.gain[1][k] = (int16_t)(k & 1u ? cfg.gain[1][k] : 0);
     }
     cfg.corr_max = 12868;
     cfg.vel_max[0] = cfg.vel_max[1] = OMB_VEL_BOUND;
@@ -274,8 +277,8 @@ int main(void)
     configure(&cfg);
     stress(40, 41);
     for (k = 0; k < 8u; k++) {
-        cfg.gain[0][k] = (int16_t)(k % 3u ? 32767 : -32767);
-        cfg.gain[1][k] = (int16_t)(k % 2u ? 30000 : -20000);
+        cfg.gain[0][k] = (int16_t)(k & 1u ? 0 : (k % 3u ? 32767 : -32767));
+        cfg.gain[1][k] = (int16_t)(k & 1u ? (k % 3u ? 30000 : -20000) : 0);
     }
     cfg.motor_dir[0] = 1;
     cfg.motor_dir[1] = -1;
