@@ -543,6 +543,17 @@ OMB_INLINE void unwrap_encoders(omb_core_t *c, const omb_config_t *g, uint8_t ki
 static const int16_t k_speed_w[2048] OMB_TABLE_ATTR = {OMB_REP2048(OMB_SPEED_ENTRY, 0)};
 #undef OMB_SPEED_ENTRY
 
+/* Motor speed w (Q7.8 rad/s) of the encoder's difference d = -2048..2048 counts in a period
+ * (d after the direction: motor_dir -1 turns -2048..2047 into -2047..2048), at entry d +
+ * 2048: round(d x OMB_DIFF_MUL / 2^OMB_DIFF_SHIFT), the number the product and
+ * omb_shr_round16_bounded give (entry by entry: tests/c/core_tables.c). 8 KB of flash for
+ * the two products of a step that differences the positions (about 55 cycles: docs/avr.md). */
+#define OMB_DIFF_ENTRY(k)                                                                     \
+    OMB_CONST_ROUND_SAT16(((k) - 2048) * (long long)OMB_DIFF_MUL, OMB_DIFF_SHIFT),
+static const int16_t k_diff_w[4097] OMB_TABLE_ATTR = {
+    OMB_REP2048(OMB_DIFF_ENTRY, 0) OMB_REP2048(OMB_DIFF_ENTRY, 2048) OMB_DIFF_ENTRY(4096)};
+#undef OMB_DIFF_ENTRY
+
 OMB_INLINE void motor_speed_axis(omb_core_t *c, const omb_config_t *g, uint8_t kind,
                                  const omb_sensors_t *s, uint8_t enc_fresh, uint8_t i)
 {
@@ -553,9 +564,7 @@ OMB_INLINE void motor_speed_axis(omb_core_t *c, const omb_config_t *g, uint8_t k
         }
         c->w[i] = OMB_TABLE_READ16(k_speed_w, k);
     } else if (enc_fresh) {
-        /* |delta| <= 2048 counts: the product stays below 2^27 */
-        c->w[i] = omb_shr_round16_bounded(omb_mul16(c->enc_delta[i], OMB_DIFF_MUL),
-                                          OMB_DIFF_SHIFT, UINT32_C(2048) * OMB_DIFF_MUL);
+        c->w[i] = OMB_TABLE_READ16(k_diff_w, c->enc_delta[i] + 2048); /* |delta| <= 2048 */
     }
 }
 
