@@ -1392,17 +1392,32 @@ OMB_STEP_BOUNDED(6)
 OMB_STEP_BOUNDED(7)
 #undef OMB_STEP_BOUNDED
 
-static void step_bounded(omb_core_t *c, const omb_sensors_t *s, omb_output_t *out)
+/* the copy by its three bits, one bit test each (a switch's jump table cost about 15 more) */
+OMB_INLINE void step_bounded(omb_core_t *c, uint8_t copy, const omb_sensors_t *s,
+                             omb_output_t *out)
 {
-    switch (c->bounded_copy) {
-    case 0: step_bounded0(c, s, out); break;
-    case 1: step_bounded1(c, s, out); break;
-    case 2: step_bounded2(c, s, out); break;
-    case 3: step_bounded3(c, s, out); break;
-    case 4: step_bounded4(c, s, out); break;
-    case 5: step_bounded5(c, s, out); break;
-    case 6: step_bounded6(c, s, out); break;
-    default: step_bounded7(c, s, out); break;
+    if (copy & 4u) {
+        if (copy & 2u) {
+            if (copy & 1u) {
+                step_bounded7(c, s, out);
+            } else {
+                step_bounded6(c, s, out);
+            }
+        } else if (copy & 1u) {
+            step_bounded5(c, s, out);
+        } else {
+            step_bounded4(c, s, out);
+        }
+    } else if (copy & 2u) {
+        if (copy & 1u) {
+            step_bounded3(c, s, out);
+        } else {
+            step_bounded2(c, s, out);
+        }
+    } else if (copy & 1u) {
+        step_bounded1(c, s, out);
+    } else {
+        step_bounded0(c, s, out);
     }
 }
 #endif
@@ -1417,18 +1432,24 @@ static OMB_NOINLINE void step_runtime(omb_core_t *c, const omb_sensors_t *s, omb
 void omb_core_step(omb_core_t *c, const omb_sensors_t *s, omb_output_t *out)
 {
 #ifndef OMB_FLOAT_LAW
-    if (c->cfg_const) {
+    /* the flags through one pointer: each at a small displacement from it, not each at its
+     * far offset from c */
+    const uint8_t *b = (const uint8_t *)c + offsetof(omb_core_t, cfg_const);
+    const omb_core_t *f;
+    OMB_OPAQUE(b);
+    f = (const omb_core_t *)(b - offsetof(omb_core_t, cfg_const));
+    if (f->cfg_const) {
         step_const(c, s, out);
         OMB_EST_NOTE(c, s, out);
         return;
     }
-    if (c->cfg_gains) {
+    if (f->cfg_gains) {
         step_gains(c, s, out);
         OMB_EST_NOTE(c, s, out);
         return;
     }
-    if (c->cfg_bounded) {
-        step_bounded(c, s, out);
+    if (f->cfg_bounded) {
+        step_bounded(c, f->bounded_copy, s, out);
         return;
     }
 #endif
