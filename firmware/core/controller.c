@@ -409,13 +409,8 @@ OMB_INLINE uint32_t law_row_abs_sum(const int16_t g[8])
     if (g[j] != 0) {                              \
         acc += omb_mul16(g[j], v[j]);             \
     }
-/* The bounded step's saturating rows through omb_dot8_sat (fixed.h) where its terms are
- * assembly (OMB_DOT8_ASM; elsewhere it is the chain of OMB_LAW_TERM): with gains of any
- * size the bounded step's worst 2,740 -> 2,583 cycles, and 2,574 -> 2,603 with coupled
- * gains below 2^16, 2,185 -> 2,216 with a limit set, through the register allocation of
- * the whole step (tests/bench/bench_avr_step.py; each of the other forms through it was
- * worse: coupled 2,763, a limit set 2,353; the run-time step's rows through it too moved
- * the bounded step to 2,255, 2,635, 2,638) */
+/* The bounded step's rows are of their own axis (rows_own_axis): one form for any gains,
+ * its saturating terms omb_mac_sat_v's assembly where OMB_DOT8_ASM (docs/avr.md) */
 OMB_INLINE int16_t law_row(const int16_t g[8], uint8_t kind, uint8_t form, const int16_t v[8],
                            uint8_t r)
 {

@@ -139,8 +139,9 @@ typedef struct {
                                  constants (controller.c) */
     uint8_t cfg_bounded;      /* 1 (cfg_const, cfg_gains 0): 0 <= vel_max <= OMB_VEL_BOUND,
                                  acc_step >= 0, the velocities within it, fall_limit and
-                                 corr_max in 0..2^14 - 1: the step that reads cfg, its
-                                 arithmetic bounded by them (controller.c) */
+                                 corr_max in 0..2^14 - 1, each row of the law of its own
+                                 axis: the step that reads cfg, its arithmetic bounded by
+                                 them (controller.c) */
     /* Derived from cfg by omb_core_configure, for the steps that read cfg (controller.c) */
     uint8_t law_form[2];      /* per row of the law: how its sum is formed (enum omb_law_form) */
     uint8_t acc_neg;          /* bit i: acc_step[i] < 0 */

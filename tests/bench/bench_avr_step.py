@@ -9,8 +9,9 @@ and around one float-to-fixed conversion of an IMU angle, then around the steps 
 velocity reference ramps towards a command (the case where psidot_ref is formed again), the
 first steps after arming, a velocity-tracking trajectory of 1,500 steps, and the same
 trajectory and random steps with configurations the board's parameters can set: gains alone
-(the gains step), a limit too, every parameter at the end of its range that costs most with
-coupled gains, and with gains of any size (the bounded step, which reads its configuration).
+(the gains step), a limit too, every parameter at the end of its range that costs most
+(decoupled gains: the board refuses coupled ones), and with the gains at the ends of their
+range (the bounded step, which reads its configuration).
 The target is the max over every step with the firmware's configuration; the other kinds'
 maxima are reported beside it.
 """
@@ -204,10 +205,11 @@ def main(argv: list[str] | None = None) -> None:
          "the stress steps with those gains and another fall limit: the bounded step, which"
          " reads its whole configuration"),
         ("stress_params_coupled", "core step with every parameter changed, random words, median",
-         "coupled gains (all 16 nonzero, rows below 2^16), the largest velocity limits, a"
-         " mirrored motor, the differenced speed: the bounded step"),
+         "own-axis gains halved (the board refuses coupled ones), the largest velocity limits,"
+         " a mirrored motor, the differenced speed: the bounded step"),
         ("stress_params_saturating", "core step with gains of any size, random words, median",
-         "the same with rows summing beyond 2^16 (the saturating sum): the bounded step"),
+         "the same with own-axis gains at the ends of their range (rows beyond 2^16: the"
+         " saturating terms), the other motor mirrored, the servo's speed: the bounded step"),
     ]  # fmt: skip
     for case, name, note in rows:
         med, mx = f[f"{case}_step_cycles_median"], f[f"{case}_step_cycles_max_case"]

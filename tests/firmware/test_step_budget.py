@@ -5,7 +5,7 @@ tests/firmware/test_core_configure.py shows that every configuration the paramet
 runs the constant, the gains or the bounded step, never the run-time one; this measures
 each of those three with tests/bench/bench_avr_step.py's cases (tests/c/core_cycles.c: the
 firmware's configuration, gains set as parameters, a limit set, every parameter at the
-costly end of its range, gains of any size) on the simulated chip and fails when the worst
+costly end of its range, gains at the ends of theirs) on the simulated chip and fails when the worst
 step of a kind is over the budget. Which kind each case ran is read from the chip (the
 marker core_cycles.c writes after each omb_core_configure), not assumed. The cases are
 chosen at the costly end of each range, not proven the worst (docs/avr.md).
@@ -62,8 +62,9 @@ def test_every_case_ran_one_kind_the_parameters_can_select(
             "bounded",
             marks=pytest.mark.xfail(
                 strict=True,
-                reason="issue 29, open: the bounded step (any limit, direction, speed source "
-                "or coupled gains set as a parameter) takes up to 2,598 cycles (docs/avr.md)",
+                reason="issue 29, open: the bounded step (any limit, direction or speed "
+                "source set as a parameter; coupled gains are refused) takes up to 2,076 "
+                "cycles (docs/avr.md)",
             ),
         ),
     ],
