@@ -436,10 +436,33 @@ void omb_law(const omb_config_t *cfg, const int16_t x[6], const int16_t theta_co
     law(cfg, x, theta_corr, psidot_ref, u);
 }
 
+/* |v| < m (abs_below) and |v| > m (abs_above) for 0 < m < 2^14, as one unsigned compare of
+ * v + m (two's complement: -m..m maps to 0..2m, everything else above it); the held check's
+ * tests, a few cycles each against omb_abs16 and a compare */
+OMB_INLINE uint8_t abs_below(int16_t v, uint16_t m)
+{
+    return (uint8_t)((uint16_t)((uint16_t)v + (m - 1u)) <= (uint16_t)(2u * (m - 1u)));
+}
+
+OMB_INLINE uint8_t abs_above(int16_t v, uint16_t m)
+{
+    return (uint8_t)((uint16_t)((uint16_t)v + m) > (uint16_t)(2u * m));
+}
+
+/* The held-body check's thresholds (held_body, below, says why these) */
+#define OMB_HELD_RATE 61    /* |dtheta| below 0.03 rad/s (Q4.11) on both axes */
+#define OMB_RELEASE_RATE 102 /* |dtheta| above 0.05 rad/s (Q4.11) on either: released */
+#define OMB_HELD_DCOUNTS 1  /* |counts| per period grown by 2 or more (0.38 rad/s) */
+#define OMB_HELD_PERIODS 3  /* 24 ms in a row */
+
 /* The per-axis steps below are inline functions of a constant axis index i, called once per
- * axis: on the AVR that gives fixed field offsets instead of a loop's pointer arithmetic. */
-OMB_INLINE void unwrap_axis(omb_core_t *c, const omb_config_t *g, const omb_sensors_t *s,
-                            uint8_t i)
+ * axis: on the AVR that gives fixed field offsets instead of a loop's pointer arithmetic.
+ *
+ * One encoder's counts since the last reading; returns held_body's jump: the wheel sped
+ * up, its counts this period more than OMB_HELD_DCOUNTS beyond the last period's in
+ * magnitude (found here, where the old and new differences are both at hand) */
+OMB_INLINE uint8_t unwrap_axis(omb_core_t *c, const omb_config_t *g, const omb_sensors_t *s,
+                               uint8_t i)
 {
     uint16_t raw = (uint16_t)(s->enc_pos[i] & (OMB_ENC_COUNTS - 1));
     int16_t d = 0; /* |raw - enc_raw| < 4096 */
@@ -449,22 +472,21 @@ OMB_INLINE void unwrap_axis(omb_core_t *c, const omb_config_t *g, const omb_sens
         d = omb_servo_to_beta(d, g->motor_dir[i]);
     }
     c->enc_raw[i] = raw;
+    /* |d|, |enc_delta| <= 2048: their difference fits */
+    uint8_t jumped = (int16_t)(omb_abs16(d) - omb_abs16(c->enc_delta[i])) > OMB_HELD_DCOUNTS;
     c->enc_delta[i] = d;
     c->enc_count[i] = omb_add_sat32_small(c->enc_count[i], d);
+    return jumped;
 }
 
-OMB_INLINE void unwrap_encoders(omb_core_t *c, const omb_config_t *g, const omb_sensors_t *s)
+OMB_INLINE uint8_t unwrap_encoders(omb_core_t *c, const omb_config_t *g,
+                                   const omb_sensors_t *s)
 {
-    unwrap_axis(c, g, s, 0);
-    unwrap_axis(c, g, s, 1);
+    uint8_t jumped = unwrap_axis(c, g, s, 0);
+    jumped |= unwrap_axis(c, g, s, 1);
     c->enc_valid = 1;
+    return jumped;
 }
-
-/* The held-body check's thresholds (held_body, below, says why these) */
-#define OMB_HELD_RATE 61    /* |dtheta| below 0.03 rad/s (Q4.11) on both axes */
-#define OMB_RELEASE_RATE 102 /* |dtheta| above 0.05 rad/s (Q4.11) on either: released */
-#define OMB_HELD_DW 77      /* |w - w_prev| above 0.3 rad/s per period (Q7.8) */
-#define OMB_HELD_PERIODS 3  /* 24 ms in a row */
 
 /* Motor speed w (Q7.8 rad/s) of each present-speed word's low 11 bits (the bits
  * signmag_to_int reads: magnitude 0-9, bit 10 clockwise): round(units x OMB_SPEED_MUL /
@@ -493,37 +515,12 @@ OMB_INLINE void motor_speed_axis(omb_core_t *c, const omb_config_t *g, const omb
     }
 }
 
-/* |v| < m (abs_below) and |v| > m (abs_above) for 0 < m < 2^14, as one unsigned compare of
- * v + m (two's complement: -m..m maps to 0..2m, everything else above it); the held check's
- * tests, a few cycles each against omb_abs16 and a compare */
-OMB_INLINE uint8_t abs_below(int16_t v, uint16_t m)
+/* The motor speeds */
+OMB_INLINE void motor_speeds(omb_core_t *c, const omb_config_t *g, const omb_sensors_t *s,
+                             uint8_t enc_fresh)
 {
-    return (uint8_t)((uint16_t)((uint16_t)v + (m - 1u)) <= (uint16_t)(2u * (m - 1u)));
-}
-
-OMB_INLINE uint8_t abs_above(int16_t v, uint16_t m)
-{
-    return (uint8_t)((uint16_t)((uint16_t)v + m) > (uint16_t)(2u * m));
-}
-
-/* 1 when a motor's speed moved by more than OMB_HELD_DW since the last period (held_body;
- * a saturated difference is beyond it as the true one is) */
-OMB_INLINE uint8_t speed_jumped(int16_t w_old, int16_t w_new)
-{
-    return abs_above(omb_sub_sat16(w_old, w_new), OMB_HELD_DW);
-}
-
-/* The motor speeds; returns held_body's jump: either motor's speed moved by more than
- * OMB_HELD_DW (found here, where the old and new speeds are at hand: keeping the old ones
- * to the held check held four more bytes of registers over the step) */
-OMB_INLINE uint8_t motor_speeds(omb_core_t *c, const omb_config_t *g, const omb_sensors_t *s,
-                                uint8_t enc_fresh)
-{
-    int16_t w0 = c->w[0];
-    int16_t w1 = c->w[1];
     motor_speed_axis(c, g, s, enc_fresh, 0);
     motor_speed_axis(c, g, s, enc_fresh, 1);
-    return (uint8_t)(speed_jumped(w0, c->w[0]) | speed_jumped(w1, c->w[1]));
 }
 
 /* vel_ref += clamp(vel_cmd - vel_ref, -acc, acc), saturated; returns 1 when vel_ref then
@@ -1109,12 +1106,16 @@ static void float_law(omb_core_t *c, const omb_sensors_t *s, uint8_t enc_fresh,
  * wheel up to the motor's no-load speed and the PI integrates the wheel's run as position
  * error, so at the release the robot starts with the wheel at full speed and a saturated
  * correction, and is thrown. The signature: the body's rates stay near zero on both axes
- * while a motor's speed jumps by more than a free robot's wheel can in a period, for
+ * while a motor speeds up by more than a free robot's wheel can in a period, for
  * OMB_HELD_PERIODS periods in a row. A free body cannot show it: a wheel torque turns the
  * body by its reaction (1 N m on the body's ~0.1 kg m^2 is 0.08 rad/s within a period),
  * and a wheel accelerating under a still, leaning body (gravity balancing the reaction)
  * needs a lean of atan(a / g): 0.3 rad/s per period is 3.8 m/s^2 of wheel, a 21 deg lean,
- * never held while the trapezoid ramps at 0.5 m/s^2. Measured on the realistic robot
+ * never held while the trapezoid ramps at 0.5 m/s^2. The speed-up is read from Present
+ * Position (the counts moved in a period, grown by 2 or more in magnitude: 0.38 rad/s; at
+ * a steady speed their rounding moves them by at most 1), not from Present Speed, which a
+ * short servo speed filter (2..4 ms) leaves jumping by more than 0.3 rad/s every few
+ * periods under a still wheel: that held balancing bodies (docs/campaigns.md). Measured on the realistic robot
  * (every experiment, host target, seed 0) the signature never lasted two periods; held
  * at 3 deg it lasts from the law's first period until the release. While held: zero
  * torque (the wheel coasts down in the gearbox's friction), PI and position error
@@ -1166,22 +1167,18 @@ OMB_INLINE void core_step(omb_core_t *c, const omb_config_t *g, const omb_config
     uint8_t enc_fresh = (uint8_t)((s->flags & OMB_ENC_FRESH) != 0);
     uint8_t fault;
     uint8_t moved;
-    uint8_t jumped; /* a motor's speed jumped (held_body) */
-#ifdef OMB_FLOAT_LAW
-    int16_t w0 = c->w[0]; /* the last period's motor speeds: the float law forms w later */
-    int16_t w1 = c->w[1];
-#endif
+    uint8_t jumped = 0; /* a motor's speed jumped (held_body) */
 
     c->imu_age = imu_fresh ? 0 : (uint8_t)(c->imu_age < 255 ? c->imu_age + 1 : 255);
     c->enc_age = enc_fresh ? 0 : (uint8_t)(c->enc_age < 255 ? c->enc_age + 1 : 255);
     if (enc_fresh) {
-        unwrap_encoders(c, g, s);
+        jumped = unwrap_encoders(c, g, s);
     } else {
         c->enc_delta[0] = 0;
         c->enc_delta[1] = 0;
     }
 #ifndef OMB_FLOAT_LAW
-    jumped = motor_speeds(c, g, s, enc_fresh);
+    motor_speeds(c, g, s, enc_fresh);
 #if OMB_SPEED_OBSERVER
     omb_est_update(&c->est, c->enc_count, enc_fresh, c->w); /* w from the observer */
 #endif
@@ -1208,7 +1205,6 @@ OMB_INLINE void core_step(omb_core_t *c, const omb_config_t *g, const omb_config
     (void)kind;
     (void)k;
     float_law(c, s, enc_fresh, out); /* it forms w: the held check after it */
-    jumped = (uint8_t)(speed_jumped(w0, c->w[0]) | speed_jumped(w1, c->w[1]));
     if (held_body(c, s, jumped)) {
         held_output(c, out);
     }

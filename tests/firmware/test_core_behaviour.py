@@ -77,33 +77,62 @@ def test_pi_anti_windup() -> None:
     assert abs(core.raw.theta_corr[0]) <= lim
 
 
+def _spin_up(k: int) -> tuple[int, int]:
+    """A wheel spun up under a held body: 5 more counts each period (0.96 rad/s per period,
+    beyond the 2-count threshold by more than Present Position's rounding), its position
+    word and its Present Speed word (80 units, 0.96 rad/s, per period)."""
+    return (2048 + 5 * k * (k + 1) // 2) % 4096, 80 * k
+
+
 def test_a_held_body_gets_no_torque_until_it_is_released() -> None:
     """Held 3 deg over with the wheel free (a hand or a stand, controller.c held_body): the
-    law spins the wheel up (speed words up 40 units, 0.48 rad/s, a period) while the body's
-    rates stay zero; after three such periods the torque is zero and the PI restarted each
-    period, until a rate of 0.06 rad/s (above the 0.05 release threshold) says the body
-    moves. A still, leaning body whose wheel does not run (a slope) keeps its torque."""
+    law spins the wheel up (Present Position 5 counts a period more each period) while the
+    body's rates stay zero; after three such periods the torque is zero and the PI
+    restarted each period, until a rate of 0.06 rad/s (above the 0.05 release threshold)
+    says the body moves. A still, leaning body whose wheel does not run (a slope) keeps its
+    torque."""
     th = round(math.radians(3.0) * 2**13)
     core = Core()
     core.arm()
     words = []
     for k in range(8):
-        words.append(core.step_raw(th, 0, 0, 0, 2048, 2048, 40 * k, 0)[0])
+        pos, speed = _spin_up(k)
+        words.append(core.step_raw(th, 0, 0, 0, pos, 2048, speed, 0)[0])
     assert words[1] != 0 and words[2] != 0  # the signature has lasted 1 and 2 periods
     assert words[3:] == [0] * 5 and core.raw.held >= 3
     assert list(core.raw.pos_err) == [0, 0] and list(core.raw.theta_corr) == [0, 0]
     rate = round(0.06 * 2**11)
-    assert core.step_raw(th, 0, rate, 0, 2048, 2048, 320, 0)[0] != 0  # released
+    pos, speed = _spin_up(8)
+    assert core.step_raw(th, 0, rate, 0, pos, 2048, speed, 0)[0] != 0  # released
     assert core.raw.held == 0
     # a wheel jumping under a body that turns is not held (0.04 rad/s > 0.03)
     core = Core()
     core.arm()
     for k in range(20):
-        assert core.step_raw(th, 0, round(0.04 * 2**11), 0, 2048, 2048, 40 * k, 0)[0] != 0
+        pos, speed = _spin_up(k)
+        assert core.step_raw(th, 0, round(0.04 * 2**11), 0, pos, 2048, speed, 0)[0] != 0
     # nor a still body over a still wheel (the law's steady torque on a slope)
     core = Core()
     core.arm()
     assert all(core.step_raw(th, 0, 0, 0, 2048, 2048, 0, 0)[0] != 0 for _ in range(200))
+    assert core.raw.held == 0
+
+
+def test_present_speed_noise_under_a_still_body_is_not_a_held_body() -> None:
+    """A servo whose speed filter is short (2 ms, docs/model.md "speed_report") reports a
+    Present Speed that jumps by more than 0.3 rad/s between periods while the wheel barely
+    moves: a still, balancing body must keep its torque. With the signature taken from
+    Present Speed (as before) this body was held after three periods (the words below
+    alternate by 60 units, 0.72 rad/s); Present Position dithers by one count (its
+    difference +1, -1: a change of 2 counts that a signature on the difference itself, not
+    on its magnitude's growth, would take for a jump)."""
+    th = round(math.radians(1.0) * 2**13)
+    core = Core()
+    core.arm()
+    for k in range(200):
+        speed = (60 if k % 2 else 0) | (0x400 if k % 4 == 3 else 0)
+        pos = 2048 + (k % 2)
+        assert core.step_raw(th, 0, 0, 0, pos, 2048, speed, speed)[0] != 0, k
     assert core.raw.held == 0
 
 

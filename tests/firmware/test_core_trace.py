@@ -9,7 +9,10 @@ deliberate change of the design changes them too (then record them again from th
 the commit before the change: build tests/c/core_trace.c with that commit's firmware/core).
 Recorded again when the step learnt the held body (controller.c, held_body: a deliberate
 change of what the step computes; the trace's random rates and speed words hold the body
-now and then) and the digest took its counter.
+now and then) and the digest took its counter; and again when the held body's signature
+took its speed jumps from Present Position's counts instead of Present Speed (a short servo
+speed filter made Present Speed jump by more than the threshold every few periods: the
+body was taken for held in station keeping; docs/controller.md, "A held start").
 """
 
 from __future__ import annotations
@@ -23,8 +26,8 @@ from avr_vectors import C_DIR, FIRMWARE, FLAGS, ROOT, build_and_run
 CORE_SOURCES = sorted((FIRMWARE / "core").glob("*.c"))
 BUILD = ROOT / "build" / "core-trace"
 # (steps, digest) as the program prints them, in hex (vp_hex ends each number with a space)
-RECORDED_SHORT = "00000bb8  cc4689e1"  # 3,000 steps: host and ATmega2560
-RECORDED_LONG = "000493e0  a4b6d94b"  # 300,000 steps: host, ASan and UBSan
+RECORDED_SHORT = "00000bb8  c5d286d1"  # 3,000 steps: host and ATmega2560
+RECORDED_LONG = "000493e0  4ad4501f"  # 300,000 steps: host, ASan and UBSan
 
 
 def test_trace_unchanged_on_host_and_avr() -> None:
