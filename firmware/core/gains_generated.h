@@ -27,10 +27,10 @@
  *   motor.torque_limit_units = 1023
  *   motor.dir = [1, 1]
  *   motor.speed_from_servo = True
- *   wheel.k_x = [-50.0, -4.5, -2.0]
- *   wheel.k_y = [-71.6, -4.55, -0.337]
- *   wheel.kp = [0.5, 0.6]
- *   wheel.ki = [0.2, 0.3]
+ *   wheel.k_x = [-190.1, -0.0732, -0.4]
+ *   wheel.k_y = [-194.0, -15.04, -0.0392]
+ *   wheel.kp = [1.0, 0.6625]
+ *   wheel.ki = [0.15, 0.3484]
  *   wheel.gain_frac = 8
  *   wheel.acc_max = [0.25, 0.15]
  *   wheel.corr_max_deg = 24.0
