@@ -51,11 +51,10 @@ from omburo.host.firmware.telemetry import (
     disarm_command,
     velocity_command,
 )
-from omburo.host.targets.result import FirmwareRecord, Progress, Run, Watch
+from omburo.host.targets.result import FirmwareRecord, Progress, Run, Watch, commanded_motor_torque
 from omburo.host.targets.robot import robot_for, sim_hw_args
 from omburo.host.targets.scenario import Scenario
 from omburo.sim_hw.devices.sensors import true_euler
-from omburo.sim_hw.plant import kinematics
 from omburo.sim_hw.plant.params import PAPER, PlantParams
 from omburo.sim_hw.runtime.client import SimHwProcess
 from omburo.sim_hw.runtime.device_process import STATE_LOG_FIELDS
@@ -369,9 +368,9 @@ def _run(
         faults=faults,
         # what the board's firmware commanded of each motor, as its frames say (its u
         # through the gear)
-        motor_torque=kinematics.motor_torques_from_u(
+        motor_torque=commanded_motor_torque(
             params, np.array([f.u_Nm for f in kept], dtype=float).T
-        ).T,
+        ),
         firmware=FirmwareRecord(
             state=last.state_name,
             fault=FirmwareFault.of(last.app_fault, last.core_fault) if last.app_fault else None,

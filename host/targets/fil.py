@@ -57,7 +57,14 @@ from omburo.host.firmware.telemetry import (
     last_frame,
     velocity_command,
 )
-from omburo.host.targets.result import TARGET_COLUMNS, FirmwareRecord, Progress, Run, Watch
+from omburo.host.targets.result import (
+    TARGET_COLUMNS,
+    FirmwareRecord,
+    Progress,
+    Run,
+    Watch,
+    commanded_motor_torque,
+)
 from omburo.host.targets.robot import (
     SimulatedRobot,
     engine_config,
@@ -658,7 +665,7 @@ def _run(
     )
     # the firmware's u through the gear: what it commanded of each motor
     u = np.array([recorded["u1_Nm"], recorded["u2_Nm"]], dtype=float)
-    torque = kinematics.motor_torques_from_u(params, u).T
+    torque = commanded_motor_torque(params, u)
     for column, (j, name) in names.items():  # before the first tick: unknown (empty)
         recorded[column] = [name(int(status[k, j])) if k >= 0 else None for k in row]
     return Run(

@@ -17,6 +17,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
+from omburo.host.firmware.facts import ACTUATION_WHEEL
 from omburo.host.firmware.faults import FirmwareFault, describe, fault_names
 from omburo.host.targets.metrics import (
     CIRCLE_WINDOW_S,
@@ -29,6 +30,7 @@ from omburo.host.targets.metrics import (
     torque_rms,
 )
 from omburo.host.targets.scenario import Scenario
+from omburo.sim_hw.plant import kinematics
 from omburo.sim_hw.plant.incline import eq13_lean
 from omburo.sim_hw.plant.params import PAPER as PARAMS
 
@@ -244,3 +246,25 @@ class Run:
             "rolled_m": float(np.max(np.abs(self.xy[:, 0] - self.xy[0, 0]))),
             **kept,
         }
+
+
+def commanded_motor_torque(params: Any, u: np.ndarray) -> np.ndarray | None:
+    """Each motor's torque the firmware commanded: its law output u through the gear.
+
+    Parameters
+    ----------
+    params : PlantParams
+        The robot's parameters (the gear ratio of eq. 1).
+    u : numpy.ndarray
+        The law's output over the run, shape (2, n), N m.
+
+    Returns
+    -------
+    numpy.ndarray or None
+        Motor torques, shape (n, 2), N m; None for a wheel-mode build (`motor.mode =
+        "wheel"` in host/gains.toml, `ACTUATION_WHEEL`), whose u are speed commands: a run
+        without motor torques is not judged by station keeping's torque criterion.
+    """
+    if ACTUATION_WHEEL:
+        return None
+    return kinematics.motor_torques_from_u(params, u).T

@@ -38,7 +38,7 @@ from omburo.host.firmware.facts import (
 from omburo.host.firmware.faults import APP_FAULT_CORE, FirmwareFault, core_fault_name
 from omburo.host.firmware.loader import ffi, lib
 from omburo.host.targets.result import TARGET_COLUMNS as LOG_COMMAND_COLUMNS
-from omburo.host.targets.result import Progress, Run
+from omburo.host.targets.result import Progress, Run, commanded_motor_torque
 from omburo.host.targets.robot import SimulatedRobot, robot_for, switch_off_pi
 from omburo.host.targets.scenario import Scenario
 from omburo.sim_hw.devices import motor, mx64_bus
@@ -282,6 +282,6 @@ def _run(
         slip_time_s=slip_periods * PERIOD_S,
         max_friction_ratio=max_ratio,
         # the core's u through the gear: what it commanded of each motor
-        motor_torque=kinematics.motor_torques_from_u(params, cmd_log[:, 2:4].T).T,
+        motor_torque=commanded_motor_torque(params, cmd_log[:, 2:4].T),
         extra={"log": log},
     )

@@ -26,7 +26,7 @@ import numpy as np
 from omburo.host.firmware.facts import CONTROL_PERIOD_S
 from omburo.host.firmware.faults import FirmwareFault
 from omburo.host.firmware.telemetry import TelemetryStream, velocity_command
-from omburo.host.targets.result import FirmwareRecord, Run
+from omburo.host.targets.result import FirmwareRecord, Run, commanded_motor_torque
 from omburo.host.targets.robot import UnsupportedScenarioError, engine_config, robot_for
 from omburo.host.targets.scenario import Scenario
 from omburo.protocol.dynamixel import BROADCAST_ID, HEADER, Instruction
@@ -36,7 +36,6 @@ from omburo.sim_hw.avr.chip import F_CPU, AvrError, Mega2560
 from omburo.sim_hw.avr.vcd import watch_trace_pins, write_vcd
 from omburo.sim_hw.devices.engine import Engine
 from omburo.sim_hw.devices.sensors import true_euler
-from omburo.sim_hw.plant import kinematics
 from omburo.sim_hw.plant.params import PAPER, PlantParams
 from omburo.sim_hw.robot_file import DEFAULT_ROBOT, load_robot, power_on
 from omburo.sim_hw.robot_file import Robot as RobotFile
@@ -286,10 +285,13 @@ def run_simavr(
     # what the firmware commanded of each motor where it says (its u through the gear); a
     # firmware without this project's telemetry (a foreign one: the paper's drives Moving
     # Speed in wheel mode) is judged by the torques its servos applied
+    # (and so is a wheel-mode build of this firmware, whose u are speeds)
+    torque = None
     if frames:
-        u = np.array(rows_u, dtype=float).reshape(-1, 2).T
-        torque = kinematics.motor_torques_from_u(robot.params, u).T
-    else:
+        torque = commanded_motor_torque(
+            robot.params, np.array(rows_u, dtype=float).reshape(-1, 2).T
+        )
+    if torque is None:
         torque = np.array(rows_tau, dtype=float).reshape(-1, 2)
     if vcd is not None:
         write_vcd(vcd, target, traced, {u: role for role, u in roles.items()})

@@ -386,3 +386,24 @@ def test_one_bias_typed_three_ways_is_one_run(target: str, tmp_path) -> None:
     last = run.t > run.t[-1] - 1.0
     seen = np.degrees(np.median(run.imu_pitch_roll[last] - run.attitude[last], axis=0))
     assert seen == pytest.approx(bias, abs=0.3)
+
+
+def test_a_wheel_mode_build_has_no_commanded_motor_torques(monkeypatch: pytest.MonkeyPatch) -> None:
+    """In torque mode the firmware's u (N m) through the gear are the motors' torques that
+    station keeping's torque criterion judges (tau1 = u1 + n u2, tau2 = n u2, n = 4); in a
+    wheel-mode build (motor.mode = "wheel") u are speed commands, and reading them as torques
+    would judge rad/s against a limit in N m: no torques then (simavr falls back on the ones
+    the servos applied). Exact: the same float arithmetic."""
+    from omburo.host.targets import result
+    from omburo.sim_hw.plant import kinematics
+
+    u = np.array([[0.5, -1.0, 0.25], [0.1, 0.0, -0.2]])
+    monkeypatch.setattr(result, "ACTUATION_WHEEL", False)
+    tau = result.commanded_motor_torque(PAPER, u)
+    assert tau is not None and tau.shape == (3, 2)
+    np.testing.assert_array_equal(tau, kinematics.motor_torques_from_u(PAPER, u).T)
+    assert tau[0, 0] == pytest.approx(0.5 + PAPER.n * 0.1) and tau[0, 1] == pytest.approx(
+        PAPER.n * 0.1
+    )
+    monkeypatch.setattr(result, "ACTUATION_WHEEL", True)
+    assert result.commanded_motor_torque(PAPER, u) is None
