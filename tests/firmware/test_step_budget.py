@@ -63,7 +63,7 @@ def test_every_case_ran_one_kind_the_parameters_can_select(
             marks=pytest.mark.xfail(
                 strict=True,
                 reason="issue 29, open: the bounded step (any limit, direction or speed "
-                "source set as a parameter; coupled gains are refused) takes up to 2,173 "
+                "source set as a parameter; coupled gains are refused) takes up to 2,076 "
                 "cycles (docs/avr.md)",
             ),
         ),
