@@ -18,6 +18,10 @@
 /* Ranges (docs/parameters.md says why each):
  * - gains [-K | H] and the PI's kp, ki: any int16 but -32768 (whose magnitude int16 does not
  *   hold); the run-time step saturates every product and sum (controller.c, law_row).
+ * - but the law's off-block gains are 0 only: row 1 (pitch, u1) per theta2, dtheta2, dphi2,
+ *   psidot_ref2 and row 2 (roll, u2) per the axis-1 columns. The linearized plant decouples
+ *   into its pitch and its roll subsystem (docs/parameters.md), so the design never gives
+ *   such a gain, and the decoupled rows are the ones whose step fits its cycle budget.
  * - corr_max: 0 .. pi/2 in Q2.13 (12868), the PI's correction is an angle of the body.
  * - vel_max: 0 .. 2 m/s (8192 in Q3.12); acc_step: 0 .. vel_max's limit per period.
  * - torque_limit: 0 .. OMB_TORQUE_LIMIT, the value the app writes to the servos' Torque
@@ -30,8 +34,11 @@
 #define GAIN_MAX 32767
 #define ANGLE_90 12868 /* pi/2 in Q2.13 */
 #define VEL_2MPS OMB_VEL_BOUND /* 2 m/s in Q3.12: the core's bounded step holds to it */
+/* row r's own columns are r, r + 2, r + 4, r + 6 (col & 1 == r); the others' range is {0} */
+#define GAIN_LIM(row, col) (((col) & 1) == (row) ? GAIN_MAX : 0)
 #define GAIN(name, row, col)                                                                   \
-    {name, GAIN_OFF(row, col), APP_PARAM_I16, OMB_GAIN_FRAC, SAFE, -GAIN_MAX, GAIN_MAX}
+    {name, GAIN_OFF(row, col), APP_PARAM_I16, OMB_GAIN_FRAC, SAFE, -GAIN_LIM(row, col),        \
+     GAIN_LIM(row, col)}
 
 static const app_param_def_t k_params[APP_PARAM_COUNT] OMB_TABLE_ATTR = {
     GAIN("K1_TH1", 0, 0), GAIN("K1_TH2", 0, 1), GAIN("K1_DTH1", 0, 2), GAIN("K1_DTH2", 0, 3),

@@ -181,6 +181,22 @@ static uint8_t limits_bounded(const omb_config_t *cfg)
                      cfg->corr_max < 16384);
 }
 
+/* 1 when every gain of a row on the other axis's columns is 0 (row r reads its own axis at
+ * r, r + 2, r + 4, r + 6): the decoupled law the parameters can set (firmware/app/params.c) */
+static uint8_t rows_own_axis(const omb_config_t *cfg)
+{
+    uint8_t r;
+    uint8_t j;
+    for (r = 0; r < 2; r++) {
+        for (j = 0; j < 8; j++) {
+            if ((j & 1u) != r && cfg->gain[r][j] != 0) {
+                return 0;
+            }
+        }
+    }
+    return 1;
+}
+
 static void derive(omb_core_t *c); /* the derived fields of c->cfg (below, with the torques) */
 
 void omb_core_configure(omb_core_t *c, const omb_config_t *cfg)
@@ -210,6 +226,7 @@ void omb_core_configure(omb_core_t *c, const omb_config_t *cfg)
         c->cfg_gains = (uint8_t)(limits && !c->cfg_const && c->law_form[0] == OMB_LAW_OWN_AXIS &&
                                  c->law_form[1] == OMB_LAW_OWN_AXIS);
         c->cfg_bounded = (uint8_t)(!c->cfg_const && !c->cfg_gains && limits_bounded(&c->cfg) &&
+                                   rows_own_axis(&c->cfg) &&
                                    velocities_within(c, 0, OMB_VEL_BOUND));
     }
 }
@@ -343,6 +360,31 @@ OMB_INLINE int16_t omb_beta_to_servo(int16_t v, int8_t dir)
  * through omb_core_configure with a velocity limit beyond it or a negative one, or
  * acc_step < 0). */
 enum { OMB_KIND_RUNTIME = 0, OMB_KIND_CONST = 1, OMB_KIND_GAINS = 2, OMB_KIND_BOUNDED = 3 };
+/* The bounded step in eight copies, one per motor directions and speed source (flash is
+ * plentiful, cycles are not): kind OMB_KIND_BOUNDED with these bits has them as constants,
+ * the copy omb_core_configure chose (omb_core_t.bounded_copy, the same bits shifted down) */
+#define OMB_KIND_DIR1_NEG 4u  /* motor_dir[0] < 0 */
+#define OMB_KIND_DIR2_NEG 8u  /* motor_dir[1] < 0 */
+#define OMB_KIND_SERVO 16u    /* speed_from_servo != 0 */
+#define OMB_BOUNDED(kind) (((kind) & 3u) == OMB_KIND_BOUNDED)
+
+/* motor_dir[i] and speed_from_servo as the step uses them: the bounded copies' constants
+ * (-1 for a negative direction, else +1: omb_servo_to_beta tests the sign only) */
+OMB_INLINE int8_t motor_dir_of(const omb_config_t *g, uint8_t kind, uint8_t i)
+{
+    if (OMB_BOUNDED(kind)) {
+        return (int8_t)((kind & (OMB_KIND_DIR1_NEG << i)) ? -1 : 1);
+    }
+    return g->motor_dir[i];
+}
+
+OMB_INLINE uint8_t speed_from_servo_of(const omb_config_t *g, uint8_t kind)
+{
+    if (OMB_BOUNDED(kind)) {
+        return (uint8_t)((kind & OMB_KIND_SERVO) != 0);
+    }
+    return g->speed_from_servo;
+}
 /* the kinds whose limits, directions and speed source are the compiled-in constants */
 #define OMB_LIMITS_CONST(kind) ((kind) == OMB_KIND_CONST || (kind) == OMB_KIND_GAINS)
 
@@ -368,6 +410,8 @@ OMB_INLINE uint32_t law_row_abs_sum(const int16_t g[8])
     if (g[j] != 0) {                              \
         acc += omb_mul16(g[j], v[j]);             \
     }
+/* The bounded step's rows are of their own axis (rows_own_axis): one form for any gains,
+ * its saturating terms omb_mac_sat_v's assembly where OMB_DOT8_ASM (docs/avr.md) */
 OMB_INLINE int16_t law_row(const int16_t g[8], uint8_t kind, uint8_t form, const int16_t v[8],
                            uint8_t r)
 {
@@ -376,6 +420,22 @@ OMB_INLINE int16_t law_row(const int16_t g[8], uint8_t kind, uint8_t form, const
         form = law_row_abs_sum(g) < UINT32_C(65536) ? OMB_LAW_PLAIN : OMB_LAW_SATURATING;
     } else if (kind == OMB_KIND_GAINS) {
         form = OMB_LAW_OWN_AXIS; /* cfg_gains: both rows */
+    }
+    if (OMB_BOUNDED(kind)) {
+        /* cfg_bounded: the row's other-axis gains are 0 (rows_own_axis), its own four any
+         * int16 but -32768 (firmware/app/params.c). The saturating chain over them is then
+         * the first two products' plain sum (|g v| <= 32767 x 32768 = 2^30 - 2^15 each, two
+         * below 2^31: no saturation possible) and two saturating terms; it is the plain sum
+         * whenever that fits, so one form serves every gains the parameters can set. */
+        acc = omb_mul16(g[r], v[r]) + omb_mul16(g[r + 2u], v[r + 2u]);
+#if OMB_DOT8_ASM
+        acc = omb_mac_sat_v(acc, g[r + 4u], v[r + 4u]);
+        acc = omb_mac_sat_v(acc, g[r + 6u], v[r + 6u]);
+#else
+        acc = omb_mac_sat(acc, g[r + 4u], v[r + 4u]);
+        acc = omb_mac_sat(acc, g[r + 6u], v[r + 6u]);
+#endif
+        return omb_shr_round_sat16(acc, OMB_GAIN_FRAC);
     }
     if (form == OMB_LAW_OWN_AXIS) {
         /* law_form_of: the axis's own four terms, plain sum */
@@ -456,25 +516,35 @@ void omb_law(const omb_config_t *cfg, const int16_t x[6], const int16_t theta_co
 static const int16_t k_speed_w[2048] OMB_TABLE_ATTR = {OMB_REP2048(OMB_SPEED_ENTRY, 0)};
 #undef OMB_SPEED_ENTRY
 
-OMB_INLINE void motor_speed_axis(omb_core_t *c, const omb_config_t *g, const omb_sensors_t *s,
-                                 uint8_t enc_fresh, uint8_t i)
+/* Motor speed w (Q7.8 rad/s) of the encoder's difference d = -2048..2048 counts in a period
+ * (d after the direction: motor_dir -1 turns -2048..2047 into -2047..2048), at entry d +
+ * 2048: round(d x OMB_DIFF_MUL / 2^OMB_DIFF_SHIFT), the number the product and
+ * omb_shr_round16_bounded give (entry by entry: tests/c/core_tables.c). 8 KB of flash for
+ * the two products of a step that differences the positions (about 55 cycles: docs/avr.md). */
+#define OMB_DIFF_ENTRY(k)                                                                     \
+    OMB_CONST_ROUND_SAT16(((k) - 2048) * (long long)OMB_DIFF_MUL, OMB_DIFF_SHIFT),
+static const int16_t k_diff_w[4097] OMB_TABLE_ATTR = {
+    OMB_REP2048(OMB_DIFF_ENTRY, 0) OMB_REP2048(OMB_DIFF_ENTRY, 2048) OMB_DIFF_ENTRY(4096)};
+#undef OMB_DIFF_ENTRY
+
+OMB_INLINE void motor_speed_axis(omb_core_t *c, const omb_config_t *g, uint8_t kind,
+                                 const omb_sensors_t *s, uint8_t enc_fresh, uint8_t i)
 {
-    if (g->speed_from_servo) {
+    if (speed_from_servo_of(g, kind)) {
         uint16_t k = (uint16_t)(s->enc_speed[i] & (DXL_SM_CW | DXL_SM_MAGNITUDE));
-        if (g->motor_dir[i] < 0) {
+        if (motor_dir_of(g, kind, i) < 0) {
             k ^= DXL_SM_CW;
         }
         c->w[i] = OMB_TABLE_READ16(k_speed_w, k);
     } else if (enc_fresh) {
-        /* |delta| <= 2048 counts: the product stays below 2^27 */
-        c->w[i] = omb_shr_round16_bounded(omb_mul16(c->enc_delta[i], OMB_DIFF_MUL),
-                                          OMB_DIFF_SHIFT, UINT32_C(2048) * OMB_DIFF_MUL);
+        c->w[i] = OMB_TABLE_READ16(k_diff_w, c->enc_delta[i] + 2048); /* |delta| <= 2048 */
     }
 }
 
 /* |v| < m (abs_below) and |v| > m (abs_above) for 0 < m < 2^14, as one unsigned compare of
  * v + m (two's complement: -m..m maps to 0..2m, everything else above it); the held check's
- * tests, a few cycles each against omb_abs16 and a compare */
+ * tests, a few cycles each against omb_abs16 and a compare. abs_above holds for m = 0 too
+ * (v + 0 > 0 unsigned: v != 0), which the bounded step's fall limit may be. */
 OMB_INLINE uint8_t abs_below(int16_t v, uint16_t m)
 {
     return (uint8_t)((uint16_t)((uint16_t)v + (m - 1u)) <= (uint16_t)(2u * (m - 1u)));
@@ -511,8 +581,8 @@ OMB_INLINE uint8_t advance_dir(int16_t d_old, int16_t d_new, uint8_t i)
 }
 
 /* Encoders (step 1): returns the motor's advance_dir bits (held_body) */
-OMB_INLINE uint8_t unwrap_axis(omb_core_t *c, const omb_config_t *g, const omb_sensors_t *s,
-                               uint8_t i)
+OMB_INLINE uint8_t unwrap_axis(omb_core_t *c, const omb_config_t *g, uint8_t kind,
+                               const omb_sensors_t *s, uint8_t i)
 {
     uint16_t raw = (uint16_t)(s->enc_pos[i] & (OMB_ENC_COUNTS - 1));
     int16_t d = 0; /* |raw - enc_raw| < 4096 */
@@ -520,7 +590,7 @@ OMB_INLINE uint8_t unwrap_axis(omb_core_t *c, const omb_config_t *g, const omb_s
     if (c->enc_valid) {
         /* the difference modulo 4096 in -2048..2047: its low 12 bits, sign-extended */
         d = (int16_t)((int16_t)((((uint16_t)raw - c->enc_raw[i]) & 0x0FFFu) ^ 0x0800u) - 0x0800);
-        d = omb_servo_to_beta(d, g->motor_dir[i]);
+        d = omb_servo_to_beta(d, motor_dir_of(g, kind, i));
     }
     c->enc_raw[i] = raw;
     c->enc_delta[i] = d;
@@ -530,20 +600,21 @@ OMB_INLINE uint8_t unwrap_axis(omb_core_t *c, const omb_config_t *g, const omb_s
 
 /* Both encoders; returns held_body's jump (a motor's advance changed in the direction it
  * changed the last period) and keeps this period's directions */
-OMB_INLINE uint8_t unwrap_encoders(omb_core_t *c, const omb_config_t *g, const omb_sensors_t *s)
+OMB_INLINE uint8_t unwrap_encoders(omb_core_t *c, const omb_config_t *g, uint8_t kind,
+                                   const omb_sensors_t *s)
 {
-    uint8_t dir = (uint8_t)(unwrap_axis(c, g, s, 0) | unwrap_axis(c, g, s, 1));
+    uint8_t dir = (uint8_t)(unwrap_axis(c, g, kind, s, 0) | unwrap_axis(c, g, kind, s, 1));
     uint8_t jumped = (uint8_t)(dir & c->jump_dir);
     c->jump_dir = dir;
     c->enc_valid = 1;
     return jumped;
 }
 
-OMB_INLINE void motor_speeds(omb_core_t *c, const omb_config_t *g, const omb_sensors_t *s,
-                             uint8_t enc_fresh)
+OMB_INLINE void motor_speeds(omb_core_t *c, const omb_config_t *g, uint8_t kind,
+                             const omb_sensors_t *s, uint8_t enc_fresh)
 {
-    motor_speed_axis(c, g, s, enc_fresh, 0);
-    motor_speed_axis(c, g, s, enc_fresh, 1);
+    motor_speed_axis(c, g, kind, s, enc_fresh, 0);
+    motor_speed_axis(c, g, kind, s, enc_fresh, 1);
 }
 
 /* vel_ref += clamp(vel_cmd - vel_ref, -acc, acc), saturated; returns 1 when vel_ref then
@@ -557,7 +628,7 @@ OMB_INLINE uint8_t ramp_axis(omb_core_t *c, const omb_config_t *g, uint8_t kind,
     int16_t cmd = c->vel_cmd[i];
     int16_t ref = c->vel_ref[i];
     int16_t acc = g->acc_step[i];
-    if (acc >= 0 || kind == OMB_KIND_BOUNDED) { /* cfg_bounded: acc_step >= 0 */
+    if (acc >= 0 || OMB_BOUNDED(kind)) { /* cfg_bounded: acc_step >= 0 */
         int16_t up = omb_add_sat16(ref, acc);
         int16_t dn = omb_sub_sat16(ref, acc);
         if (cmd > up) {
@@ -626,7 +697,7 @@ OMB_INLINE uint32_t vel_ref_bound(const omb_config_t *g, uint8_t kind, uint8_t i
     if (OMB_LIMITS_CONST(kind) && g->acc_step[i] >= 0) { /* g: the constants */
         return omb_abs16(g->vel_max[i]);
     }
-    if (kind == OMB_KIND_BOUNDED) {
+    if (OMB_BOUNDED(kind)) {
         return OMB_VEL_BOUND; /* the same argument, with limits_bounded and cfg_bounded */
     }
     return UINT32_C(32768);
@@ -836,8 +907,8 @@ OMB_INLINE int16_t tau_below(int16_t lim)
 /* step 8 for motor i: tau (Q5.10 N m) -> goal units within +-lim -> MX-64 word. A torque
  * beyond [below, above] (tau_above, tau_below of lim) is the limit without the product;
  * within, the rounded product is within +-lim and needs no clamp: the same units. */
-OMB_INLINE void torque_axis(const omb_config_t *g, omb_output_t *out, int16_t tau, int16_t lim,
-                            int16_t above, int16_t below, uint8_t i)
+OMB_INLINE void torque_axis(const omb_config_t *g, uint8_t kind, omb_output_t *out, int16_t tau,
+                            int16_t lim, int16_t above, int16_t below, uint8_t i)
 {
     int16_t units;
     if (tau > above) {
@@ -848,7 +919,7 @@ OMB_INLINE void torque_axis(const omb_config_t *g, omb_output_t *out, int16_t ta
         units = omb_shr_round16_bounded(omb_mul16(tau, OMB_TAU_MUL), OMB_TAU_SHIFT,
                                         UINT32_C(32768) * OMB_TAU_MUL);
     }
-    out->goal_torque[i] = goal_torque_word16(omb_beta_to_servo(units, g->motor_dir[i]));
+    out->goal_torque[i] = goal_torque_word16(omb_beta_to_servo(units, motor_dir_of(g, kind, i)));
     /* the torque actually commanded, back in Q5.10 N m */
     out->tau[i] = OMB_TABLE_READ16(k_goal_tau, units + 1023); /* |units| <= 1023 */
 }
@@ -863,9 +934,12 @@ static void derive(omb_core_t *c)
     c->tau_above = tau_above(c->torque_lim);
     c->tau_below = tau_below(c->torque_lim);
     c->pi_ilim = pi_integral_limit(g->corr_max);
+    c->bounded_copy = (uint8_t)((g->motor_dir[0] < 0 ? OMB_KIND_DIR1_NEG : 0u) |
+                                (g->motor_dir[1] < 0 ? OMB_KIND_DIR2_NEG : 0u) |
+                                (g->speed_from_servo ? OMB_KIND_SERVO : 0u)) >> 2;
 }
 
-static void torque_off(omb_output_t *out)
+OMB_INLINE void torque_off(omb_output_t *out)
 {
     out->goal_torque[0] = 0;
     out->goal_torque[1] = 0;
@@ -876,11 +950,13 @@ static void torque_off(omb_output_t *out)
     out->torque_on = 0;
 }
 
-/* |theta| > lim: with a constant limit within abs_above's range, its one compare */
+/* |theta| > lim: with a constant limit within abs_above's range, its one compare; in the
+ * bounded step too, whose fall limit is in 0..2^14 - 1 (limits_bounded): -3 to -7 cycles
+ * (tests/bench/bench_avr_step.py) */
 OMB_INLINE uint8_t beyond_fall(int16_t theta, int16_t lim, uint8_t kind)
 {
-    if (OMB_LIMITS_CONST(kind) && lim > 0 && lim < 16384) {
-        return abs_above(theta, (uint16_t)lim);
+    if ((OMB_LIMITS_CONST(kind) && lim > 0 && lim < 16384) || OMB_BOUNDED(kind)) {
+        return abs_above(theta, (uint16_t)lim); /* limits_bounded: 0 <= lim < 2^14 */
     }
     return (uint8_t)(omb_abs16(theta) > (uint16_t)lim);
 }
@@ -909,7 +985,7 @@ OMB_INLINE uint8_t supervise(const omb_core_t *c, const omb_config_t *g, uint8_t
  * the saturating one is the plain one. */
 OMB_INLINE int16_t angle_error(const omb_config_t *g, uint8_t kind, int16_t theta, int16_t corr)
 {
-    if (kind == OMB_KIND_BOUNDED ||
+    if (OMB_BOUNDED(kind) ||
         (OMB_LIMITS_CONST(kind) && g->fall_limit >= 0 && g->fall_limit < 16384 &&
          g->corr_max >= 0 && g->corr_max < 16384)) {
         return (int16_t)(theta - corr);
@@ -1000,8 +1076,8 @@ OMB_INLINE void fixed_law(omb_core_t *c, const omb_config_t *g, const omb_config
         {
             int16_t above = OMB_LIMITS_CONST(kind) ? tau_above(lim) : c->tau_above;
             int16_t below = OMB_LIMITS_CONST(kind) ? tau_below(lim) : c->tau_below;
-            torque_axis(g, out, t0, lim, above, below, 0);
-            torque_axis(g, out, t1, lim, above, below, 1);
+            torque_axis(g, kind, out, t0, lim, above, below, 0);
+            torque_axis(g, kind, out, t1, lim, above, below, 1);
         }
     }
 }
@@ -1217,7 +1293,7 @@ OMB_INLINE void core_step(omb_core_t *c, const omb_config_t *g, const omb_config
     c->imu_age = imu_fresh ? 0 : (uint8_t)(c->imu_age < 255 ? c->imu_age + 1 : 255);
     c->enc_age = enc_fresh ? 0 : (uint8_t)(c->enc_age < 255 ? c->enc_age + 1 : 255);
     if (enc_fresh) {
-        jumped = unwrap_encoders(c, g, s);
+        jumped = unwrap_encoders(c, g, kind, s);
     } else {
         c->enc_delta[0] = 0;
         c->enc_delta[1] = 0;
@@ -1225,7 +1301,7 @@ OMB_INLINE void core_step(omb_core_t *c, const omb_config_t *g, const omb_config
         jumped = 0;
     }
 #ifndef OMB_FLOAT_LAW
-    motor_speeds(c, g, s, enc_fresh);
+    motor_speeds(c, g, kind, s, enc_fresh);
 #if OMB_SPEED_OBSERVER
     omb_est_update(&c->est, c->enc_count, enc_fresh, c->w); /* w from the observer */
 #endif
@@ -1305,14 +1381,15 @@ OMB_INLINE void core_step(omb_core_t *c, const omb_config_t *g, const omb_config
  * pressure: gains 2,046 -> 1,963, constant 1,943 -> 1,932, but bounded +16 (not taken there);
  * no partial redundancy elimination: constant a further -1 to -3 (neutral elsewhere);
  * no if-conversion: bounded -17 to -18 (constant +13, not taken there); no forward propagation
- * on trees and no cross-jumping: bounded a further -26 to -32. Host builds: none. */
+ * on trees and no cross-jumping: bounded a further -26 to -32, before its saturating rows in
+ * assembly; with those, no cross-jumping alone is better (2,216, 2,603, 2,583 against 2,250,
+ * 2,640, 2,614 with both: a limit set, coupled gains, any gains). Host builds: none. */
 #if defined(__AVR__) && defined(__GNUC__) && !defined(__clang__)
 #define OMB_OPT_CONST                                                                          \
     __attribute__((optimize("rename-registers", "no-ira-hoist-pressure", "no-tree-pre")))
 #define OMB_OPT_GAINS __attribute__((optimize("rename-registers", "no-ira-hoist-pressure")))
 #define OMB_OPT_BOUNDED                                                                        \
-    __attribute__((optimize("rename-registers", "no-if-conversion", "no-tree-forwprop",     \
-                            "no-crossjumping")))
+    __attribute__((optimize("rename-registers", "no-if-conversion", "no-crossjumping")))
 #else
 #define OMB_OPT_CONST
 #define OMB_OPT_GAINS
@@ -1333,12 +1410,53 @@ static OMB_NOINLINE OMB_OPT_GAINS void step_gains(omb_core_t *c, const omb_senso
     core_step(c, &k_cfg_const, k, OMB_KIND_GAINS, s, out);
 }
 
-static OMB_NOINLINE OMB_OPT_BOUNDED void step_bounded(omb_core_t *c, const omb_sensors_t *s,
-                                                     omb_output_t *out)
+/* copy n of the bounded step: its bits (OMB_KIND_DIR1_NEG ...) are n << 2 */
+#define OMB_STEP_BOUNDED(n)                                                                   \
+    static OMB_NOINLINE OMB_OPT_BOUNDED void step_bounded##n(omb_core_t *c,                   \
+                                                             const omb_sensors_t *s,          \
+                                                             omb_output_t *out)               \
+    {                                                                                         \
+        const omb_config_t *k = &c->cfg;                                                      \
+        OMB_OPAQUE(k);                                                                        \
+        core_step(c, k, k, (uint8_t)(OMB_KIND_BOUNDED | ((n) << 2)), s, out);                 \
+    }
+OMB_STEP_BOUNDED(0)
+OMB_STEP_BOUNDED(1)
+OMB_STEP_BOUNDED(2)
+OMB_STEP_BOUNDED(3)
+OMB_STEP_BOUNDED(4)
+OMB_STEP_BOUNDED(5)
+OMB_STEP_BOUNDED(6)
+OMB_STEP_BOUNDED(7)
+#undef OMB_STEP_BOUNDED
+
+/* the copy by its three bits, one bit test each (a switch's jump table cost about 15 more) */
+OMB_INLINE void step_bounded(omb_core_t *c, uint8_t copy, const omb_sensors_t *s,
+                             omb_output_t *out)
 {
-    const omb_config_t *k = &c->cfg;
-    OMB_OPAQUE(k);
-    core_step(c, k, k, OMB_KIND_BOUNDED, s, out);
+    if (copy & 4u) {
+        if (copy & 2u) {
+            if (copy & 1u) {
+                step_bounded7(c, s, out);
+            } else {
+                step_bounded6(c, s, out);
+            }
+        } else if (copy & 1u) {
+            step_bounded5(c, s, out);
+        } else {
+            step_bounded4(c, s, out);
+        }
+    } else if (copy & 2u) {
+        if (copy & 1u) {
+            step_bounded3(c, s, out);
+        } else {
+            step_bounded2(c, s, out);
+        }
+    } else if (copy & 1u) {
+        step_bounded1(c, s, out);
+    } else {
+        step_bounded0(c, s, out);
+    }
 }
 #endif
 
@@ -1352,18 +1470,24 @@ static OMB_NOINLINE void step_runtime(omb_core_t *c, const omb_sensors_t *s, omb
 void omb_core_step(omb_core_t *c, const omb_sensors_t *s, omb_output_t *out)
 {
 #ifndef OMB_FLOAT_LAW
-    if (c->cfg_const) {
+    /* the flags through one pointer: each at a small displacement from it, not each at its
+     * far offset from c */
+    const uint8_t *b = (const uint8_t *)c + offsetof(omb_core_t, cfg_const);
+    const omb_core_t *f;
+    OMB_OPAQUE(b);
+    f = (const omb_core_t *)(b - offsetof(omb_core_t, cfg_const));
+    if (f->cfg_const) {
         step_const(c, s, out);
         OMB_EST_NOTE(c, s, out);
         return;
     }
-    if (c->cfg_gains) {
+    if (f->cfg_gains) {
         step_gains(c, s, out);
         OMB_EST_NOTE(c, s, out);
         return;
     }
-    if (c->cfg_bounded) {
-        step_bounded(c, s, out);
+    if (f->cfg_bounded) {
+        step_bounded(c, f->bounded_copy, s, out);
         return;
     }
 #endif

@@ -141,8 +141,9 @@ typedef struct {
                                  constants (controller.c) */
     uint8_t cfg_bounded;      /* 1 (cfg_const, cfg_gains 0): 0 <= vel_max <= OMB_VEL_BOUND,
                                  acc_step >= 0, the velocities within it, fall_limit and
-                                 corr_max in 0..2^14 - 1: the step that reads cfg, its
-                                 arithmetic bounded by them (controller.c) */
+                                 corr_max in 0..2^14 - 1, each row of the law of its own
+                                 axis: the step that reads cfg, its arithmetic bounded by
+                                 them (controller.c) */
     /* Derived from cfg by omb_core_configure, for the steps that read cfg (controller.c) */
     uint8_t law_form[2];      /* per row of the law: how its sum is formed (enum omb_law_form) */
     uint8_t acc_neg;          /* bit i: acc_step[i] < 0 */
@@ -150,6 +151,8 @@ typedef struct {
     int16_t tau_above;        /* torques above this give more than torque_lim goal units */
     int16_t tau_below;        /* ... below this less than -torque_lim (controller.c) */
     int32_t pi_ilim;          /* the PI integral's limit from corr_max (pi_integral_limit) */
+    uint8_t bounded_copy;     /* the bounded step's copy: bit 0 motor_dir[0] < 0, bit 1
+                                 motor_dir[1] < 0, bit 2 speed_from_servo (controller.c) */
     /* Last: the step with the defaults as constants (the firmware's) never reads it, so it
      * pushes no state away from the core pointer; on the AVR the state from mode to held is
      * within the 63-byte ldd reach of it, x and what follows beyond (controller.c checks

@@ -156,25 +156,29 @@ OMB_INLINE int16_t omb_sub_sat16(int16_t a, int16_t b)
  * 32-bit result as the C expression, bit for bit (tests/firmware/test_core_avr.py and
  * tests/firmware/test_fixed_props.py run both and compare). -DOMB_PORTABLE_MUL keeps the C. */
 #if defined(__AVR__) && defined(__AVR_HAVE_MUL__) && !defined(OMB_PORTABLE_MUL)
+/* the product a b into p, operands named a, b, p and z (a zero register of its own: r1 holds
+ * the multiplies' high bytes); r1 is not zero after it */
+#define OMB_AVR201_MUL16                                                                      \
+    "clr %[z]"                    "\n\t"                                                      \
+    "mul %A[a], %A[b]"            "\n\t" /* aL bL, unsigned: bytes 0-1 */                     \
+    "movw %A[p], r0"              "\n\t"                                                      \
+    "muls %B[a], %B[b]"           "\n\t" /* aH bH, signed: bytes 2-3 */                       \
+    "movw %C[p], r0"              "\n\t"                                                      \
+    "mulsu %B[b], %A[a]"          "\n\t" /* bH aL, signed x unsigned: bytes 1-3 */            \
+    "sbc %D[p], %[z]"             "\n\t" /* C = sign of the partial product */                \
+    "add %B[p], r0"               "\n\t"                                                      \
+    "adc %C[p], r1"               "\n\t"                                                      \
+    "adc %D[p], %[z]"             "\n\t"                                                      \
+    "mulsu %B[a], %A[b]"          "\n\t" /* aH bL */                                          \
+    "sbc %D[p], %[z]"             "\n\t"                                                      \
+    "add %B[p], r0"               "\n\t"                                                      \
+    "adc %C[p], r1"               "\n\t"                                                      \
+    "adc %D[p], %[z]"             "\n\t"
 OMB_INLINE int32_t omb_mul16(int16_t a, int16_t b)
 {
     int32_t p;
     uint8_t zero;
-    __asm__("clr %[z]"                    "\n\t"
-            "mul %A[a], %A[b]"            "\n\t" /* aL bL, unsigned: bytes 0-1 */
-            "movw %A[p], r0"              "\n\t"
-            "muls %B[a], %B[b]"           "\n\t" /* aH bH, signed: bytes 2-3 */
-            "movw %C[p], r0"              "\n\t"
-            "mulsu %B[b], %A[a]"          "\n\t" /* bH aL, signed x unsigned: bytes 1-3 */
-            "sbc %D[p], %[z]"             "\n\t" /* C = sign of the partial product */
-            "add %B[p], r0"               "\n\t"
-            "adc %C[p], r1"               "\n\t"
-            "adc %D[p], %[z]"             "\n\t"
-            "mulsu %B[a], %A[b]"          "\n\t" /* aH bL */
-            "sbc %D[p], %[z]"             "\n\t"
-            "add %B[p], r0"               "\n\t"
-            "adc %C[p], r1"               "\n\t"
-            "adc %D[p], %[z]"             "\n\t"
+    __asm__(OMB_AVR201_MUL16
             "clr r1"                      /* avr-gcc's zero register */
             : [p] "=&r"(p), [z] "=&r"(zero)
             : [a] "a"(a), [b] "a"(b)); /* "a": r16..r23, what muls and mulsu accept */
@@ -204,6 +208,80 @@ OMB_INLINE int32_t omb_mac_sat(int32_t acc, int16_t a, int16_t b)
 {
     return omb_add_sat32_small(acc, omb_mul16(a, b));
 }
+
+/* sum_j g_j v_j over j = 0..7, each partial sum saturated to int32 in turn (acc =
+ * omb_mac_sat(acc, g_j, v_j) from acc = 0; a zero g_j is skipped, as adding 0 leaves acc as
+ * it is): a row of the law for gains of any size. The portable form is that chain. On the
+ * ATmega2560 each term is omb_mac_sat_v: omb_mul16's product, then a 32-bit add whose
+ * overflow flag V says the true sum left int32 (V is set only when both addends have one
+ * sign and the wrapped sum the other), and then the true sum is beyond INT32_MAX when the
+ * wrapped one is negative, else below INT32_MIN: omb_add_sat32's result without its
+ * compares (compared with the chain of the int64 reference on the chip and the host:
+ * tests/c/fixed_props.c). */
+#if defined(__AVR__) && defined(__AVR_HAVE_MUL__) && !defined(OMB_PORTABLE_MUL) &&            \
+    defined(__GNUC__)
+#define OMB_DOT8_ASM 1 /* omb_dot8_sat's terms are assembly */
+/* acc + a b saturated to int32 (omb_add_sat32 of omb_mul16): see omb_dot8_sat */
+OMB_INLINE int32_t omb_mac_sat_v(int32_t acc, int16_t a, int16_t b)
+{
+    int32_t p;
+    uint8_t zero;
+    __asm__(OMB_AVR201_MUL16
+            "clr r1"                      "\n\t"
+            "add %A[acc], %A[p]"          "\n\t"
+            "adc %B[acc], %B[p]"          "\n\t"
+            "adc %C[acc], %C[p]"          "\n\t"
+            "adc %D[acc], %D[p]"          "\n\t"
+            "brvc 3f"                     "\n\t"
+            "ldi %A[acc], 0"              "\n\t" /* overflow: INT32_MIN or INT32_MAX */
+            "ldi %B[acc], 0"              "\n\t"
+            "ldi %C[acc], 0"              "\n\t"
+            "sbrs %D[acc], 7"             "\n\t"
+            "rjmp 4f"                     "\n\t"
+            "ldi %A[acc], 0xFF"           "\n\t" /* wrapped negative: the sum is positive */
+            "ldi %B[acc], 0xFF"           "\n\t"
+            "ldi %C[acc], 0xFF"           "\n\t"
+            "ldi %D[acc], 0x7F"           "\n\t"
+            "rjmp 3f"                     "\n\t"
+            "4: ldi %D[acc], 0x80"        "\n\t"
+            "3:"
+            : [acc] "+d"(acc), [p] "=&r"(p), [z] "=&r"(zero)
+            : [a] "a"(a), [b] "a"(b));
+    return acc;
+}
+/* written out (-Os keeps a loop): constant offsets for every g_j and v_j */
+#define OMB_DOT8_TERM(j)                                                                      \
+    if (g[j] != 0) {                                                                          \
+        acc = omb_mac_sat_v(acc, g[j], v[j]);                                                 \
+    }
+OMB_INLINE int32_t omb_dot8_sat(const int16_t g[8], const int16_t v[8])
+{
+    int32_t acc = 0;
+    OMB_DOT8_TERM(0)
+    OMB_DOT8_TERM(1)
+    OMB_DOT8_TERM(2)
+    OMB_DOT8_TERM(3)
+    OMB_DOT8_TERM(4)
+    OMB_DOT8_TERM(5)
+    OMB_DOT8_TERM(6)
+    OMB_DOT8_TERM(7)
+    return acc;
+}
+#undef OMB_DOT8_TERM
+#else
+#define OMB_DOT8_ASM 0
+OMB_INLINE int32_t omb_dot8_sat(const int16_t g[8], const int16_t v[8])
+{
+    int32_t acc = 0;
+    uint8_t j;
+    for (j = 0; j < 8u; j++) {
+        if (g[j] != 0) {
+            acc = omb_mac_sat(acc, g[j], v[j]);
+        }
+    }
+    return acc;
+}
+#endif
 
 /*
  * Scaling down by 2^s, rounded half up (ties towards +infinity). No shift of a negative value

@@ -66,10 +66,20 @@ def run(args: argparse.Namespace) -> int:
         target.write_text(header)
         result["header"] = str(target)
     if args.params is not None:  # the same set as the board's parameters (docs/parameters.md)
-        from omburo.host.firmware.params import format_param_file, params_from_header
+        from omburo.host.firmware.params import (
+            format_param_file,
+            out_of_range,
+            params_from_header,
+        )
 
+        values = params_from_header(header)
+        refused = out_of_range(values)  # the board would refuse these: no file of them
+        if refused:
+            for line in refused:
+                print(f"omburo design: --params: the board refuses {line}", file=sys.stderr)
+            return 1
         note = f"the gain design of {args.config} (omburo design --params)"
-        args.params.write_text(format_param_file(params_from_header(header), note))
+        args.params.write_text(format_param_file(values, note))
         result["params"] = str(args.params)
     emit(result, args.json, _text)
     return 0

@@ -351,6 +351,28 @@ def read_param_file(path: str | Path) -> dict[str, int]:
     return out
 
 
+def out_of_range(values: dict[str, int]) -> list[str]:
+    """The values of a parameter set the board would refuse (each outside its range in the
+    table, as app_param_write's range check), one line per parameter naming it and the
+    range; empty when the board takes every one.
+
+    Parameters
+    ----------
+    values
+        Words by parameter name (the names of the table).
+
+    Returns
+    -------
+    list of str
+        ``"NAME WORD: outside its range [MIN, MAX]"`` in the table's order.
+    """
+    return [
+        f"{p.name} {values[p.name]}: {REASONS['range']} [{p.min}, {p.max}]"
+        for p in PARAMS
+        if p.name in values and not p.min <= values[p.name] <= p.max
+    ]
+
+
 # The gains header's macro of each omb_config_t field (controller.c OMB_CONFIG_INIT).
 _FIELD_MACROS = {
     "gain": "OMB_GAIN_INIT", "pi_kp": "OMB_PI_KP_INIT", "pi_ki": "OMB_PI_KI_INIT",

@@ -9,8 +9,9 @@ and around one float-to-fixed conversion of an IMU angle, then around the steps 
 velocity reference ramps towards a command (the case where psidot_ref is formed again), the
 first steps after arming, a velocity-tracking trajectory of 1,500 steps, and the same
 trajectory and random steps with configurations the board's parameters can set: gains alone
-(the gains step), a limit too, every parameter at the end of its range that costs most with
-coupled gains, and with gains of any size (the bounded step, which reads its configuration).
+(the gains step), a limit too, every parameter at the end of its range that costs most
+(decoupled gains: the board refuses coupled ones), and with the gains at the ends of their
+range (the bounded step, which reads its configuration).
 The target is the max over every step with the firmware's configuration; the other kinds'
 maxima are reported beside it.
 """
@@ -80,24 +81,39 @@ CASES = {
 TARGET = 2000
 
 
-def measure_cases(defines: list[str]) -> dict[str, np.ndarray]:
+# core_cycles.c's marker of the kind of step omb_core_configure picked (controller.c)
+KINDS = {50: "run time", 51: "constant", 52: "gains", 53: "bounded"}
+
+
+def measure_kinds(defines: list[str]) -> tuple[dict[str, np.ndarray], dict[str, set[str]]]:
     """Cycles of each step of each case of core_cycles.c built with defines, and
-    ``"conversion"``: each float-to-fixed angle conversion (markers 2 to 3)."""
+    ``"conversion"``: each float-to-fixed angle conversion (markers 2 to 3); and the kinds
+    of step each case's steps ran (the kind marked last before each of its steps)."""
     starts = {start: name for name, (start, _) in CASES.items()}
     ends = {end: name for name, (_, end) in CASES.items()}
     got: dict[str, list[int]] = {name: [] for name in [*CASES, "conversion"]}
+    kinds: dict[str, set[str]] = {name: set() for name in CASES}
     open_at: dict[str, int] = {}
     last2 = None
+    kind = None
     for cycle, value in markers(defines):
+        if value in KINDS:
+            kind = KINDS[value]
         if value in starts:
             open_at[starts[value]] = cycle
+            kinds[starts[value]].add(str(kind))
         if value in ends and ends[value] in open_at:
             got[ends[value]].append(cycle - open_at.pop(ends[value]))
         if value == 2:
             last2 = cycle
         elif value == 3 and last2 is not None:
             got["conversion"].append(cycle - last2)
-    return {name: np.array(v) for name, v in got.items()}
+    return {name: np.array(v) for name, v in got.items()}, kinds
+
+
+def measure_cases(defines: list[str]) -> dict[str, np.ndarray]:
+    """Cycles of each step of each case of core_cycles.c built with defines (measure_kinds)."""
+    return measure_kinds(defines)[0]
 
 
 def measure(defines: list[str]) -> tuple[np.ndarray, np.ndarray]:
@@ -106,16 +122,16 @@ def measure(defines: list[str]) -> tuple[np.ndarray, np.ndarray]:
     return m["station"], m["conversion"]
 
 
-def figures() -> dict[str, float | int | bool]:
+def figures() -> dict[str, float | int | bool | str]:
     """The step's figures: median and max cycles of each case (fixed point), the max over
     every step of the firmware's configuration against the target, the float build's
     station-keeping figures and their ratio, the conversion."""
-    m = measure_cases([])
+    m, kinds = measure_kinds([])
     fstep, _ = measure(["-DOMB_FLOAT_LAW"])
     step = m["station"]
     firmware_cases = ["station", "ramp", "first_after_arm", "trajectory"]
     worst = max(int(m[c].max()) for c in firmware_cases)
-    f: dict[str, float | int | bool] = {
+    f: dict[str, float | int | bool | str] = {
         "step_cycles_median": int(np.median(step)),
         "step_cycles_max": worst,
         "step_us_median": float(np.median(step) / F_CPU * 1e6),
@@ -129,6 +145,7 @@ def figures() -> dict[str, float | int | bool]:
             f[f"{prefix}_cycles_median"] = int(np.median(m[case]))
         f[f"{prefix}_cycles_max_case"] = int(m[case].max())
         f[f"{prefix}_count"] = int(m[case].size)
+        f[f"{prefix}_kind"] = " + ".join(sorted(kinds[case]))
     f.update(
         {
             "float_step_cycles_median": int(np.median(fstep)),
@@ -188,11 +205,11 @@ def main(argv: list[str] | None = None) -> None:
          "the stress steps with those gains and another fall limit: the bounded step, which"
          " reads its whole configuration"),
         ("stress_params_coupled", "core step with every parameter changed, random words, median",
-         "coupled gains (all 16 nonzero, rows below 2^16), the largest velocity limits, a"
-         " mirrored motor, the differenced speed: the bounded step"),
+         "own-axis gains halved (the board refuses coupled ones), the largest velocity limits,"
+         " a mirrored motor, the differenced speed: the bounded step"),
         ("stress_params_saturating", "core step with gains of any size, random words, median",
-         "the same with rows summing beyond 2^16 (the saturating sum): the bounded step's"
-         " worst case"),
+         "the same with own-axis gains at the ends of their range (rows beyond 2^16: the"
+         " saturating terms), the other motor mirrored, the servo's speed: the bounded step"),
     ]  # fmt: skip
     for case, name, note in rows:
         med, mx = f[f"{case}_step_cycles_median"], f[f"{case}_step_cycles_max_case"]

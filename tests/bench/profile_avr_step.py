@@ -4,12 +4,13 @@ Not a benchmark of its own (run_all.py runs bench_*.py only): it copies
 firmware/core/controller.c into a temporary folder with a GPIOR0 marker between the parts
 of omb_core_step, builds tests/c/core_cycles.c against the copy as bench_avr_step.py does,
 and prints the median cycles of each part of the station-keeping steps (the firmware's
-configuration: the step with it as constants). Each marker costs a cycle or two and changes the
+configuration: the step with it as constants), or of another case of bench_avr_step.py
+(--case). Each marker costs a cycle or two and changes the
 register allocation a little, so the parts add up to a little more than the whole step.
 The markers are placed by the lines they follow: if controller.c changes, this script says
 which line it no longer finds.
 
-Run: .venv/bin/python tests/bench/profile_avr_step.py [--json]
+Run: .venv/bin/python tests/bench/profile_avr_step.py [--case CASE] [--json]
 """
 
 from __future__ import annotations
@@ -25,11 +26,12 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+from bench_avr_step import CASES as STEP_CASES
 from bench_avr_step import FW, markers
 
 # (line of omb_core_step, marker before it, marker after it)
 PLACES = [
-    ("    jumped = motor_speeds(c, g, s, enc_fresh);", 10, 11),
+    ("    jumped = motor_speeds(c, g, kind, s, enc_fresh);", 10, 11),
     ("    trapezoid(c, g, kind, moved);", 12, 13),
     (
         "    psidot_reference(c, g, kind, moved); /* psidot_ref follows vel_ref, held or not */",
@@ -60,6 +62,16 @@ PARTS = [
     ((16, 24), "torque map T^T u, goal-torque words, commanded torque"),
     ((24, 2), "return"),
 ]
+# --case: (start, end) marker of bench_avr_step.py's case (its CASES: core_cycles.c)
+CASES = {
+    "station": STEP_CASES["station"],
+    "ramp": STEP_CASES["ramp"],
+    "stress": STEP_CASES["stress"],
+    "gains": STEP_CASES["stress_gains"],
+    "limit": STEP_CASES["stress_runtime_cfg"],
+    "coupled": STEP_CASES["stress_params_coupled"],
+    "saturating": STEP_CASES["stress_params_saturating"],
+}
 MARK_H = "#include <avr/io.h>\n#define OMB_MARK(n) (GPIOR0 = (n))\n"
 
 
@@ -83,12 +95,15 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--json", action="store_true", help="print one JSON object")
     ap.add_argument(
         "--case",
-        choices=["station", "ramp"],
+        choices=list(CASES),
         default="station",
-        help="the station-keeping steps (default) or those while the reference ramps",
+        help="the station-keeping steps (default), those while the reference ramps, or the"
+        " random words of bench_avr_step.py with the firmware's configuration (stress), gains"
+        " set (gains), a limit too (limit), every parameter changed (coupled) or gains of any"
+        " size (saturating)",
     )
     args = ap.parse_args(argv)
-    first, last = (1, 2) if args.case == "station" else (4, 5)
+    first, last = CASES[args.case]
     with tempfile.TemporaryDirectory() as d:
         tmp = Path(d)
         marks = markers(["-include", str(tmp / "mark.h")], instrumented(tmp))

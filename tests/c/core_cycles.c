@@ -19,9 +19,11 @@
  *  38, 39 the random steps again with those gains and a fall limit of its own: the
  *         parameters' step (a limit or option set on the board)
  *  40, 41 the random steps with every parameter changed, each at the end of its range that
- *         costs most: coupled gains (every column nonzero, rows summing below 2^16), the
- *         largest velocity limits, a mirrored motor, the differenced speed
- *  42, 43 the same with gains of any size (rows summing beyond 2^16: the saturating sum)
+ *         costs most: decoupled gains (coupled ones are refused: firmware/app/params.c),
+ *         the largest velocity limits, a mirrored motor, the differenced speed
+ *  42, 43 the same with gains at the ends of their range (rows summing beyond 2^16: the
+ *         saturating terms), the other motor mirrored, the servo's speed
+ *  50-53 after omb_core_init and each omb_core_configure: the kind of step it picked
  *  32, 33 2,000 steps of random and edge sensor words (any angle short of a fall, rates and
  *         speed words of any bits, encoder jumps and wraps) with a new velocity command in
  *         a fifth of them, the firmware's configuration: the data-dependent paths
@@ -168,6 +170,25 @@ static void trajectory(uint8_t before, uint8_t after)
     }
 }
 
+/* The marker of the kind of step omb_core_configure picked (controller.h): 50 the run-time
+ * step, 51 constant, 52 gains, 53 bounded; each case's steps run the last one marked */
+static uint8_t kind_marker(void)
+{
+    if (core.cfg_const) {
+        return 51;
+    }
+    if (core.cfg_gains) {
+        return 52;
+    }
+    return core.cfg_bounded ? 53 : 50;
+}
+
+static void configure(const omb_config_t *cfg)
+{
+    omb_core_configure(&core, cfg);
+    GPIOR0 = kind_marker();
+}
+
 int main(void)
 {
     volatile float angle = 0.01f; /* volatile: the conversion runs at run time */
@@ -175,6 +196,7 @@ int main(void)
     int16_t q;
     uint16_t k;
     omb_core_init(&core);
+    GPIOR0 = kind_marker();
     omb_core_arm(&core);
     for (k = 0; k < 20; k++) {
         sens.theta[0] = (int16_t)(100 + k);
@@ -229,18 +251,20 @@ int main(void)
     }
     cfg.pi_kp[0] = (int16_t)(cfg.pi_kp[0] + 100);
     cfg.pi_ki[1] = (int16_t)(cfg.pi_ki[1] + 3);
-    omb_core_configure(&core, &cfg);
+    configure(&cfg);
     trajectory(34, 35);
     stress(36, 37);
     cfg.fall_limit = (int16_t)(cfg.fall_limit - 100); /* and a limit: the parameters' step */
-    omb_core_configure(&core, &cfg);
+    configure(&cfg);
     stress(38, 39);
     /* every parameter away from its default, at the far end of its range where that costs
-     * most (firmware/app/params.c): coupled gains (all 16 nonzero) whose rows sum below
-     * 2^16, then (42, 43) gains of any size (the saturating sum) */
+     * most (firmware/app/params.c): the law's own-axis gains halved (the off-block ones are
+     * 0, the only value the board takes), a mirrored motor, the differenced speed; then
+     * (42, 43) own-axis gains at the ends of their range (rows beyond 2^16: the saturating
+     * terms saturate), the other motor mirrored, the servo's speed */
     for (k = 0; k < 8u; k++) {
-        cfg.gain[0][k] = (int16_t)(k & 1u ? 1000 - (int16_t)k : cfg.gain[0][k] / 2);
-        cfg.gain[1][k] = (int16_t)(k & 1u ? cfg.gain[1][k] : 500 + (int16_t)k);
+        cfg.gain[0][k] = (int16_t)(k & 1u ? 0 : cfg.gain[0][k] / 2);
+        cfg.gain[1][k] = (int16_t)(k & 1u ? cfg.gain[1][k] : 0);
     }
     cfg.corr_max = 12868;
     cfg.vel_max[0] = cfg.vel_max[1] = OMB_VEL_BOUND;
@@ -250,21 +274,21 @@ int main(void)
     cfg.imu_stale_limit = cfg.enc_stale_limit = 125;
     cfg.motor_dir[0] = -1;
     cfg.speed_from_servo = 0;
-    omb_core_configure(&core, &cfg);
+    configure(&cfg);
     stress(40, 41);
     for (k = 0; k < 8u; k++) {
-        cfg.gain[0][k] = (int16_t)(k % 3u ? 32767 : -32767);
-        cfg.gain[1][k] = (int16_t)(k % 2u ? 30000 : -20000);
+        cfg.gain[0][k] = (int16_t)(k & 1u ? 0 : (k % 3u ? 32767 : -32767));
+        cfg.gain[1][k] = (int16_t)(k & 1u ? (k % 3u ? 30000 : -20000) : 0);
     }
     cfg.motor_dir[0] = 1;
     cfg.motor_dir[1] = -1;
     cfg.speed_from_servo = 1;
-    omb_core_configure(&core, &cfg);
+    configure(&cfg);
     stress(42, 43);
     omb_config_default(&cfg);
     cfg.pi_kp[0] = cfg.pi_kp[1] = 0;
     cfg.pi_ki[0] = cfg.pi_ki[1] = 0;
-    omb_core_configure(&core, &cfg);
+    configure(&cfg);
     trajectory(30, 31);
     cli();
     sleep_cpu();

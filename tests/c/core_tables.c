@@ -30,6 +30,14 @@ static int16_t speed_ref(uint16_t word, int8_t dir)
                                    UINT32_C(1023) * OMB_SPEED_MUL);
 }
 
+static int16_t diff_ref(int16_t delta)
+{
+    return omb_shr_round16_bounded(omb_mul16(delta, OMB_DIFF_MUL), OMB_DIFF_SHIFT,
+                                   UINT32_C(2048) * OMB_DIFF_MUL);
+}
+
+static uint8_t seen_diff[(4097u + 7u) / 8u]; /* deltas -2048..2048 covered, one bit each */
+
 static int16_t tau_ref(int16_t units)
 {
     return omb_shr_round16_bounded(omb_mul16(units, OMB_GOAL_TO_TAU_MUL), OMB_GOAL_TO_TAU_SHIFT,
@@ -43,6 +51,8 @@ int main(void)
     uint32_t words = 0;
     uint32_t speed_bad = 0;
     uint32_t tau_bad = 0;
+    uint32_t diff_bad = 0;
+    uint16_t diff_covered = 0;
     uint16_t covered = 0;
     uint16_t k;
     int16_t lim;
@@ -111,10 +121,40 @@ int main(void)
             }
         }
     }
+    /* the differenced speed (speed_from_servo 0): every difference of the 12-bit position
+     * in a period, each motor direction, through the step (disarmed: the speeds are still
+     * computed) */
+    for (d = 0; d < 2; d++) {
+        omb_core_init(&core);
+        g = core.cfg;
+        g.speed_from_servo = 0;
+        g.motor_dir[0] = (int8_t)(d ? -1 : 1);
+        omb_core_configure(&core, &g);
+        s.flags = OMB_ENC_FRESH;
+        for (k = 0; k < 4096u; k++) {
+            int16_t delta;
+            uint16_t bit;
+            s.enc_pos[0] = 1000u;
+            omb_core_step(&core, &s, &out);
+            s.enc_pos[0] = (uint16_t)((1000u + k) & 4095u);
+            omb_core_step(&core, &s, &out);
+            delta = core.enc_delta[0];
+            if (core.w[0] != diff_ref(delta)) {
+                diff_bad++;
+            }
+            bit = (uint16_t)(delta + 2048);
+            if (bit <= 4096u && !(seen_diff[bit >> 3] & (1u << (bit & 7u)))) {
+                seen_diff[bit >> 3] = (uint8_t)(seen_diff[bit >> 3] | (1u << (bit & 7u)));
+                diff_covered++;
+            }
+        }
+    }
     vp_hex(words, 8);
     vp_hex(speed_bad, 8);
     vp_hex(covered, 8);
     vp_hex(tau_bad, 8);
+    vp_hex(diff_covered, 8);
+    vp_hex(diff_bad, 8);
     vp_char('\n');
     vp_end();
     return 0;

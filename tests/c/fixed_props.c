@@ -98,7 +98,7 @@ static int32_t ref_mac_sat(int32_t acc, int16_t a, int16_t b)
 /* omb_mul16 (inline hardware multiply on the AVR), omb_mac_sat and omb_add_sat32_small
  * (their fast path for |acc| < 2^30) and the 16-bit saturating add and subtract (compiler
  * built-ins; add/adc and a branch on V on the AVR) over edge operands and accumulators,
- * then pseudo-random ones. */
+ * then pseudo-random ones; omb_dot8_sat over rows of them. */
 static void check_products(void)
 {
     static const int16_t edge[] = {INT16_MIN, INT16_MIN + 1, -256, -255, -1, 0, 1, 127, 128,
@@ -139,6 +139,23 @@ static void check_products(void)
         if (omb_sub_sat16(a, b) != ref_sat16((int32_t)a - b)) bad |= 4;
         /* omb_add_sat32_small: any acc, |p| <= 2^30 */
         if (omb_add_sat32_small(acc, omb_mul16(a, b)) != ref_mac_sat(acc, a, b)) bad |= 8;
+        n++;
+    }
+    /* omb_dot8_sat (assembly on the AVR) against the chain of ref_mac_sat: rows of edge
+     * operands (which saturate and come back), rows with zero gains, random rows */
+    for (i = 0; i < 200; i++) {
+        int16_t g[8];
+        int16_t v[8];
+        int32_t want = 0;
+        for (j = 0; j < 8; j++) {
+            uint32_t r = lcg(&seed);
+            uint8_t sel = (uint8_t)(r >> 29);
+            uint8_t nedge = (uint8_t)(sizeof(edge) / sizeof(edge[0]));
+            g[j] = sel < 2 ? 0 : (sel < 5 ? edge[(r >> 8) % nedge] : (int16_t)(r >> 12));
+            v[j] = sel & 1u ? edge[(r >> 4) % nedge] : (int16_t)r;
+            want = ref_mac_sat(want, g[j], v[j]);
+        }
+        if (omb_dot8_sat(g, v) != want) bad |= 32;
         n++;
     }
     /* omb_shl16_of: x << t for every t = 1..7, x at the edges of its range and random */

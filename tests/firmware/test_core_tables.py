@@ -14,6 +14,7 @@ def test_tables_equal_the_arithmetic_on_host_and_avr() -> None:
     # 3 configurations (each motor mirrored through omb_core_configure, and the defaults,
     # which the step runs with as constants) x 4096 words checked, no speed mismatch; all
     # 2047 goal-torque values -1023..1023 reached (limit 0..1023, leaning either way), no
-    # torque mismatch
-    assert host == [f"{3 * 4096:08x} {0:08x} {2047:08x} {0:08x}"]
+    # torque mismatch; every encoder difference -2048..2048 (4097, either motor direction)
+    # differenced into a speed, no mismatch
+    assert host == [f"{3 * 4096:08x} {0:08x} {2047:08x} {0:08x} {4097:08x} {0:08x}"]
     assert avr == host

@@ -126,6 +126,47 @@ def test_out_of_range_and_unknown_are_refused_with_the_reason() -> None:
     assert r.ok
 
 
+def test_coupled_gains_are_refused_by_the_board() -> None:
+    """Every off-block gain (row 1 on the axis-2 columns, row 2 on the axis-1 columns) is
+    refused with the range reason, whatever its sign, and the core keeps the zero; an own
+    column's gain is taken (docs/parameters.md: the plant decouples, and the decoupled step
+    is the one within the cycle budget). Planted bug: GAIN_LIM giving GAIN_MAX to every
+    column lets K1_TH2 = 1 through and fails the first assert."""
+    rig = disarmed_rig()
+    off = [p for p in prm.PARAMS if p.index < 16 and (p.index % 8) % 2 != p.index // 8]
+    assert [p.name for p in off] == ["K1_TH2", "K1_DTH2", "K1_DPHI2", "H1_PSI2",
+                                     "K2_TH1", "K2_DTH1", "K2_DPHI1", "H2_PSI1"]  # fmt: skip
+    for p in off:
+        for value in (1, -1, 32767):
+            r = ask(rig, prm.set_command(p.index, value), prm.CMD_PARAM_SET)
+            assert prm.RESULT_NAMES[r.result] == "range", (p.name, value)
+    assert all(rig.fw.app.core.cfg.gain[0][j] == 0 for j in (1, 3, 5, 7))
+    assert all(rig.fw.app.core.cfg.gain[1][j] == 0 for j in (0, 2, 4, 6))
+    r = ask(rig, prm.set_command(K1_TH1.index, 32767), prm.CMD_PARAM_SET)
+    assert r.ok
+
+
+def test_the_design_writes_no_set_the_board_refuses(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """A design whose set holds a value the board refuses (here an off-block gain planted
+    into the header's parameters) writes no parameter file, exits 1 and names it; the
+    design as it is passes that check (test above: design --params exits 0)."""
+    from omburo.host.cli import main
+
+    real = prm.params_from_header
+
+    def coupled(text: str) -> dict[str, int]:
+        return {**real(text), "K2_TH1": 7}
+
+    monkeypatch.setattr(prm, "params_from_header", coupled)
+    out = tmp_path / "design.param"
+    assert main(["design", "--params", str(out)]) == 1
+    assert not out.exists()
+    assert "K2_TH1 7: outside its range [0, 0]" in capsys.readouterr().err
+    assert prm.out_of_range(real((ROOT / "firmware/core/gains_generated.h").read_text())) == []
+
+
 def test_while_armed_only_safe_parameters_change() -> None:
     rig = Rig()
     rig.boot()
