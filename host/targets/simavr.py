@@ -114,16 +114,25 @@ def _latencies(imu_times: list[float], commands: list[float], byte_s: float) -> 
     the byte to simavr's receiver (its stop bit is in then: tests/sim_hw/test_avr_board.py), not the
     device's wire time. The feed spaces bytes by simavr's 11-bit byte time, so over a 38-byte
     packet the chip gets the last byte ~4,000 cycles after the wire's (10-bit) end, a lag of
-    the simulator that is no part of the firmware's latency."""
+    the simulator that is no part of the firmware's latency.
+
+    A packet whose last byte arrived before the run's first torque command is left out, as
+    `_bus_times` leaves out the first period: it reached the chip while the firmware was
+    still booting (its servo set-up on the bus), and the first step after arming answers it
+    when the boot ends, not when it arrived (measured: a packet that ended 50 us before the
+    boot's last read was sent, answered 0.70 ms after it; every later packet ~0.42 ms)."""
     out: list[float] = []
     if not imu_times:  # no IMU byte reached the chip (an IMU link that drops every byte)
         return out
     starts = np.array(commands)
+    booted = starts[0] if len(starts) else np.inf  # the first torque command
     times = np.array(imu_times)
     nxt = np.append(times[1:], np.inf)
     for e, following in zip(times, nxt, strict=True):
         if following - e <= 1.5 * byte_s:
             continue  # not the last byte of a packet
+        if e < booted:
+            continue  # a packet of the boot
         later = starts[(starts > e) & (starts < following)]
         if len(later):
             out.append(float(later[0] - e))

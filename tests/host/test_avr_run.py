@@ -127,3 +127,17 @@ def test_the_avr_binary_keeps_station_by_the_papers_criteria_and_its_pi_removes_
     drift = make_target("host").run(sc.with_(pi_enabled=False), 0)
     gone = float(np.hypot(*drift.xy[-1]))
     assert gone > 0.3, f"without its PI the host build is only {gone * 100:.1f} cm away"
+
+
+def test_the_latency_leaves_out_a_packet_of_the_boot() -> None:
+    """IMU packets of 38 bytes (11 us apart) ending at 1.0, 9.0 and 17.0 ms; torque commands
+    at 1.7 (the first: after the boot), 9.4 and 17.4 ms. The first packet reached the chip
+    while it booted, and the first step after arming answers it late: it is not a latency
+    of the control loop (host/targets/simavr.py `_latencies`), the other two are 0.4 ms each.
+    Exact up to float rounding of the differences (1e-12 s)."""
+    from omburo.host.targets import simavr
+
+    byte = 11e-6
+    imu = sorted(end - k * byte for end in (1.0e-3, 9.0e-3, 17.0e-3) for k in range(38))
+    lat = simavr._latencies(imu, [1.7e-3, 9.4e-3, 17.4e-3], byte)
+    assert lat == pytest.approx([0.4e-3, 0.4e-3], abs=1e-12)
