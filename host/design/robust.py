@@ -32,12 +32,14 @@ import numpy as np
 import scipy.linalg
 
 from omburo.host.design.checks import ENCODER_AGE_S, IMU_LAG_S
+from omburo.host.design.inputs import default_toml_dict
 from omburo.host.design.model import WheelServo, gear_matrix, zoh
 from omburo.sim_hw.devices import drivetrain as _drive
 from omburo.sim_hw.devices.mx64_bus import WHEEL_MODE_K_NM_S_PER_RAD
 from omburo.sim_hw.plant.params import MX64, PlantParams
 
-DT = 0.008  # the control period the wheel gains are for (design.rate_hz = 125)
+# the control period the [wheel] gains are for: host/gains.toml's design.rate_hz, one definition
+DT = 1.0 / default_toml_dict()["design"]["rate_hz"]
 SUBSTEPS = 32  # lifting grid per period (0.25 ms; the encoder age is a whole number of them)
 
 
