@@ -1280,6 +1280,14 @@ static void held_output(omb_core_t *c, omb_output_t *out)
     torque_off(out);
 }
 
+/* Steps 3-4: the trapezoid, then psidot_ref and its advance (held or not) */
+OMB_INLINE void references(omb_core_t *c, const omb_config_t *g, uint8_t kind)
+{
+    uint8_t moved = trapezoid_moves(c, g, kind);
+    trapezoid(c, g, kind, moved);
+    psidot_reference(c, g, kind, moved);
+}
+
 /* g: the configuration's limits, directions and speed source; k: its gains (see kind) */
 OMB_INLINE void core_step(omb_core_t *c, const omb_config_t *g, const omb_config_t *k, uint8_t kind,
                           const omb_sensors_t *s, omb_output_t *out)
@@ -1287,7 +1295,9 @@ OMB_INLINE void core_step(omb_core_t *c, const omb_config_t *g, const omb_config
     uint8_t imu_fresh = (uint8_t)((s->flags & OMB_IMU_FRESH) != 0);
     uint8_t enc_fresh = (uint8_t)((s->flags & OMB_ENC_FRESH) != 0);
     uint8_t fault;
+#ifdef OMB_FLOAT_LAW
     uint8_t moved;
+#endif
     uint8_t jumped; /* a motor's advance jumped (held_body) */
 
     c->imu_age = imu_fresh ? 0 : (uint8_t)(c->imu_age < 255 ? c->imu_age + 1 : 255);
@@ -1321,9 +1331,9 @@ OMB_INLINE void core_step(omb_core_t *c, const omb_config_t *g, const omb_config
         return;
     }
 
+#ifdef OMB_FLOAT_LAW
     moved = trapezoid_moves(c, g, kind);
     trapezoid(c, g, kind, moved);
-#ifdef OMB_FLOAT_LAW
     (void)moved; /* the float law forms psidot_ref every step */
     (void)kind;
     (void)k;
@@ -1332,11 +1342,30 @@ OMB_INLINE void core_step(omb_core_t *c, const omb_config_t *g, const omb_config
         held_output(c, out);
     }
 #else
-    psidot_reference(c, g, kind, moved); /* psidot_ref follows vel_ref, held or not */
-    if (held_body(c, s, jumped)) {
-        held_output(c, out);
+    /* The held check may come before the trapezoid and the references or after them:
+     * those read and write neither held, the PI state nor out, so the numbers are the
+     * same. Its place is chosen per kind by the register allocation it gives (max on
+     * random words, tests/bench/bench_avr_step.py, docs/avr.md): in the steps that read
+     * their limits, first, with the references in each branch, so that neither jumped nor
+     * its result lives across them (bounded 2,173 / 2,170 / 2,165 -> 2,088 / 2,074 /
+     * 2,080); in the constant step first, its result kept (1,931 -> 1,921); in the gains
+     * step after them, as before (first: 1,964 -> 1,978). */
+    if (!OMB_LIMITS_CONST(kind)) {
+        if (held_body(c, s, jumped)) {
+            references(c, g, kind);
+            held_output(c, out);
+        } else {
+            references(c, g, kind);
+            fixed_law(c, g, k, kind, s, out);
+        }
     } else {
-        fixed_law(c, g, k, kind, s, out);
+        uint8_t held = kind == OMB_KIND_CONST ? held_body(c, s, jumped) : 0;
+        references(c, g, kind);
+        if (kind == OMB_KIND_CONST ? held : held_body(c, s, jumped)) {
+            held_output(c, out);
+        } else {
+            fixed_law(c, g, k, kind, s, out);
+        }
     }
 #endif
     out->torque_on = 1;
@@ -1383,13 +1412,17 @@ OMB_INLINE void core_step(omb_core_t *c, const omb_config_t *g, const omb_config
  * no if-conversion: bounded -17 to -18 (constant +13, not taken there); no forward propagation
  * on trees and no cross-jumping: bounded a further -26 to -32, before its saturating rows in
  * assembly; with those, no cross-jumping alone is better (2,216, 2,603, 2,583 against 2,250,
- * 2,640, 2,614 with both: a limit set, coupled gains, any gains). Host builds: none. */
+ * 2,640, 2,614 with both: a limit set, coupled gains, any gains). Since the held check comes
+ * first in the bounded step (core_step), no hoisting by register pressure there too: 2,088 /
+ * 2,074 / 2,080 -> 2,065 / 2,052 / 2,058 (a limit set, every parameter, gains at their
+ * ends). Host builds: none. */
 #if defined(__AVR__) && defined(__GNUC__) && !defined(__clang__)
 #define OMB_OPT_CONST                                                                          \
     __attribute__((optimize("rename-registers", "no-ira-hoist-pressure", "no-tree-pre")))
 #define OMB_OPT_GAINS __attribute__((optimize("rename-registers", "no-ira-hoist-pressure")))
 #define OMB_OPT_BOUNDED                                                                        \
-    __attribute__((optimize("rename-registers", "no-if-conversion", "no-crossjumping")))
+    __attribute__((optimize("rename-registers", "no-if-conversion", "no-crossjumping",          \
+                            "no-ira-hoist-pressure")))
 #else
 #define OMB_OPT_CONST
 #define OMB_OPT_GAINS
