@@ -904,6 +904,34 @@ OMB_INLINE int16_t tau_below(int16_t lim)
     return t < INT16_MIN ? INT16_MIN : (int16_t)t;
 }
 
+/* The goal units of each torque that torque_axis multiplies (those within tau_below(lim) ..
+ * tau_above(lim), at most the largest limit's: tau_below(1023) .. tau_above(1023)), when
+ * that range lies within -OMB_TAU_UNITS_HALF .. OMB_TAU_UNITS_HALF - 1 (torque mode's
+ * constants; wheel mode's range is twice as wide and keeps the product), at entry tau +
+ * OMB_TAU_UNITS_HALF: round(tau OMB_TAU_MUL / 2^OMB_TAU_SHIFT), the number the product and
+ * omb_shr_round16_bounded give (entry by entry: tests/c/core_tables.c). 26 KB of flash for
+ * a product and its rounding a motor (-36 cycles on the constant step, -45 on the gains
+ * step, -12 on the bounded one: tests/bench/bench_avr_step.py). */
+#define OMB_TAU_UNITS_HALF 6656
+/* tau_above(1023) and -tau_below(1023) in the preprocessor's arithmetic */
+#define OMB_TAU_ABOVE_MAX_PP                                                                  \
+    (((1024L << OMB_TAU_SHIFT) - (1L << (OMB_TAU_SHIFT - 1)) - 1) / OMB_TAU_MUL)
+#define OMB_TAU_BELOW_MAX_PP                                                                  \
+    (((1023L << OMB_TAU_SHIFT) + (1L << (OMB_TAU_SHIFT - 1))) / OMB_TAU_MUL)
+#if OMB_TAU_ABOVE_MAX_PP < OMB_TAU_UNITS_HALF && OMB_TAU_BELOW_MAX_PP <= OMB_TAU_UNITS_HALF
+#define OMB_TAU_TABLE 1
+#define OMB_TAU_UNITS_ENTRY(k)                                                                \
+    OMB_CONST_ROUND_SAT16(((k) - OMB_TAU_UNITS_HALF) * (long long)OMB_TAU_MUL, OMB_TAU_SHIFT),
+static const int16_t k_tau_units[2 * OMB_TAU_UNITS_HALF] OMB_TABLE_ATTR = {
+    OMB_REP2048(OMB_TAU_UNITS_ENTRY, 0) OMB_REP2048(OMB_TAU_UNITS_ENTRY, 2048)
+    OMB_REP2048(OMB_TAU_UNITS_ENTRY, 4096) OMB_REP2048(OMB_TAU_UNITS_ENTRY, 6144)
+    OMB_REP2048(OMB_TAU_UNITS_ENTRY, 8192) OMB_REP2048(OMB_TAU_UNITS_ENTRY, 10240)
+    OMB_REP1024(OMB_TAU_UNITS_ENTRY, 12288)};
+#undef OMB_TAU_UNITS_ENTRY
+#else
+#define OMB_TAU_TABLE 0
+#endif
+
 /* step 8 for motor i: tau (Q5.10 N m) -> goal units within +-lim -> MX-64 word. A torque
  * beyond [below, above] (tau_above, tau_below of lim) is the limit without the product;
  * within, the rounded product is within +-lim and needs no clamp: the same units. */
@@ -916,8 +944,12 @@ OMB_INLINE void torque_axis(const omb_config_t *g, uint8_t kind, omb_output_t *o
     } else if (tau < below) {
         units = (int16_t)-lim;
     } else {
+#if OMB_TAU_TABLE
+        units = OMB_TABLE_READ16(k_tau_units, tau + OMB_TAU_UNITS_HALF); /* within: above */
+#else
         units = omb_shr_round16_bounded(omb_mul16(tau, OMB_TAU_MUL), OMB_TAU_SHIFT,
                                         UINT32_C(32768) * OMB_TAU_MUL);
+#endif
     }
     out->goal_torque[i] = goal_torque_word16(omb_beta_to_servo(units, motor_dir_of(g, kind, i)));
     /* the torque actually commanded, back in Q5.10 N m */

@@ -8,8 +8,10 @@
  * the step with the compiled-in configuration as constants; with and without
  * the bits above 10 set) and, with the torque limit at each 0..1023 and the body leaning
  * either way, through every goal-torque value, and compares the step's w and tau with the
- * product and rounding of fixed.h. It prints: words checked, speed mismatches, goal values
- * covered (of 2047), torque mismatches.
+ * product and rounding of fixed.h; then every torque the step may convert to goal units by
+ * a product (in torque mode a table: controller.c k_tau_units). It prints: words checked,
+ * speed mismatches, goal values covered (of 2047), torque mismatches, differences covered,
+ * their mismatches, torques converted, their mismatches.
  */
 #include "core/controller.h"
 #include "core/fixed.h"
@@ -53,6 +55,8 @@ int main(void)
     uint32_t tau_bad = 0;
     uint32_t diff_bad = 0;
     uint16_t diff_covered = 0;
+    uint16_t units_checked = 0;
+    uint32_t units_bad = 0;
     uint16_t covered = 0;
     uint16_t k;
     int16_t lim;
@@ -149,12 +153,47 @@ int main(void)
             }
         }
     }
+    /* the goal units of every torque torque_axis may multiply (controller.c k_tau_units in
+     * torque mode, the product in wheel mode): the bounded step with u1 = u0 = theta (row 0
+     * theta's gain 1, every other gain 0, no PI), so that motor 1's torque is theta; every
+     * theta -6656..6655 within a fall limit of 2^14 - 1, the torque limit 1023 */
+    omb_core_init(&core);
+    g = core.cfg;
+    for (k = 0; k < 8u; k++) {
+        g.gain[0][k] = 0;
+        g.gain[1][k] = 0;
+    }
+    g.gain[0][0] = (int16_t)(1 << OMB_GAIN_FRAC);
+    g.pi_kp[0] = g.pi_kp[1] = 0;
+    g.pi_ki[0] = g.pi_ki[1] = 0;
+    g.fall_limit = 16383;
+    g.torque_limit = 1023;
+    omb_core_configure(&core, &g);
+    omb_core_arm(&core);
+    s.theta[1] = 0;
+    s.dtheta[0] = s.dtheta[1] = 0;
+    s.flags = OMB_IMU_FRESH | OMB_ENC_FRESH;
+    for (k = 0; k < 13312u; k++) {
+        int16_t t = (int16_t)((int16_t)k - 6656);
+        int16_t units;
+        int16_t ref = omb_shr_round_sat16(omb_mul16(t, OMB_TAU_MUL), OMB_TAU_SHIFT);
+        s.theta[0] = t;
+        omb_core_step(&core, &s, &out);
+        units = dxl_sm_decode(out.goal_torque[0]);
+        ref = ref > 1023 ? 1023 : (ref < -1023 ? -1023 : ref);
+        units_checked = (uint16_t)(units_checked + (out.torque_on && core.cfg_bounded));
+        if (units != ref) {
+            units_bad++;
+        }
+    }
     vp_hex(words, 8);
     vp_hex(speed_bad, 8);
     vp_hex(covered, 8);
     vp_hex(tau_bad, 8);
     vp_hex(diff_covered, 8);
     vp_hex(diff_bad, 8);
+    vp_hex(units_checked, 8);
+    vp_hex(units_bad, 8);
     vp_char('\n');
     vp_end();
     return 0;
