@@ -3,7 +3,7 @@
 Not a benchmark of its own (run_all.py runs bench_*.py only): it copies
 firmware/core/controller.c into a temporary folder with a GPIOR0 marker between the parts
 of omb_core_step, builds tests/c/core_cycles.c against the copy as bench_avr_step.py does,
-and prints the median cycles of each part of the station-keeping steps (the firmware's
+and prints the median and max cycles of each part of the station-keeping steps (the firmware's
 configuration: the step with it as constants), or of another case of bench_avr_step.py
 (--case). Each marker costs a cycle or two and changes the
 register allocation a little, so the parts add up to a little more than the whole step.
@@ -29,30 +29,23 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from bench_avr_step import CASES as STEP_CASES
 from bench_avr_step import FW, markers
 
-# (line of omb_core_step, marker before it, marker after it)
+# (line of core_step or of what it inlines, marker before it, marker after it)
 PLACES = [
-    ("    jumped = motor_speeds(c, g, kind, s, enc_fresh);", 10, 11),
-    ("    trapezoid(c, g, kind, moved);", 12, 13),
-    (
-        "    psidot_reference(c, g, kind, moved); /* psidot_ref follows vel_ref, held or not */",
-        None,
-        21,
-    ),
+    ("    motor_speeds(c, g, kind, s, enc_fresh);", 10, 11),
+    ("    if (!OMB_LIMITS_CONST(kind)) {", 12, None),
     ("    position_pi(c, g, k, kind);", 22, 14),
     ("    c->pos_err[0] = omb_clamp_pos(", 18, None),
     ("    e0 = omb_shr_round16_bounded(", 19, None),
     ("        c->theta_corr[0] = pi_axis(c, k, kind, 0, e0, lim, ilim);", 20, None),
     ("        law_rows(k, kind, c->law_form, v, out->u);", 15, 16),
-    ("        fixed_law(c, g, k, kind, s, out);", None, 24),
+    ("            torque_axis(g, kind, out, t1, lim, above, below, 1);", None, 24),
 ]
 # (from marker, to marker): the part of the step between them (1 and 2: core_cycles.c's)
 PARTS = [
     ((1, 10), "call, sensor ages, encoder unwrap (eq. 1)"),
-    ((10, 11), "motor speeds from the present-speed words"),
+    ((10, 11), "motor speeds"),
     ((11, 12), "supervisor (fall, stale sensors)"),
-    ((12, 13), "trapezoid"),
-    ((13, 21), "velocity references and their advance"),
-    ((21, 22), "held-body check"),
+    ((12, 22), "held-body check, trapezoid, velocity references and their advance"),
     ((22, 18), "measured advance (eq. 2)"),
     ((18, 19), "position error update"),
     ((19, 20), "PI inputs scaled"),
@@ -114,13 +107,22 @@ def main(argv: list[str] | None = None) -> None:
         if inside:
             gaps[(v0 if v0 != first else 1, v1 if v1 != last else 2)].append(c1 - c0)
     parts = {name: int(np.median(gaps[key])) for key, name in PARTS}
+    worst = {name: int(np.max(gaps[key])) for key, name in PARTS}
     if args.json:
-        print(json.dumps({"parts_cycles": parts, "total_with_markers": sum(parts.values())}))
+        print(
+            json.dumps(
+                {
+                    "parts_cycles": parts,
+                    "parts_cycles_max": worst,
+                    "total_with_markers": sum(parts.values()),
+                }
+            )
+        )
         return
-    print("| part | cycles |\n|---|---|")
+    print("| part | median | max |\n|---|---|---|")
     for name, cycles in parts.items():
-        print(f"| {name} | {cycles} |")
-    print(f"| all parts (markers included) | {sum(parts.values())} |")
+        print(f"| {name} | {cycles} | {worst[name]} |")
+    print(f"| all parts (markers included) | {sum(parts.values())} | {sum(worst.values())} |")
 
 
 if __name__ == "__main__":

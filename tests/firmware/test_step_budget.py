@@ -63,8 +63,8 @@ def test_every_case_ran_one_kind_the_parameters_can_select(
             marks=pytest.mark.xfail(
                 strict=True,
                 reason="issue 29, open: the bounded step (any limit, direction or speed "
-                "source set as a parameter; coupled gains are refused) takes up to 2,173 "
-                "cycles (docs/avr.md)",
+                "source set as a parameter; coupled gains are refused) takes up to 2,053 "
+                "cycles, 2,009 in wheel mode (docs/avr.md)",
             ),
         ),
     ],
