@@ -1541,6 +1541,12 @@ void omb_core_step(omb_core_t *c, const omb_sensors_t *s, omb_output_t *out)
     const omb_core_t *f;
     OMB_OPAQUE(b);
     f = (const omb_core_t *)(b - offsetof(omb_core_t, cfg_const));
+    /* the bounded step's flag first: it is the kind with the least margin (-10 cycles on it,
+     * +5 on the others: tests/bench/bench_avr_step.py) */
+    if (f->cfg_bounded) {
+        step_bounded(c, f->bounded_copy, s, out);
+        return;
+    }
     if (f->cfg_const) {
         step_const(c, s, out);
         OMB_EST_NOTE(c, s, out);
@@ -1549,10 +1555,6 @@ void omb_core_step(omb_core_t *c, const omb_sensors_t *s, omb_output_t *out)
     if (f->cfg_gains) {
         step_gains(c, s, out);
         OMB_EST_NOTE(c, s, out);
-        return;
-    }
-    if (f->cfg_bounded) {
-        step_bounded(c, f->bounded_copy, s, out);
         return;
     }
 #endif
