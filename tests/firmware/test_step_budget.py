@@ -20,6 +20,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from omburo.host.firmware.facts import ACTUATION_WHEEL
+
 ROOT = Path(__file__).resolve().parents[2]
 
 pytestmark = pytest.mark.skipif(shutil.which("avr-gcc") is None, reason="needs avr-gcc")
@@ -61,10 +63,11 @@ def test_every_case_ran_one_kind_the_parameters_can_select(
         pytest.param(
             "bounded",
             marks=pytest.mark.xfail(
+                not ACTUATION_WHEEL,
                 strict=True,
-                reason="issue 29, open: the bounded step (any limit, direction or speed "
-                "source set as a parameter; coupled gains are refused) takes up to 2,053 "
-                "cycles, 2,009 in wheel mode (docs/avr.md)",
+                reason="issue 29, open in torque mode: the bounded step (any limit, direction "
+                "or speed source set as a parameter; coupled gains are refused) takes up to "
+                "2,043 cycles there, 1,999 in wheel mode (docs/avr.md)",
             ),
         ),
     ],
@@ -73,8 +76,8 @@ def test_the_worst_step_of_each_kind_is_within_the_budget(
     measured: tuple[dict[str, np.ndarray], dict[str, set[str]]], kind: str
 ) -> None:
     """The largest step of every case that ran `kind` is at most BUDGET cycles. The bounded
-    kind is over it (an expected failure, strict: when a change brings it within, this
-    test says so and the mark must go)."""
+    kind is within it in wheel mode and over it in torque mode (there an expected failure,
+    strict: when a change brings it within, this test says so and the mark must go)."""
     cycles, kinds = measured
     worst = {case: int(cycles[case].max()) for case, ran in kinds.items() if ran == {kind}}
     assert worst, f"no case ran the {kind} step"
