@@ -29,10 +29,10 @@
  *   motor.speed_from_servo = True
  *   motor.friction_ff_Nm = 0.0
  *   motor.friction_ff_speed_rad_s = 0.2227
- *   wheel.k_x = [-190.1, -0.0732, -0.4]
+ *   wheel.k_x = [-190.1, -1.5, -0.4]
  *   wheel.k_y = [-194.0, -15.04, -0.0392]
  *   wheel.kp = [1.0, 0.6625]
- *   wheel.ki = [0.15, 0.3484]
+ *   wheel.ki = [0.3, 0.3484]
  *   wheel.gain_frac = 8
  *   wheel.acc_max = [0.25, 0.15]
  *   wheel.corr_max_deg = 24.0

@@ -1,0 +1,76 @@
+"""Wheel mode on the 25 degree slope (docs/controller.md, "The 25 degree slope in wheel
+mode"): the committed [wheel] gains hold it on the realistic robot, and the gains before
+them, which let the release drive both motors to their speed limit, do not.
+
+Runs only in a wheel-mode build (``motor.mode = "wheel"`` in host/gains.toml, then
+``omburo design --write``): in a torque-mode build the law's output is a torque and the
+[wheel] gains are not compiled in.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import pytest
+
+from omburo.host.design.gains import design
+from omburo.host.design.inputs import inputs_from_dict, read_toml
+from omburo.host.experiments.scenarios import incline
+from omburo.host.firmware.app import FirmwareApp
+from omburo.host.firmware.core import configure
+from omburo.host.firmware.facts import ACTUATION_WHEEL
+from omburo.host.targets import fil
+from omburo.host.targets.metrics import LEAN_TOLERANCE_DEG
+
+pytestmark = pytest.mark.skipif(
+    not ACTUATION_WHEEL, reason="a wheel-mode build (motor.mode = 'wheel', omburo design --write)"
+)
+
+# The [wheel] X-axis gains before this design (docs/controller.md): the body-rate gain
+# -0.0732 and the integral 0.15 rad per (m s).
+BEFORE = {"k_x": [-190.1, -0.0732, -0.4], "ki": [0.15, 0.3484]}
+
+
+def _core_config(**wheel: Any) -> dict[str, Any]:
+    """The core's run-time configuration for host/gains.toml with ``wheel`` changed."""
+    doc = read_toml()
+    doc["wheel"].update(wheel)
+    d = design(inputs_from_dict(doc))
+    return {
+        "gain": d.gain_int,
+        "pi_kp": d.pi_int["kp"],
+        "pi_ki": d.pi_int["ki"],
+        "corr_max": d.consts["CORR_MAX"],
+    }
+
+
+def _slope(seed: int) -> dict[str, Any]:
+    sc = incline(25.0).with_(profile="realistic")
+    return fil.run_fil(sc, seed=seed).metrics()
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_the_committed_wheel_gains_hold_the_25_degree_slope(seed: int) -> None:
+    """Held (no fall, the last 10 s within the paper's 4.5 cm: criteria.py) with the lean
+    within the criterion's 1 degree of eq. (13); two seeds, since the gains before held
+    some seeds' slopes and fell on others."""
+    m = _slope(seed)
+    assert not m["fell"] and m["held"]
+    assert abs(m["lean_deg"] - m["lean_eq13_deg"]) <= LEAN_TOLERANCE_DEG
+
+
+def test_the_gains_before_fall_on_it(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The same run with the gains before, set in the core at boot (omb_core_configure, as
+    a parameter change does): the release drives the wheel motor to its speed limit and the
+    robot falls (docs/controller.md: core fault fall_pitch at 2.1 s). The check above would
+    not catch a design that went back to them if this did not fall."""
+    cfg = _core_config(**BEFORE)
+
+    class Configured(FirmwareApp):
+        def __init__(self, *args: Any, **kwargs: Any) -> None:
+            super().__init__(*args, **kwargs)
+            configure(self.app.core, **cfg)
+
+    monkeypatch.setattr(fil, "FirmwareApp", Configured)
+    m = _slope(0)
+    assert m["fell"] and not m["held"]
