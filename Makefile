@@ -19,10 +19,10 @@ DEBIAN_PACKAGES := gcc-avr avr-libc binutils-avr avrdude simavr libsimavr-dev li
                    arduino-core-avr clang libclang-rt-14-dev llvm
 OUT := out
 
-.PHONY: help setup debian test test-sanitized demo bench lint clean generate check-generated
+.PHONY: help setup debian test test-modes test-sanitized demo bench lint clean generate check-generated
 help:
 	@echo "make demo    run the main job and write its plots to $(OUT)/"
-	@echo "make test    lint, unit/property/integration tests, sanitized C, short fuzz"
+	@echo "make test    lint, unit/property/integration tests, the other actuation mode, sanitized C, short fuzz"
 	@echo "make setup   create .venv (omburo command in .venv/bin) and install toolchains"
 	@echo "make bench   measure speed and memory figures into docs/benchmarks.md"
 	@echo "make firmware  build the ATmega2560 image (build/avr/omburo.elf, .hex); prints flash and RAM"
@@ -65,8 +65,19 @@ check-generated: $(STAMP)
 test: setup lint
 	$(VPY) -m pytest -n 2 -q -m "not realtime"
 	$(VPY) -m pytest -q -m realtime -p no:cacheprovider
+	$(MAKE) --no-print-directory test-modes
 	$(MAKE) --no-print-directory test-sanitized
 	$(MAKE) --no-print-directory fuzz-short
+
+# The law of the actuation mode host/gains.toml does not choose (motor.mode) has tests of its
+# own (marked torque_law or wheel_law; skipped on the other build): they run here on a build of
+# that mode, its gains header generated from the same file into build/modes/ and the firmware's
+# C compiled with it (OMBURO_ACTUATION, host/design/variant.py).
+test-modes: $(STAMP)
+	@other=$$($(VPY) -m omburo.host.design.variant) && \
+	echo "test-modes: the $$other law's tests on the $$other build" && \
+	OMBURO_ACTUATION=$$other $(VPY) -m pytest -n 2 -q -m "$${other}_law and not realtime" -p no:cacheprovider; \
+	rc=$$?; [ $$rc -eq 0 ] || [ $$rc -eq 5 ] # 5: that mode's law has no tests of its own
 
 # The C again, built with ASan and UBSan (sim_hw/ffi/extensions.py SANITIZE: the first report
 # ends the run) into $(ASAN_DIR), from the same source lists as the package build: the

@@ -66,3 +66,25 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
         name = f"{rel}::{item.name.split('[')[0]}"
         if rel in SIM_C_TESTS and name not in SIM_C_LEFT_OUT:
             item.add_marker(pytest.mark.sim_c)
+
+
+# A test of one actuation mode's law as such (the goal-torque map, the torque law's linear
+# closed loop) is marked `torque_law` or `wheel_law`; on a build of the other mode it is
+# skipped here, and `make test-modes` runs it on a build of its own mode
+# (OMBURO_ACTUATION=MODE, host/design/variant.py), so it runs in CI whatever
+# host/gains.toml's motor.mode is.
+LAW_MARKERS = {"torque_law": False, "wheel_law": True}
+
+
+def pytest_runtest_setup(item: pytest.Item) -> None:
+    wanted = [w for m, w in LAW_MARKERS.items() if item.get_closest_marker(m) is not None]
+    if not wanted:
+        return
+    from omburo.host.firmware.facts import ACTUATION_WHEEL
+
+    if wanted[0] != ACTUATION_WHEEL:
+        mode = "wheel" if wanted[0] else "torque"
+        pytest.skip(
+            f"a test of the {mode} law: this build is of the other mode; `make test-modes` "
+            f"runs it on the {mode} build (OMBURO_ACTUATION={mode})"
+        )

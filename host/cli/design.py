@@ -39,7 +39,8 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError("--write and --check exclude each other")
     if not Path(args.config).is_file():
         raise UsageError(f"--config: no file {args.config}")
-    inputs = _design.load_inputs(args.config)  # a refused key: ValueError naming it, exit 2
+    # a refused key: ValueError naming it, exit 2
+    inputs = _design.load_inputs(args.config, mode=args.mode)
     d = _design.design(inputs)
     header = _design.render_header(d)
     result = _design.to_json(d)
@@ -95,6 +96,9 @@ def register(subparsers: Any) -> None:
     p.add_argument(
         "--header", type=output_file, default=str(_design.HEADER_PATH), help="generated C header"
     )
+    p.add_argument("--mode", choices=("torque", "wheel"),
+                   help="motor.mode in place of the file's (the other mode's variant: "
+                   "host/design/variant.py)")  # fmt: skip
     p.add_argument("--write", action="store_true", help="write the header")
     p.add_argument("--check", action="store_true", help="exit 1 if the header differs")
     p.add_argument("--params", type=output_file, metavar="FILE",

@@ -396,9 +396,21 @@ def read_toml(path: Path | None = None) -> dict[str, Any]:
         raise ValueError(f"{path}: not valid TOML: {exc}") from None
 
 
-def load_inputs(path: Path | None = None) -> DesignInputs:
-    """:func:`inputs_from_dict` of the file at ``path`` (default ``host/gains.toml``)."""
-    return inputs_from_dict(read_toml(path))
+def load_inputs(path: Path | None = None, mode: str | None = None) -> DesignInputs:
+    """:func:`inputs_from_dict` of the file at ``path`` (default ``host/gains.toml``).
+
+    Parameters
+    ----------
+    path : Path, optional
+        The design file; default ``host/gains.toml``.
+    mode : {"torque", "wheel"}, optional
+        ``motor.mode`` in place of the file's: the same file's design for the other actuation
+        mode (host/design/variant.py builds it; its tests run on it). Default: the file's.
+    """
+    data = read_toml(path)
+    if mode is not None:
+        data = {**data, "motor": {**data.get("motor", {}), "mode": mode}}
+    return inputs_from_dict(data)
 
 
 def default_toml_dict() -> dict[str, Any]:

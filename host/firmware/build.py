@@ -12,6 +12,9 @@ Two ways to build:
   (with ``--sanitize``: ``-fsanitize=address,undefined``) into ``DIR/_firmware_ext*.so``; the
   loader (``omburo.host.firmware.loader``) uses it when ``OMBURO_FFI_DIR`` names that folder. The
   tests run that way a second time under the sanitizers (libasan preloaded, see Makefile).
+
+With ``OMBURO_ACTUATION=MODE`` set, either way compiles the firmware for that actuation mode:
+its generated header (host/design/variant.py) goes in with ``-include`` and into the stamp.
 """
 
 from __future__ import annotations
@@ -80,6 +83,10 @@ ext = SimpleNamespace(**runpy.run_path(str(ROOT / "sim_hw" / "ffi" / "extensions
 # ASan and UBSan: the one definition of the flags, shared with the simulator's extensions
 SANITIZE = list(ext.SANITIZE)
 
+# The other actuation mode's build (OMBURO_ACTUATION=MODE): its generated gains header
+# in place of the checkout's (host/design/variant.py), by path like the stamps
+variant = SimpleNamespace(**runpy.run_path(str(ROOT / "host" / "design" / "variant.py")))
+
 
 def sources_present() -> bool:
     """True where the firmware's sources are beside this script (a checkout)."""
@@ -91,6 +98,8 @@ def source_stamp(dirs: list[str] = SOURCE_DIRS) -> str:
     too: options.h, static_assert.h), this script."""
     files = [*firmware_sources(dirs), *firmware_headers(dirs), *sorted(FIRMWARE.glob("*.h"))]
     files.append(Path(__file__).resolve())
+    header = variant.variant_header()  # OMBURO_ACTUATION's mode: its header is a source too
+    files += [] if header is None else [header]
     files += RUNNER if "app" in dirs else []
     return ext.source_stamp(files, ROOT)
 
@@ -141,8 +150,8 @@ def check_firmware_warnings(dirs: list[str] = SOURCE_DIRS) -> None:
     no code); raise RuntimeError with the compiler's messages if any warning comes."""
     cc = shlex.split(sysconfig.get_config_var("CC") or "cc")
     runner = [str(RUNNER[0])] if "app" in dirs else []
-    cmd = [*cc, *WARNINGS, "-fsyntax-only", f"-I{FIRMWARE}", *map(str, firmware_sources(dirs)),
-           *runner]  # fmt: skip
+    cmd = [*cc, *WARNINGS, *variant.cflags(), "-fsyntax-only", f"-I{FIRMWARE}",
+           *map(str, firmware_sources(dirs)), *runner]  # fmt: skip
     proc = subprocess.run(cmd, capture_output=True, text=True)
     if proc.returncode != 0:
         raise RuntimeError(f"the firmware's C fails its warnings:\n{proc.stderr}")
@@ -162,7 +171,7 @@ def make_ffi(
     includes += '\n#include "runner.h"' if runner else ""
     includes += ext.stamp_source(source_stamp(dirs))
     check_firmware_warnings(dirs)
-    flags = [*EXTENSION_WARNINGS, "-O2"] + (SANITIZE if sanitize else [])
+    flags = [*EXTENSION_WARNINGS, "-O2", *variant.cflags()] + (SANITIZE if sanitize else [])
     sources = firmware_sources(dirs) + (RUNNER[:1] if runner else [])
     ffi.set_source(
         module_name,

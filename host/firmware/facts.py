@@ -58,6 +58,10 @@ CONTROL_RATE_HZ: float = 1e6 / CONTROL_PERIOD_US
 ACTUATION_WHEEL: bool = bool(_constant("OMB_ACTUATION_WHEEL"))
 """True: the core's goal words are Moving Speed (32, wheel mode); False: Goal Torque (71)
 (gains_generated.h, from host/gains.toml's motor.mode)."""
+ACTUATION_MODE: str = "wheel" if ACTUATION_WHEEL else "torque"
+"""The build's actuation mode by its motor.mode name: the design of this build is
+``load_inputs(mode=ACTUATION_MODE)`` (host/design/inputs.py; host/design/variant.py builds the
+mode host/gains.toml does not choose)."""
 
 ANGLE_FRAC: int = _constant("OMB_ANGLE_FRAC")
 """theta, theta_corr: Q2.13 rad (fixed.h)."""
@@ -80,6 +84,8 @@ APP_FAULT_NAMES: dict[int, str] = enum_names("enum app_fault", "APP_FAULT_")
 """Why the application stopped: none, core, imu_timeout, ... (app.h)."""
 
 __all__ = [
+    "ACTUATION_MODE",
+    "ACTUATION_WHEEL",
     "ANGLE_FRAC",
     "APP_FAULT_NAMES",
     "APP_STATE_NAMES",
