@@ -60,19 +60,21 @@ def build_elf(robot: Path | None = None, dxl_timeout_us: int | None = None) -> P
     return ROOT / "build" / folder / "omburo.elf"
 
 
-# the torque command: SYNC WRITE (Protocol 1.0) to all servos from Goal Torque (addr 71)
+# the torque command: SYNC WRITE (Protocol 1.0) to all servos of the goal words, from Goal
+# Torque (addr 71) in torque mode or Moving Speed (addr 32) in wheel mode (motor.mode; the
+# paper's controller runs in wheel mode too): either, so that the image's own mode decides
 _TORQUE_COMMAND = HEADER + bytes([BROADCAST_ID])
-_GOAL_TORQUE = BY_KEY["goal_torque"].address
+_GOAL_ADDRESSES = (BY_KEY["goal_torque"].address, BY_KEY["moving_speed"].address)
 
 
 def _torque_commands(sent: list[tuple[int, int]]) -> list[float]:
-    """When the chip wrote the first byte of each goal-torque sync write: FF FF FE, LEN,
-    0x83, 71 in the bus bytes it sent (cycle of each byte's UDR write)."""
+    """When the chip wrote the first byte of each goal-word sync write: FF FF FE, LEN,
+    0x83, 71 or 32 in the bus bytes it sent (cycle of each byte's UDR write)."""
     data = bytes(b for _, b in sent)
     out = []
     i = data.find(_TORQUE_COMMAND)
     while 0 <= i < len(data) - 5:
-        if data[i + 4] == Instruction.SYNC_WRITE and data[i + 5] == _GOAL_TORQUE:
+        if data[i + 4] == Instruction.SYNC_WRITE and data[i + 5] in _GOAL_ADDRESSES:
             out.append(sent[i][0] / F_CPU)
         i = data.find(_TORQUE_COMMAND, i + 1)
     return out
