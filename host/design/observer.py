@@ -261,7 +261,7 @@ if __name__ == "__main__":
     np.set_printoptions(precision=5, suppress=True, linewidth=150)
     o = design()
     print("As", o.As, "Ex", o.Ex, "Bs", o.Bs, "M", o.M, "poles", o.poles(), sep="\n")
-    K = gains.design(gains.load_inputs()).K_used
+    K = gains.design(gains.load_inputs(mode="torque")).K_used  # the torque law's gains
     print("lifted loop radius (no PI), IMU lag 5..9 ms; robot's armature 0 | 0.0119:")
     for lag in (0.005, 0.007, 0.009):
         r = [loop_radius(o, K, armature_kgm2=a, imu_lag_s=lag) for a in (0.0, ARMATURE_KGM2)]

@@ -16,10 +16,13 @@ from pathlib import Path
 
 import pytest
 
+from omburo.host.design import variant
+
 ROOT = Path(__file__).resolve().parents[2]
 FIRMWARE = ROOT / "firmware"
 C_DIR = ROOT / "tests" / "c"
-FLAGS = ["-std=c99", "-Wall", "-Wextra", "-Werror"]
+# with OMBURO_ACTUATION set, the firmware's C for that mode (host/design/variant.py)
+FLAGS = ["-std=c99", "-Wall", "-Wextra", "-Werror", *variant.cflags()]
 # simavr 1.6 colours each line of UART output: ESC[32m text ESC[0m, its '\n' shown as "."
 _AVR_LINE = re.compile(r"\x1b\[32m(.*?)\.?$")
 

@@ -10,6 +10,7 @@ import math
 import pytest
 
 from omburo.host.firmware.app import PORT_DXL, PORT_IMU, PORT_TELEMETRY, FirmwareApp
+from omburo.host.firmware.facts import ACTUATION_WHEEL
 from omburo.host.firmware.telemetry import TelemetryStream
 
 engine = pytest.importorskip("omburo.sim_hw.devices.engine")
@@ -91,9 +92,13 @@ def test_boot_and_balance_against_the_simulated_robot() -> None:
     # the released tilt is caught: under 1 degree over the last second (from 2 degrees)
     late = [max(abs(a), abs(b)) for t, a, b in loop.tilt if t > 2.0]
     assert max(late) < 1.0, max(late)
-    # the servos were configured as the app says
+    # the servos were configured as the app says, for the build's actuation mode: torque
+    # control mode on (Goal Torque 71), or off with both Angle Limits 0 (wheel mode: Moving
+    # Speed 32; docs/controller.md, "Actuation mode")
     for s in loop.eng.servos:
-        assert s.get("torque_control_mode_enable") == 1
+        assert s.get("torque_control_mode_enable") == (0 if ACTUATION_WHEEL else 1)
+        if ACTUATION_WHEEL:
+            assert s.get("cw_angle_limit") == 0 and s.get("ccw_angle_limit") == 0
         assert s.get("status_return_level") == 1
         assert s.get("return_delay_time") == 0
     counters = steps[-1].counters

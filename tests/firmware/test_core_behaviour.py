@@ -11,12 +11,13 @@ from hypothesis import strategies as st
 
 from omburo.host.design import gains as gd
 from omburo.host.firmware.core import BOTH_FRESH, ENC_FRESH, IMU_FRESH, Core
+from omburo.host.firmware.facts import ACTUATION_MODE
 from omburo.host.firmware.loader import ffi, lib
 from omburo.host.firmware.reference_law import ReferenceController
 
 pytestmark = pytest.mark.ffi
 
-DESIGN = gd.design(gd.load_inputs())
+DESIGN = gd.design(gd.load_inputs(mode=ACTUATION_MODE))  # the build's design
 INP = DESIGN.inputs
 
 
@@ -31,7 +32,9 @@ def test_trapezoid_ramps_at_the_acceleration_limit() -> None:
     core.set_velocity(0.4, -0.1)
     ref = ReferenceController(DESIGN)
     vx = []
-    for _ in range(150):
+    # the ramp to 0.4 m/s at the mode's acc_max (torque 0.5, wheel 0.25 m/s^2: 100 or 200
+    # periods), then 50 periods of flat top
+    for _ in range(math.ceil(0.4 / INP.acc_max[0] / INP.dt) + 50):
         still(core)
         ref.trapezoid(np.array([0.4, -0.1]))
         vx.append(core.vel_ref[0])

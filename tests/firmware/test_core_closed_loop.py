@@ -20,9 +20,10 @@ from omburo.host.firmware.core import Core, goal_word_to_units, to_fix
 from omburo.sim_hw.devices import motor
 from omburo.sim_hw.plant.params import MX64
 
-pytestmark = pytest.mark.ffi
+# the torque law's own loop (goal-torque words applied as torques): on the torque build
+pytestmark = [pytest.mark.ffi, pytest.mark.torque_law]
 
-DESIGN = gd.design(gd.load_inputs())
+DESIGN = gd.design(gd.load_inputs(mode="torque"))
 P = DESIGN.inputs.plant
 DT = DESIGN.inputs.dt
 TAU_UNIT = MX64.torque_per_amp_Nm_per_A * gd.GOAL_UNIT_A

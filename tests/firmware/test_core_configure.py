@@ -133,7 +133,8 @@ def test_constant_step_only_for_velocities_within_the_defaults_limits() -> None:
     core.configure(vel_max=(32767, 32767))
     core.arm()
     core.set_velocity(4.0, 0.0)  # beyond the defaults' 0.5 m/s
-    for _ in range(200):
+    # twice the periods the ramp takes to the defaults' limit at the mode's acc_step
+    for _ in range(2 * vmax[0] // core.raw.cfg.acc_step[0]):
         core.step_raw(0, 0, 0, 0, 0, 0, 0, 0)
     assert core.raw.vel_ref[0] > vmax[0]
     core.configure(vel_max=vmax)

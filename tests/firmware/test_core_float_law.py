@@ -67,6 +67,12 @@ def s16(v: int) -> int:
     return v - 0x10000 if v >= 0x8000 else v
 
 
+# The trajectory is sized for the torque law's gains: on the wheel law's (about 190 rad/s
+# per rad of tilt) two thirds of its steps saturate the goal word, and the comparison would
+# mean little; a wheel-mode trajectory is not written yet.
+pytestmark = pytest.mark.torque_law
+
+
 @pytest.fixture(scope="module")
 def both() -> tuple[list[list[int]], list[list[int]]]:
     return run([]), run(["-DOMB_FLOAT_LAW"])

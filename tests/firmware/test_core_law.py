@@ -24,12 +24,13 @@ from hypothesis import strategies as st
 
 from omburo.host.design import gains as gd
 from omburo.host.firmware.core import Core, goal_word_to_units
+from omburo.host.firmware.facts import ACTUATION_MODE
 from omburo.host.firmware.loader import ffi, lib
 from omburo.host.firmware.reference_law import ReferenceController
 
 pytestmark = pytest.mark.ffi
 
-DESIGN = gd.design(gd.load_inputs())
+DESIGN = gd.design(gd.load_inputs(mode=ACTUATION_MODE))  # the build's design
 REF = ReferenceController(DESIGN)
 LSB = np.array(gd.COLUMN_LSB)
 U_LSB = gd.TORQUE_LSB
@@ -68,6 +69,7 @@ def test_fixed_law_within_q_format_bound(x: list[int], corr: list[int], psi: lis
     assert np.all(np.abs(u_fix - u_float) <= bound), (u_fix, u_float, bound)
 
 
+@pytest.mark.torque_law  # u in N m, G = 11: wheel mode's u are speeds at its own G (8)
 def test_bound_is_not_vacuous() -> None:
     # at 1 rad / 1 rad/s the bound is ~5.6e-3 N m (format.gain_frac = 11), three orders
     # below the ~1..30 N m outputs: the comparison above would catch a wrong gain, sign or
@@ -132,6 +134,7 @@ def test_goal_torque_word_examples() -> None:
     assert lib.omb_signmag_to_int(17) == 17
 
 
+@pytest.mark.torque_law  # tau = T^T u to Goal Torque units: the torque mode's output map
 @given(u=st.lists(st.integers(-8000, 8000), min_size=2, max_size=2))
 def test_torque_map_matches_reference(u: list[int]) -> None:
     # tau = T^T u then goal units; the C rounds twice (n u2 to Q10, units): n = 4 is exact in

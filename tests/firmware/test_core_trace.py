@@ -14,6 +14,12 @@ from Present Speed to the counts' advance (controller.c advance_dir: the trace's
 speed words no longer hold the body, its random positions do); the Coulomb
 feed-forward (controller.c friction_ff) is off in the design, and the digests are those of
 the step without it (with it on they change).
+
+The trace depends on the actuation mode (motor.mode: the gains, formats and output map of
+gains_generated.h), so there is one pair of digests per mode, for the build the trace is
+compiled for (host/gains.toml's mode, or OMBURO_ACTUATION's: host/design/variant.py). The
+wheel mode's were recorded from the step as it is at their commit (the step's wheel branch
+had no digest before), so they guard it from there on.
 """
 
 from __future__ import annotations
@@ -24,11 +30,17 @@ import subprocess
 import pytest
 from avr_vectors import C_DIR, FIRMWARE, FLAGS, ROOT, build_and_run
 
+from omburo.host.design import variant
+
 CORE_SOURCES = sorted((FIRMWARE / "core").glob("*.c"))
 BUILD = ROOT / "build" / "core-trace"
 # (steps, digest) as the program prints them, in hex (vp_hex ends each number with a space)
-RECORDED_SHORT = "00000bb8  6fb94e06"  # 3,000 steps: host and ATmega2560
-RECORDED_LONG = "000493e0  6a599799"  # 300,000 steps: host, ASan and UBSan
+# per actuation mode: (3,000 steps: host and ATmega2560; 300,000 steps: host, ASan and UBSan)
+RECORDED = {
+    "torque": ("00000bb8  6fb94e06", "000493e0  6a599799"),
+    "wheel": ("00000bb8  59f2a3ac", "000493e0  7ea0e8bd"),
+}
+RECORDED_SHORT, RECORDED_LONG = RECORDED[variant.requested() or variant.file_mode()]
 
 
 def test_trace_unchanged_on_host_and_avr() -> None:

@@ -11,8 +11,10 @@ from pathlib import Path
 import pytest
 from test_app_rig import PERIOD_US, Rig
 
+from omburo.host.design.inputs import load_inputs
 from omburo.host.firmware import params as prm
 from omburo.host.firmware.app import PORT_TELEMETRY
+from omburo.host.firmware.facts import ACTUATION_MODE
 from omburo.host.firmware.loader import ffi, lib
 from omburo.host.firmware.telemetry import disarm_command
 
@@ -253,9 +255,14 @@ def test_the_design_writes_the_parameter_set_that_load_sets(tmp_path: Path) -> N
     assert prm.read_param_file(out) == {p.name: p.default for p in prm.PARAMS}
     toml = (ROOT / "host/gains.toml").read_text()
     changed = tmp_path / "gains.toml"
-    # the LQR's first state weight halved (whatever its value)
-    halved = re.sub(r"^q = \[([0-9.eE+-]+)", lambda m: f"q = [{float(m[1]) / 2}", toml,
-                    count=1, flags=re.M)  # fmt: skip
+    # the LQR's first state weight halved and the wheel law's first gain made 0.9 of itself
+    # (whatever their values): the first moves the torque mode's gains, the second the wheel
+    # mode's (half of it the design refuses)
+    halved = toml
+    for key, by in (("q", 0.5), ("k_x", 0.9)):
+        halved = re.sub(rf"^{key} = \[([0-9.eE+-]+)",
+                        lambda m, k=key, f=by: f"{k} = [{float(m[1]) * f:.6g}", halved,
+                        count=1, flags=re.M)  # fmt: skip
     changed.write_text(halved)
     assert changed.read_text() != toml, "the test's edit of gains.toml no longer applies"
     assert main(["design", "--config", str(changed), "--params", str(out)]) == 0
@@ -273,10 +280,14 @@ def test_a_bad_param_file_line_is_named(tmp_path: Path) -> None:
         prm.read_param_file(f)
 
 
+# the build's OMB_GAIN_FRAC: format.gain_frac, or wheel.gain_frac in wheel mode
+GAIN_FRAC = load_inputs(mode=ACTUATION_MODE).gain_frac
+
+
 def test_docs_table_names_every_parameter_with_its_range() -> None:
     """docs/parameters.md's table: each name (or a NAME1 .. NAME2 span of the table's
     order) with the table's type, frac and range."""
-    rows = re.findall(r"^\| (`[^|]+) \| (\w+) \| (\d+) \| (-?\d+) \| (-?\d+) \|",
+    rows = re.findall(r"^\| (`[^|]+) \| (\w+) \| (\d+|G) \| (-?\d+) \| (-?\d+) \|",
                       (ROOT / "docs/parameters.md").read_text(), re.M)  # fmt: skip
     names = [p.name for p in prm.PARAMS]
     seen = set()
@@ -287,6 +298,8 @@ def test_docs_table_names_every_parameter_with_its_range() -> None:
             listed = names[a : b + 1]
         for name in listed:
             p = prm.by_name(name)
-            assert (p.type, p.frac, p.min, p.max) == (typ, int(frac), int(lo), int(hi)), name
+            # G: the gains' OMB_GAIN_FRAC, which the actuation mode's design chooses
+            want = GAIN_FRAC if frac == "G" else int(frac)
+            assert (p.type, p.frac, p.min, p.max) == (typ, want, int(lo), int(hi)), name
             seen.add(name)
     assert seen == set(names)

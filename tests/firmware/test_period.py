@@ -24,8 +24,9 @@ ROOT = Path(__file__).resolve().parents[2]
 
 def _copy_checkout(dst: Path) -> Path:
     """The parts a build and a design need: firmware/, host/gains.toml, the cffi builder (and
-    the runner's C it builds in, host/firmware/csrc) and the source stamps it compiles in
-    (sim_hw/ffi/extensions.py)."""
+    the runner's C it builds in, host/firmware/csrc), the source stamps it compiles in
+    (sim_hw/ffi/extensions.py) and the actuation-mode variant it may build
+    (host/design/variant.py)."""
     shutil.copytree(ROOT / "firmware", dst / "firmware")
     (dst / "host" / "firmware").mkdir(parents=True)
     (dst / "sim_hw" / "ffi").mkdir(parents=True)
@@ -33,6 +34,8 @@ def _copy_checkout(dst: Path) -> Path:
     shutil.copy(ROOT / "host" / "firmware" / "build.py", dst / "host" / "firmware" / "build.py")
     shutil.copytree(ROOT / "host" / "firmware" / "csrc", dst / "host" / "firmware" / "csrc")
     shutil.copy(ROOT / "sim_hw" / "ffi" / "extensions.py", dst / "sim_hw" / "ffi" / "extensions.py")
+    (dst / "host" / "design").mkdir(parents=True)
+    shutil.copy(ROOT / "host" / "design" / "variant.py", dst / "host" / "design" / "variant.py")
     return dst
 
 
@@ -74,7 +77,7 @@ def test_a_new_rate_reaches_the_design_the_host_build_the_facts_and_the_avr_time
     header = (copy / "firmware" / "core" / "gains_generated.h").read_text()
     # the design: the period and the gains are for 100 Hz (a different discrete design)
     assert "#define OMB_CONTROL_PERIOD_US 10000\n" in header
-    assert "Gains used: discrete LQR at 100 Hz." in header
+    assert re.search(r"Gains used: .* at 100 Hz\.", header)  # either actuation mode's line
     committed = (ROOT / "firmware" / "core" / "gains_generated.h").read_text()
     refinc = re.compile(r"#define OMB_REFINC_MUL (\d+)")
     assert refinc.search(header).group(1) != refinc.search(committed).group(1)  # type: ignore[union-attr]

@@ -15,8 +15,13 @@ import pytest
 from omburo.host.cli import main
 from omburo.host.design import gains as gd
 
-BASE = gd.default_toml_dict()
+FILE = gd.default_toml_dict()
+# The torque design of host/gains.toml (motor.mode replaced, as host/design/variant.py builds
+# it): the LQR, H, PI and refusal tests below are of that design, whichever mode the file
+# chooses (the wheel mode's take the [wheel] gains as given: test_wheel_mode_*).
+BASE = {**FILE, "motor": {**FILE["motor"], "mode": "torque"}}
 DESIGN = gd.design(gd.inputs_from_dict(BASE))
+FILE_DESIGN = gd.design(gd.load_inputs())  # what firmware/core/gains_generated.h holds
 
 
 def changed(section: str, key: str, value: object) -> dict:
@@ -33,7 +38,8 @@ def manual_pi(kp: list[float], ki: list[float]) -> dict:
 
 def test_committed_header_matches_the_design() -> None:
     # gains_generated.h is generated: it must be exactly what the design produces now
-    assert gd.HEADER_PATH.read_text() == gd.render_header(DESIGN), "run `omburo design --write`"
+    header = gd.render_header(FILE_DESIGN)
+    assert gd.HEADER_PATH.read_text() == header, "run `omburo design --write`"
 
 
 def test_cli_check_and_write(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
@@ -41,13 +47,16 @@ def test_cli_check_and_write(tmp_path: Path, capsys: pytest.CaptureFixture[str])
     assert main(["design", "--header", str(target), "--check"]) == 1  # missing: differs
     assert "(differs from the design)" in capsys.readouterr().out
     assert main(["design", "--header", str(target), "--write"]) == 0
-    assert target.read_text() == gd.render_header(DESIGN)
+    assert target.read_text() == gd.render_header(FILE_DESIGN)
     assert main(["design", "--header", str(target), "--check"]) == 0
     # a successful check says so on its last line (it was silent: only the path)
     assert capsys.readouterr().out.splitlines()[-1].endswith("(matches the design)")
     target.write_text(re.sub(r"OMB_GAIN_FRAC \d+", "OMB_GAIN_FRAC 99", target.read_text()))
     assert main(["design", "--header", str(target), "--check"]) == 1
     assert "(differs from the design)" in capsys.readouterr().out
+    # --mode: the same file's design for the given actuation mode (host/design/variant.py)
+    assert main(["design", "--mode", "torque", "--header", str(target), "--write"]) == 0
+    assert target.read_text() == gd.render_header(DESIGN)
 
 
 def test_json_output() -> None:

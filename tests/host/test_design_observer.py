@@ -56,7 +56,7 @@ def test_the_observer_loop_is_stable_on_its_model_and_loses_it_to_imu_lag_on_a_l
     from omburo.host.design import gains
 
     obs = observer.design()
-    K = gains.design(gains.load_inputs()).K_used
+    K = gains.design(gains.load_inputs(mode="torque")).K_used  # a torque-mode build's law
     true_speeds = observer.loop_radius(obs, K, with_observer=False)
     assert true_speeds < 0.98
     assert abs(observer.loop_radius(obs, K) - true_speeds) < 1e-3

@@ -1,10 +1,12 @@
 """Recorded golden runs: the CSV log of a realistic and an ideal station-keeping run on the
 host target (the whole firmware against the simulated servos and IMU, lockstep) and one on
 sil, each byte for byte as recorded (tests/vectors/golden_runs.json holds the commands and
-the sha256 of their logs). A change to the simulated devices, the engine's advance, the
-firmware or the runner that was meant to leave behaviour alone leaves these digests alone;
-one that means to change a run records them again (``python tests/host/test_golden_runs.py
---record``) and says why in its commit.
+the sha256 of their logs, one set per actuation mode: the build's, ``ACTUATION_MODE``). A
+change to the simulated devices, the engine's advance, the firmware or the runner that was
+meant to leave behaviour alone leaves these digests alone; one that means to change a run
+records them again (``python tests/host/test_golden_runs.py --record``, the build's mode;
+``OMBURO_ACTUATION=MODE`` for the other, after ``python -m omburo.host.design.variant``)
+and says why in its commit.
 
 Planted bug: adding 1e-6 rad to the pitch offset of the IMU (host/targets/robot.py
 ``imu_angle_offset_rad``) fails all three (1e-12 rad did not: the firmware reads its
@@ -20,6 +22,7 @@ from pathlib import Path
 import pytest
 
 from omburo.host.cli import main
+from omburo.host.firmware.facts import ACTUATION_MODE
 
 pytestmark = [pytest.mark.ffi]
 
@@ -33,7 +36,7 @@ def _digest(args: list[str], folder: Path) -> str:
     return hashlib.sha256(log.read_bytes()).hexdigest()
 
 
-RUNS = json.loads(GOLDEN.read_text())["runs"]
+RUNS = json.loads(GOLDEN.read_text())["runs"][ACTUATION_MODE]
 
 
 @pytest.mark.parametrize("run", RUNS, ids=lambda r: " ".join(r["args"][1:]))
@@ -49,6 +52,6 @@ if __name__ == "__main__" and sys.argv[1:] == ["--record"]:
 
     data = json.loads(GOLDEN.read_text())
     with tempfile.TemporaryDirectory() as tmp:
-        for r in data["runs"]:
+        for r in data["runs"][ACTUATION_MODE]:
             r["sha256"] = _digest(r["args"], Path(tmp))
     GOLDEN.write_text(json.dumps(data, indent=2) + "\n")

@@ -269,6 +269,7 @@ def test_the_criterion_fails_runs_that_fall_or_wander() -> None:
 
 
 @pytest.mark.ffi
+@pytest.mark.torque_law  # the law's u as motor torques: a wheel build's u are speeds (None)
 def test_a_run_whose_motors_chatter_fails_on_its_torque_alone(monkeypatch, capsys) -> None:
     """The criterion that let a chattering controller pass 300 of 300 (docs/campaigns.md): a
     real run of the core (its circle well within 4.5 cm) whose motors' torques are replaced

@@ -62,7 +62,7 @@ def test_runs_are_repeatable_with_a_seed() -> None:
 
 
 def test_servo_model_torque_units_and_speed_line() -> None:
-    servo = ServoModel(MX64)
+    servo = ServoModel(MX64, wheel=False)  # the torque-control mode's map, whatever the build
     per_unit = 4.5e-3 * MX64.torque_per_amp_Nm_per_A  # goal torque (71): 4.5 mA per unit
     assert servo.torque(100, 0.0) == pytest.approx(100 * per_unit)
     assert servo.torque(100 | CW_BIT, 0.0) == pytest.approx(-100 * per_unit)

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -68,9 +69,15 @@ def _sil(tmp: Path) -> dict:
 def _edit_and_write(pkg: Path, tmp: Path) -> None:
     toml = pkg / "host" / "gains.toml"
     text = toml.read_text()
+    # half the angle weights (torque mode's gains) and 0.9 of the wheel law's pitch gain
+    # (wheel mode's): another controller in either actuation mode
     old = "q = [400.0, 400.0, 4.0, 4.0, 1.0, 0.01]"
     assert old in text  # the line the test edits is still there
-    toml.write_text(text.replace(old, "q = [200.0, 200.0, 4.0, 4.0, 1.0, 0.01]"))
+    text = text.replace(old, "q = [200.0, 200.0, 4.0, 4.0, 1.0, 0.01]")
+    text, n = re.subn(r"^k_x = \[([0-9.eE+-]+)", lambda m: f"k_x = [{float(m[1]) * 0.9:.6g}",
+                      text, count=1, flags=re.M)  # fmt: skip
+    assert n == 1
+    toml.write_text(text)
     done = _omburo(tmp, "design", "--write", "--json")
     assert done.returncode == 0, done.stderr
     assert json.loads(done.stdout)["header"].endswith("gains_generated.h")
@@ -86,7 +93,7 @@ def test_design_write_takes_effect_on_the_next_run(tmp_path: Path) -> None:
     # the note says what happened, on one line of stderr
     notes = [line for line in done.stderr.splitlines() if "omburo.host._firmware" in line]
     assert len(notes) == 1 and "rebuilt" in notes[0], done.stderr
-    # half the angle weight is another controller: the same seeded run must differ (the
+    # the edited weights are another controller: the same seeded run must differ (the
     # lockstep SIL is deterministic, so any difference comes from the gains)
     # (max_tilt_deg is the initial 3 degrees either way; where the robot goes is not)
     assert after["final_position_m"] != before["final_position_m"]
