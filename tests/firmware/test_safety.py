@@ -79,7 +79,11 @@ def test_corrupt_bytes_on_both_links_are_counted_and_balance_holds() -> None:
     servo = c["dxl_checksum"] + c["dxl_timeouts_1"] + c["dxl_timeouts_2"]
     assert servo > 0, f"no servo-link fault seen: {c}"
     assert c["imu_checksum"] + c["imu_missed"] > 0, f"no IMU-link fault seen: {c}"
-    assert m["max_tilt_deg"] < 2.0
+    # balance holds from 1 s on, once the release from 1 degree has settled: the release
+    # itself peaks at 1.98 deg in torque mode and 5.1 deg in wheel mode with or without the
+    # faults (seed 0), and after 1 s stays within 0.44 and 1.29 deg, again with or without
+    # them; 2 deg is a fall's start (the run's max_tilt_deg measured the release)
+    assert r.tilt_deg()[r.t > 1.0].max() < 2.0
 
 
 def test_a_fall_turns_the_torque_off() -> None:
