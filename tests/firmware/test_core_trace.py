@@ -19,7 +19,9 @@ The trace depends on the actuation mode (motor.mode: the gains, formats and outp
 gains_generated.h), so there is one pair of digests per mode, for the build the trace is
 compiled for (host/gains.toml's mode, or OMBURO_ACTUATION's: host/design/variant.py). The
 wheel mode's were recorded from the step as it is at their commit (the step's wheel branch
-had no digest before), so they guard it from there on.
+had no digest before), so they guard it from there on; recorded again when the [wheel] gains
+changed (X's body-rate gain and ki, for the 25 deg slope: the step with the old gains still
+gave the old digest).
 """
 
 from __future__ import annotations
@@ -38,7 +40,7 @@ BUILD = ROOT / "build" / "core-trace"
 # per actuation mode: (3,000 steps: host and ATmega2560; 300,000 steps: host, ASan and UBSan)
 RECORDED = {
     "torque": ("00000bb8  6fb94e06", "000493e0  6a599799"),
-    "wheel": ("00000bb8  59f2a3ac", "000493e0  7ea0e8bd"),
+    "wheel": ("00000bb8  c30f6d41", "000493e0  1d8e3753"),
 }
 RECORDED_SHORT, RECORDED_LONG = RECORDED[variant.requested() or variant.file_mode()]
 
