@@ -23,7 +23,7 @@
  *   supervisor.fall_limit_deg = 25.0
  *   supervisor.imu_stale_periods = 3
  *   supervisor.enc_stale_periods = 3
- *   motor.mode = 'wheel'
+ *   motor.mode = 'torque'
  *   motor.torque_limit_units = 1023
  *   motor.dir = [1, 1]
  *   motor.speed_from_servo = True
@@ -36,11 +36,11 @@
  *   wheel.gain_frac = 8
  *   wheel.acc_max = [0.25, 0.15]
  *   wheel.corr_max_deg = 24.0
- * Gains used: wheel mode, wheel.k_x / k_y and pi.kp / ki at 125 Hz.
- *   K = [[-1.901e+02,  0.000e+00, -1.500e+00,  0.000e+00, -4.000e-01,  0.000e+00],  [ 0.000e+00, -1.940e+02,  0.000e+00, -1.504e+01,  0.000e+00, -3.920e-02]]
- *   H = [[-5.455271,  0.      ],  [ 0.      , -3.183676]]
- *   PI (manual): kp = [1.0, 0.6625] rad/m, ki = [0.3, 0.3484] rad/(m s)
- *   closed-loop |eig| max (sampled, LQR) = 0.987393, with PI = 0.997657
+ * Gains used: discrete LQR at 125 Hz.
+ *   K = [[-25.976572,   0.      ,  -5.09281 ,   0.      ,  -1.020878,   0.      ],  [  0.      ,  -8.839425,   0.      ,  -1.727862,   0.      ,  -0.059702]]
+ *   H = [[-1.765783, -0.      ],  [-0.      , -0.147217]]
+ *   PI (lqr): kp = [0.848634, 0.817883] rad/m, ki = [0.209627, 0.166895] rad/(m s)
+ *   closed-loop |eig| max (sampled, LQR) = 0.967479, with PI = 0.997456
  */
 #ifndef OMBURO_CORE_GAINS_GENERATED_H
 #define OMBURO_CORE_GAINS_GENERATED_H
@@ -51,7 +51,7 @@
 #define OMB_CONTROL_PERIOD_US 8000
 /* motor.mode: 1 wheel (u = speed commands, Q5.10 rad/s, written to Moving Speed 32),
  * 0 torque (u = generalized forces, Q5.10 N m, written to Goal Torque 71) */
-#define OMB_ACTUATION_WHEEL 1
+#define OMB_ACTUATION_WHEEL 0
 // @cffi-end
 /* The defaults of the run-time configuration (omb_config_t: the *_INIT gains and
  * the limits, directions and speed source below): omb_core_init stores them, and
@@ -59,19 +59,19 @@
  * as constants (firmware/core/controller.c). */
 /* [-K | H]: u (Q5.10 N m) per column LSB, times 2^OMB_GAIN_FRAC; columns theta1,
  * theta2 (Q2.13), dtheta1, dtheta2 (Q4.11), dphi1, dphi2, psidot1, psidot2 (Q7.8) */
-#define OMB_GAIN_FRAC 8
-#define OMB_GAIN_INIT {{6083, 0, 192, 0, 410, 0, -5586, 0}, {0, 6208, 0, 1925, 0, 40, 0, -3260}}
+#define OMB_GAIN_FRAC 11
+#define OMB_GAIN_INIT {{6650, 0, 5215, 0, 8363, 0, -14465, 0}, {0, 2263, 0, 1769, 0, 489, 0, -1206}}
 /* PI: theta_corr (Q2.13) per position-error LSB (2^-8 phi counts x 2^ESHIFT) */
 #define OMB_PI_P_FRAC 16
 #define OMB_PI_I_FRAC 19
-#define OMB_PI_KP_INIT {5199, 1937}
-#define OMB_PI_KI_INIT {100, 65}
+#define OMB_PI_KP_INIT {4412, 2391}
+#define OMB_PI_KI_INIT {70, 31}
 #define OMB_PI_ESHIFT_X 4
 #define OMB_PI_ESHIFT_Y 6
-#define OMB_CORR_MAX 3431
+#define OMB_CORR_MAX 3146
 /* trapezoid, Q3.12 m/s (per period for the step) */
 #define OMB_VEL_MAX_INIT {2048, 614}
-#define OMB_ACC_STEP_INIT {8, 5}
+#define OMB_ACC_STEP_INIT {16, 10}
 /* unit conversions: value * MUL / 2^SHIFT (rounded) */
 /* vx Q3.12 -> psidot1 Q7.8 (1 / R) */
 #define OMB_VX_MUL 20277
@@ -88,12 +88,12 @@
 /* counts per period -> Q7.8 rad/s */
 #define OMB_DIFF_MUL 25133
 #define OMB_DIFF_SHIFT 9
-/* w Q5.10 rad/s -> Moving Speed units (0.114 rpm) */
-#define OMB_TAU_MUL 5361
-#define OMB_TAU_SHIFT 16
-/* Moving Speed units -> Q5.10 rad/s */
-#define OMB_GOAL_TO_TAU_MUL 25036
-#define OMB_GOAL_TO_TAU_SHIFT 11
+/* tau Q5.10 N m -> goal torque units (4.5 mA x 1.404 N m/A) */
+#define OMB_TAU_MUL 5065
+#define OMB_TAU_SHIFT 15
+/* goal torque units -> Q5.10 N m */
+#define OMB_GOAL_TO_TAU_MUL 26497
+#define OMB_GOAL_TO_TAU_SHIFT 12
 #define OMB_N_Q8 1024 /* n = 4, Q8 */
 #define OMB_TORQUE_LIMIT 1023
 #define OMB_FALL_LIMIT 3574 /* Q2.13 rad */
