@@ -42,8 +42,10 @@ AVR_CFLAGS += -DAPP_DXL_TIMEOUT_US=$(DXL_TIMEOUT_US)UL
 endif
 # controller.c's own flags on top (the control step's register allocation: with -mstrict-X
 # the X pair is not used for address arithmetic; docs/avr.md "Where the control step's cycles
-# go", measured with tests/bench/bench_avr_step.py, which builds controller.c with them too).
-AVR_CORE_CFLAGS := -mstrict-X
+# go", measured with tests/bench/bench_avr_step.py, which builds controller.c with them too;
+# the two --param, gcse's cost distance and jump threading's copies, are worth -36 / -15 / -34
+# cycles on the bounded step with its attributes retuned, controller.c OMB_OPT_BOUNDED).
+AVR_CORE_CFLAGS := -mstrict-X --param=gcse-cost-distance-ratio=40 --param=max-jump-thread-duplication-stmts=1
 AVR_CORE_SOURCE := firmware/core/controller.c
 avr_file_cflags = $(AVR_CFLAGS) $(if $(filter $(AVR_CORE_SOURCE),$(1)),$(AVR_CORE_CFLAGS))
 AVR_LDFLAGS := -mmcu=$(AVR_MCU) -Wl,--gc-sections

@@ -1447,14 +1447,17 @@ OMB_INLINE void core_step(omb_core_t *c, const omb_config_t *g, const omb_config
  * 2,640, 2,614 with both: a limit set, coupled gains, any gains). Since the held check comes
  * first in the bounded step (core_step), no hoisting by register pressure there too: 2,088 /
  * 2,074 / 2,080 -> 2,065 / 2,052 / 2,058 (a limit set, every parameter, gains at their
- * ends). Host builds: none. */
+ * ends). With AVR_CORE_CFLAGS' two --param (gcse's cost distance 40, jump threading copying
+ * at most one statement; parameters cannot be set per function) the bounded copies take no
+ * peephole2 and keep if-conversion: 2,043 / 2,025 / 2,039 -> 2,007 / 2,010 / 2,005. Host
+ * builds: none. */
 #if defined(__AVR__) && defined(__GNUC__) && !defined(__clang__)
 #define OMB_OPT_CONST                                                                          \
     __attribute__((optimize("rename-registers", "no-ira-hoist-pressure", "no-tree-pre")))
 #define OMB_OPT_GAINS __attribute__((optimize("rename-registers", "no-ira-hoist-pressure")))
 #define OMB_OPT_BOUNDED                                                                        \
-    __attribute__((optimize("rename-registers", "no-if-conversion", "no-crossjumping",          \
-                            "no-ira-hoist-pressure")))
+    __attribute__((optimize("rename-registers", "no-crossjumping", "no-ira-hoist-pressure",     \
+                            "no-peephole2")))
 #else
 #define OMB_OPT_CONST
 #define OMB_OPT_GAINS

@@ -67,7 +67,7 @@ def test_every_case_ran_one_kind_the_parameters_can_select(
                 strict=True,
                 reason="issue 29, open in torque mode: the bounded step (any limit, direction "
                 "or speed source set as a parameter; coupled gains are refused) takes up to "
-                "2,043 cycles there, 1,999 in wheel mode (docs/avr.md)",
+                "2,010 cycles there, 1,995 in wheel mode (docs/avr.md)",
             ),
         ),
     ],
