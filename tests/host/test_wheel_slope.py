@@ -2,9 +2,9 @@
 mode"): the committed [wheel] gains hold it on the realistic robot, and the gains before
 them, which let the release drive both motors to their speed limit, do not.
 
-Runs only in a wheel-mode build (``motor.mode = "wheel"`` in host/gains.toml, then
-``omburo design --write``): in a torque-mode build the law's output is a torque and the
-[wheel] gains are not compiled in.
+A test of the wheel law (marked ``wheel_law``): on a torque-mode build it is skipped and
+``make test-modes`` runs it on the wheel build (OMBURO_ACTUATION=wheel), so it runs in CI
+whichever mode host/gains.toml's motor.mode chooses.
 """
 
 from __future__ import annotations
@@ -18,13 +18,10 @@ from omburo.host.design.inputs import inputs_from_dict, read_toml
 from omburo.host.experiments.scenarios import incline
 from omburo.host.firmware.app import FirmwareApp
 from omburo.host.firmware.core import configure
-from omburo.host.firmware.facts import ACTUATION_WHEEL
 from omburo.host.targets import fil
 from omburo.host.targets.metrics import LEAN_TOLERANCE_DEG
 
-pytestmark = pytest.mark.skipif(
-    not ACTUATION_WHEEL, reason="a wheel-mode build (motor.mode = 'wheel', omburo design --write)"
-)
+pytestmark = pytest.mark.wheel_law
 
 # The [wheel] X-axis gains before this design (docs/controller.md): the body-rate gain
 # -0.0732 and the integral 0.15 rad per (m s).
@@ -34,6 +31,7 @@ BEFORE = {"k_x": [-190.1, -0.0732, -0.4], "ki": [0.15, 0.3484]}
 def _core_config(**wheel: Any) -> dict[str, Any]:
     """The core's run-time configuration for host/gains.toml with ``wheel`` changed."""
     doc = read_toml()
+    doc["motor"]["mode"] = "wheel"  # the file's mode may be torque: this is the wheel build
     doc["wheel"].update(wheel)
     d = design(inputs_from_dict(doc))
     return {
