@@ -9,9 +9,10 @@ the IMU filter's lag and through Table II's values. This module
   (:func:`servo_loop_model`: the wheel mode's duty law acts on the filtered speed, and the
   law reads the same filtered speed as Present Speed, 38);
 - lifts the sampled loop with the firmware's timing (:func:`lifted_loop`: encoders and
-  Present Speed read 7.5 ms before the step, the IMU's outputs lagged) into one period's
-  matrix, and from it the spectral radius and the commanded speed's response to Present
-  Speed's quantisation noise;
+  Present Speed read 7.5 ms before the step, the IMU's outputs lagged; or, for
+  ``motor.speed_from_servo = false``, the law's speed the position reads differenced over
+  the period) into one period's matrix, and from it the spectral radius and the commanded
+  speed's response to the speed reading's quantisation noise;
 - evaluates a set of gains over a grid of the uncertain values (:func:`evaluate`) and
   tunes them for the worst case (:func:`tune`; ``python -m omburo.host.design.robust``).
 
@@ -180,6 +181,7 @@ def lifted_loop(
     p: PlantParams,
     imu_lag_s: float = IMU_LAG_S,
     encoder_age_s: float = ENCODER_AGE_S,
+    speed_from_servo: bool = True,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """One control period's map of the loop with the firmware's timing.
 
@@ -194,13 +196,20 @@ def lifted_loop(
         First-order time constant of the IMU filter's outputs, s.
     encoder_age_s : float
         Age of Present Position and Present Speed when the law uses them, s.
+    speed_from_servo : bool
+        host/gains.toml's ``motor.speed_from_servo``: True, the law's phi-dot is Present
+        Speed (``C_speed``, read with the positions); False, it is the last two position
+        reads differenced over the period (controller.c: ``k_diff_w`` of ``enc_delta``), and
+        the lifted state keeps the read before the last in place of the speed read.
 
     Returns
     -------
     M : ndarray, shape (n + 10, n + 10)
-        z+ = M z on z = [plant (n), I (2), imu (4), position read (2), speed read (2)].
+        z+ = M z on z = [plant (n), I (2), imu (4), position read (2), speed read (2)]; with
+        ``speed_from_servo`` False the last two are the position read before (phi).
     G : ndarray, shape (n + 10, 2)
-        Where a Present Speed error (rad/s of each motor, at the read) enters z+.
+        Where a reading's error enters z+: Present Speed's (rad/s of each motor, at the
+        read), or without it the position's (rad of each motor's angle, at the read).
     U : ndarray, shape (2, n + 10)
         The commanded c of the period as a function of z (rad/s).
 
@@ -232,7 +241,11 @@ def lifted_loop(
     xm = np.zeros((6, N))
     xm[0:4, nimu : nimu + 4] = np.eye(4)
     xm[0:2] -= corr
-    xm[4:6, nsp : nsp + 2] = np.eye(2)
+    if speed_from_servo:
+        xm[4:6, nsp : nsp + 2] = np.eye(2)
+    else:  # (phi read - phi read a period before) / dt
+        xm[4:6, npos : npos + 2] = np.eye(2) / DT
+        xm[4:6, nsp : nsp + 2] = -np.eye(2) / DT
     U = -K @ xm
     init[N:W] = U
     k_lag = 1.0 - math.exp(-h / imu_lag_s) if imu_lag_s > 0 else 1.0
@@ -247,7 +260,10 @@ def lifted_loop(
     E[npos : npos + 2] = 0.0
     E[nsp : nsp + 2] = 0.0
     E[npos : npos + 2, :n] = C_pos
-    E[nsp : nsp + 2, :n] = C_speed
+    if speed_from_servo:
+        E[nsp : nsp + 2, :n] = C_speed
+    else:  # the read before moves back as the new one is taken
+        E[nsp : nsp + 2, npos : npos + 2] = np.eye(2)
     sample_at = SUBSTEPS - round(encoder_age_s / h)
     P = (
         np.linalg.matrix_power(F, SUBSTEPS - sample_at)
@@ -257,8 +273,10 @@ def lifted_loop(
     )
     M = P[:N, :]
     G = np.zeros((N, 2))
-    # a speed error at the read: the law's phi-dot = T (w_f + v), in the state read then
-    G[nsp : nsp + 2] = gear_matrix(p)
+    # a speed error at the read: the law's phi-dot = T (w_f + v), in the state read then;
+    # or a motor angle's error: phi read = T (beta + v)
+    g0 = nsp if speed_from_servo else npos
+    G[g0 : g0 + 2] = gear_matrix(p)
     return M, G, U
 
 
@@ -278,6 +296,12 @@ def speed_noise_sd(speed_filter_s: float) -> float:
         return 0.0
     k = 1.0 - math.exp(-1e-3 / speed_filter_s)
     return SPEED_QUANTUM_RAD_S / math.sqrt(6.0) * math.sqrt(k / (2.0 - k))
+
+
+# Present Position's rounding (one count of 4096 a revolution, uniform: sd q / sqrt(12)),
+# each read's independent of the last; the differenced speed's noise is this through the
+# lifted loop (a position error v at the read, :func:`lifted_loop`'s G).
+POSITION_NOISE_SD_RAD = 2.0 * math.pi / MX64.encoder_counts_per_rev / math.sqrt(12.0)
 
 
 @dataclass(frozen=True)
@@ -390,16 +414,32 @@ def push_cost(M: np.ndarray, U: np.ndarray, p: PlantParams) -> float:
     return float(np.trace(Cz @ Sigma @ Cz.T)) * DT
 
 
-def case_figures(gains: WheelGains, case: Case) -> tuple[float, float, float]:
-    """(spectral radius, sd of the commanded speed from Present Speed's noise in rad/s,
-    :func:`push_cost`) of one case; the last two are inf where the loop is unstable."""
+def case_figures(
+    gains: WheelGains, case: Case, speed_from_servo: bool = True
+) -> tuple[float, float, float]:
+    """(spectral radius, sd of the commanded speed from the speed reading's quantisation
+    noise in rad/s, :func:`push_cost`) of one case; the last two are inf where the loop is
+    unstable. ``speed_from_servo`` as :func:`lifted_loop`'s (the noise then Present
+    Speed's, or Present Position's rounding)."""
     A, B, Cs, Cp = _model(case)
-    M, G, U = lifted_loop(A, B, Cs, Cp, gains, case.plant, imu_lag_s=case.imu_lag_s)
+    M, G, U = lifted_loop(
+        A,
+        B,
+        Cs,
+        Cp,
+        gains,
+        case.plant,
+        imu_lag_s=case.imu_lag_s,
+        speed_from_servo=speed_from_servo,
+    )
     rho = float(np.max(np.abs(np.linalg.eigvals(M))))
     if rho >= 1.0:
         return rho, math.inf, math.inf
     cost = push_cost(M, U, case.plant)
-    sd = speed_noise_sd(case.servo.speed_filter_s)
+    if speed_from_servo:
+        sd = speed_noise_sd(case.servo.speed_filter_s)
+    else:
+        sd = POSITION_NOISE_SD_RAD
     if sd == 0.0:
         return rho, 0.0, cost
     Sigma = scipy.linalg.solve_discrete_lyapunov(M, sd**2 * G @ G.T)
@@ -420,9 +460,9 @@ class Evaluation:
     figures: list[tuple[float, float, float]]
 
 
-def evaluate(gains: WheelGains, cases: Sequence[Case]) -> Evaluation:
+def evaluate(gains: WheelGains, cases: Sequence[Case], speed_from_servo: bool = True) -> Evaluation:
     """The worst case of :func:`case_figures` over ``cases``."""
-    figs = [case_figures(gains, c) for c in cases]
+    figs = [case_figures(gains, c, speed_from_servo) for c in cases]
     worst = [int(np.argmax([f[i] for f in figs])) for i in range(3)]
     return Evaluation(
         figs[worst[0]][0],
@@ -435,20 +475,26 @@ def evaluate(gains: WheelGains, cases: Sequence[Case]) -> Evaluation:
     )
 
 
-def objective(v: np.ndarray, cases: Sequence[Case], noise_weight: float) -> float:
+def objective(
+    v: np.ndarray, cases: Sequence[Case], noise_weight: float, speed_from_servo: bool = True
+) -> float:
     """Worst :func:`push_cost` plus ``noise_weight`` x the worst noise index (per rad/s);
     a loop with spectral radius >= 0.999 anywhere is refused (a large value)."""
     gains = WheelGains.from_vector(v)
     worst = np.zeros(3)
     for c in cases:
-        worst = np.maximum(worst, case_figures(gains, c))
+        worst = np.maximum(worst, case_figures(gains, c, speed_from_servo))
     if worst[0] >= 0.999:
         return 1e6 * worst[0]
     return float(worst[2] + noise_weight * worst[1])
 
 
 def tune(
-    start: WheelGains, cases: Sequence[Case], noise_weight: float = 0.0, iters: int = 2000
+    start: WheelGains,
+    cases: Sequence[Case],
+    noise_weight: float = 0.0,
+    iters: int = 2000,
+    speed_from_servo: bool = True,
 ) -> WheelGains:
     """Nelder-Mead on :func:`objective` from ``start``."""
     import scipy.optimize
@@ -457,7 +503,7 @@ def tune(
     res = scipy.optimize.minimize(
         objective,
         v0,
-        args=(cases, noise_weight),
+        args=(cases, noise_weight, speed_from_servo),
         method="Nelder-Mead",
         options={"maxiter": iters, "xatol": 1e-3, "fatol": 1e-6, "adaptive": True},
     )
@@ -473,14 +519,17 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--noise-weight", type=float, default=0.0)
     ap.add_argument("--iters", type=int, default=2000)
     args = ap.parse_args(argv)
-    w = read_toml()["wheel"]
+    doc = read_toml()
+    w = doc["wheel"]
+    from_servo = bool(doc["motor"]["speed_from_servo"])
     gains = WheelGains(tuple(w["k_x"]), tuple(w["k_y"]), tuple(w["kp"]), tuple(w["ki"]))
     full = grid(full=True)
     if args.tune:
-        gains = tune(gains, grid(full=False), args.noise_weight, args.iters)
-    ev = evaluate(gains, full)
+        gains = tune(gains, grid(full=False), args.noise_weight, args.iters, from_servo)
+    ev = evaluate(gains, full, from_servo)
     out = {
         "gains": {"k_x": gains.k_x, "k_y": gains.k_y, "kp": gains.kp, "ki": gains.ki},
+        "speed_from_servo": from_servo,
         "cases": len(full),
         "rho_worst": ev.rho_worst,
         "rho_case": ev.rho_case,

@@ -66,3 +66,27 @@ def test_present_speed_noise_shrinks_with_the_filter() -> None:
     sds = [robust.speed_noise_sd(t) for t in (0.0, 0.002, 0.01, 0.05)]
     assert sds[0] == 0.0
     assert sds[1] > sds[2] > sds[3] > 0.0
+
+
+def test_the_differenced_speed_is_the_two_position_reads_over_the_period() -> None:
+    """motor.speed_from_servo = false: the law's phi-dot is (phi read - phi read a period
+    before) / dt (controller.c's k_diff_w of enc_delta), not Present Speed. Two lifted
+    states with the same last read and older reads apart by a must command c apart by
+    exactly k_dphi a / dt (the PI sees only the last read); Present Speed's state must
+    command -k_dphi x its value. A model that kept reading the speed word gives 0 for the
+    first, one that dropped the older read or swapped the signs gives 0 or -k a / dt.
+    Tolerance: round-off on commands of ~1e2 rad/s."""
+    p = PlantParams()
+    A, B, Cs, Cp = robust.servo_loop_model(p, robust.ServoCase())
+    n = A.shape[0]
+    npos, nsp = n + 6, n + 8
+    k = np.array([OLD.k_x[2], OLD.k_y[2]])
+    _, _, U = robust.lifted_loop(A, B, Cs, Cp, OLD, p, speed_from_servo=True)
+    z = np.zeros(n + 10)
+    z[nsp : nsp + 2] = (99.0, -99.0)
+    assert U @ z == pytest.approx(-k * z[nsp : nsp + 2], rel=1e-12, abs=1e-9)
+    _, _, U = robust.lifted_loop(A, B, Cs, Cp, OLD, p, speed_from_servo=False)
+    a = np.array([0.01, -0.02])
+    moved, still = np.zeros(n + 10), np.zeros(n + 10)
+    moved[npos : npos + 2] = still[npos : npos + 2] = still[nsp : nsp + 2] = a
+    assert U @ moved - U @ still == pytest.approx(-k * a / robust.DT, rel=1e-9, abs=1e-9)
