@@ -263,9 +263,15 @@ def test_the_criterion_fails_runs_that_fall_or_wander() -> None:
                                 executor="serial", progress=False)  # fmt: skip
     assert s["falls"] >= 1 and s["success_rate"] < 1.0
     assert all(not r["success"] for r in records if r["fell"])
-    # the gentle default robot at the paper's spread keeps station in all 8 short runs
-    assert all(r["success"] for r in run_montecarlo(8, 21, SHORT, executor="serial",
-                                                    progress=False)[1])  # fmt: skip
+    # the gentle default robot at the paper's spread keeps station in all 8 runs, judged as
+    # station keeping is (docs/fil.md, "The criteria"): the circle of the last 10 s of a run
+    # of 15 s or more, after the paper's robot "quickly corrected" its release. Not on
+    # SHORT's 2 s runs: their window, the second second after a release 3 degrees off, is
+    # the release itself, which a wheel-mode build (motor.mode = "wheel") takes longer to
+    # settle (seed 21, run 2: 8.8 cm there, 0.36 cm over the last 10 s of 20 s).
+    settled, paper = Spread(duration_s=20.0), Criterion(window_s=10.0)
+    records = run_montecarlo(8, 21, settled, paper, executor="serial", progress=False)[1]
+    assert all(r["success"] for r in records), [r["circle_m"] for r in records]
 
 
 @pytest.mark.ffi
