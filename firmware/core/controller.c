@@ -198,6 +198,10 @@ static uint8_t rows_own_axis(const omb_config_t *cfg)
 }
 
 static void derive(omb_core_t *c); /* the derived fields of c->cfg (below, with the torques) */
+#ifndef OMB_FLOAT_LAW
+/* the bounded step's copy of omb_core_t.bounded_copy (below, with the copies) */
+static void (*bounded_fn(uint8_t copy))(omb_core_t *, const omb_sensors_t *, omb_output_t *);
+#endif
 
 void omb_core_configure(omb_core_t *c, const omb_config_t *cfg)
 {
@@ -229,6 +233,9 @@ void omb_core_configure(omb_core_t *c, const omb_config_t *cfg)
                                    rows_own_axis(&c->cfg) &&
                                    velocities_within(c, 0, OMB_VEL_BOUND));
     }
+#ifndef OMB_FLOAT_LAW
+    c->bounded_step = (void (*)(void))bounded_fn(c->bounded_copy);
+#endif
 }
 
 void omb_core_init(omb_core_t *c)
@@ -594,7 +601,10 @@ OMB_INLINE uint8_t unwrap_axis(omb_core_t *c, const omb_config_t *g, uint8_t kin
     }
     c->enc_raw[i] = raw;
     c->enc_delta[i] = d;
-    c->enc_count[i] = omb_add_sat32_small(c->enc_count[i], d);
+    /* the bounded step: the add on the overflow flag (-5 to -9 cycles there; in the PI's
+     * integral it cost +90 in the allocation of the whole step, and it is not taken there) */
+    c->enc_count[i] = OMB_BOUNDED(kind) ? omb_add_sat32_v(c->enc_count[i], d)
+                                        : omb_add_sat32_small(c->enc_count[i], d);
     return advance_dir(d_old, d, i);
 }
 
@@ -618,7 +628,11 @@ OMB_INLINE void motor_speeds(omb_core_t *c, const omb_config_t *g, uint8_t kind,
 }
 
 /* vel_ref += clamp(vel_cmd - vel_ref, -acc, acc), saturated; returns 1 when vel_ref then
- * equals vel_cmd. For acc >= 0 (every design) this is done in 16 bits, exactly: up =
+ * equals vel_cmd. In the bounded step (|vel_ref|, |vel_cmd| <= OMB_VEL_BOUND, acc >= 0) with
+ * acc_lim = min(acc, 2 OMB_VEL_BOUND) (derive): ref +- acc_lim fits int16, and where acc is
+ * larger both forms reach cmd (|cmd - ref| <= 2 OMB_VEL_BOUND), so the plain sums give the
+ * same numbers without the saturation (-4 cycles at worst: tests/bench/bench_avr_step.py).
+ * For acc >= 0 (every design) this is done in 16 bits, exactly: up =
  * sat(ref + acc) is exact whenever cmd > ref + acc (then ref + acc < cmd <= INT16_MAX), so
  * cmd > up says the step is clamped and its result is up (not cmd); the same below with ref
  * - acc; otherwise the step reaches cmd. A negative acc (clamp bounds crossed) keeps the
@@ -629,8 +643,15 @@ OMB_INLINE uint8_t ramp_axis(omb_core_t *c, const omb_config_t *g, uint8_t kind,
     int16_t ref = c->vel_ref[i];
     int16_t acc = g->acc_step[i];
     if (acc >= 0 || OMB_BOUNDED(kind)) { /* cfg_bounded: acc_step >= 0 */
-        int16_t up = omb_add_sat16(ref, acc);
-        int16_t dn = omb_sub_sat16(ref, acc);
+        int16_t up;
+        int16_t dn;
+        if (OMB_BOUNDED(kind)) {
+            up = (int16_t)(ref + c->acc_lim[i]);
+            dn = (int16_t)(ref - c->acc_lim[i]);
+        } else {
+            up = omb_add_sat16(ref, acc);
+            dn = omb_sub_sat16(ref, acc);
+        }
         if (cmd > up) {
             c->vel_ref[i] = up;
             return 0;
@@ -966,6 +987,8 @@ static void derive(omb_core_t *c)
     c->tau_above = tau_above(c->torque_lim);
     c->tau_below = tau_below(c->torque_lim);
     c->pi_ilim = pi_integral_limit(g->corr_max);
+    c->acc_lim[0] = g->acc_step[0] > 2 * OMB_VEL_BOUND ? 2 * OMB_VEL_BOUND : g->acc_step[0];
+    c->acc_lim[1] = g->acc_step[1] > 2 * OMB_VEL_BOUND ? 2 * OMB_VEL_BOUND : g->acc_step[1];
     c->bounded_copy = (uint8_t)((g->motor_dir[0] < 0 ? OMB_KIND_DIR1_NEG : 0u) |
                                 (g->motor_dir[1] < 0 ? OMB_KIND_DIR2_NEG : 0u) |
                                 (g->speed_from_servo ? OMB_KIND_SERVO : 0u)) >> 2;
@@ -1498,33 +1521,23 @@ OMB_STEP_BOUNDED(6)
 OMB_STEP_BOUNDED(7)
 #undef OMB_STEP_BOUNDED
 
-/* the copy by its three bits, one bit test each (a switch's jump table cost about 15 more) */
-OMB_INLINE void step_bounded(omb_core_t *c, uint8_t copy, const omb_sensors_t *s,
-                             omb_output_t *out)
+/* The type of a step's function, and the copy of each bounded_copy (omb_core_configure
+ * stores it in omb_core_t.bounded_step as a void (*)(void), which omb_core_step converts
+ * back to this type before the call: a conversion C99 defines, 6.3.2.3) */
+typedef void (*omb_step_fn)(omb_core_t *c, const omb_sensors_t *s, omb_output_t *out);
+static omb_step_fn bounded_fn(uint8_t copy)
 {
+    /* by its bits, as omb_core_step chose before (a switch here is a table in RAM) */
     if (copy & 4u) {
         if (copy & 2u) {
-            if (copy & 1u) {
-                step_bounded7(c, s, out);
-            } else {
-                step_bounded6(c, s, out);
-            }
-        } else if (copy & 1u) {
-            step_bounded5(c, s, out);
-        } else {
-            step_bounded4(c, s, out);
+            return (copy & 1u) ? step_bounded7 : step_bounded6;
         }
-    } else if (copy & 2u) {
-        if (copy & 1u) {
-            step_bounded3(c, s, out);
-        } else {
-            step_bounded2(c, s, out);
-        }
-    } else if (copy & 1u) {
-        step_bounded1(c, s, out);
-    } else {
-        step_bounded0(c, s, out);
+        return (copy & 1u) ? step_bounded5 : step_bounded4;
     }
+    if (copy & 2u) {
+        return (copy & 1u) ? step_bounded3 : step_bounded2;
+    }
+    return (copy & 1u) ? step_bounded1 : step_bounded0;
 }
 #endif
 
@@ -1545,9 +1558,10 @@ void omb_core_step(omb_core_t *c, const omb_sensors_t *s, omb_output_t *out)
     OMB_OPAQUE(b);
     f = (const omb_core_t *)(b - offsetof(omb_core_t, cfg_const));
     /* the bounded step's flag first: it is the kind with the least margin (-10 cycles on it,
-     * +5 on the others: tests/bench/bench_avr_step.py) */
+     * +5 on the others: tests/bench/bench_avr_step.py); its copy through the pointer
+     * omb_core_configure stored, not three bit tests (-9 to -10) */
     if (f->cfg_bounded) {
-        step_bounded(c, f->bounded_copy, s, out);
+        ((omb_step_fn)f->bounded_step)(c, s, out);
         return;
     }
     if (f->cfg_const) {

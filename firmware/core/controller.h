@@ -153,6 +153,10 @@ typedef struct {
     int32_t pi_ilim;          /* the PI integral's limit from corr_max (pi_integral_limit) */
     uint8_t bounded_copy;     /* the bounded step's copy: bit 0 motor_dir[0] < 0, bit 1
                                  motor_dir[1] < 0, bit 2 speed_from_servo (controller.c) */
+    void (*bounded_step)(void); /* that copy's function (controller.c omb_core_step casts it
+                                   back to its type), so that the step calls it at once */
+    int16_t acc_lim[2];       /* acc_step at most 2 OMB_VEL_BOUND (the bounded step's ramp:
+                                 controller.c ramp_axis) */
     /* Last: the step with the defaults as constants (the firmware's) never reads it, so it
      * pushes no state away from the core pointer; on the AVR the state from mode to held is
      * within the 63-byte ldd reach of it, x and what follows beyond (controller.c checks

@@ -203,6 +203,40 @@ OMB_INLINE int32_t omb_add_sat32_small(int32_t acc, int32_t p)
     return omb_add_sat32(acc, p);
 }
 
+/* acc + p saturated to int32 (omb_add_sat32's result), for any p. On the AVR: the 32-bit
+ * add and a branch on the overflow flag V (set only when both addends have one sign and the
+ * wrapped sum the other: then the true sum is beyond int32 on the side of p's sign), 6
+ * cycles when nothing saturates and 6 more when it does, in any registers (no ldi: the
+ * saturated bytes are the wrapped sign's carry spread with sbc, and p's sign put into the
+ * top bit with bst / bld). Equal results (tests/c/fixed_props.c, on the chip and the host). */
+#if defined(__AVR__) && defined(__GNUC__) && !defined(OMB_PORTABLE_SAT32)
+#define OMB_ADD_SAT32_ASM 1
+OMB_INLINE int32_t omb_add_sat32_v(int32_t acc, int32_t p)
+{
+    __asm__("bst %D[p], 7"             "\n\t" /* T: p's sign, the true sum's on overflow */
+            "add %A[acc], %A[p]"       "\n\t"
+            "adc %B[acc], %B[p]"       "\n\t"
+            "adc %C[acc], %C[p]"       "\n\t"
+            "adc %D[acc], %D[p]"       "\n\t"
+            "brvc 1f"                  "\n\t"
+            "lsl %D[acc]"              "\n\t" /* C: the wrapped sign, set when p >= 0 */
+            "sbc %A[acc], %A[acc]"     "\n\t" /* 0xFF when p >= 0, else 0x00 */
+            "mov %B[acc], %A[acc]"     "\n\t"
+            "movw %C[acc], %A[acc]"    "\n\t"
+            "bld %D[acc], 7"           "\n" /* 0x7FFFFFFF or 0x80000000 */
+            "1:"
+            : [acc] "+r"(acc)
+            : [p] "r"(p));
+    return acc;
+}
+#else
+#define OMB_ADD_SAT32_ASM 0
+OMB_INLINE int32_t omb_add_sat32_v(int32_t acc, int32_t p)
+{
+    return omb_add_sat32(acc, p);
+}
+#endif
+
 /* acc + a b, saturated (multiply-accumulate); |a b| <= 2^30. */
 OMB_INLINE int32_t omb_mac_sat(int32_t acc, int16_t a, int16_t b)
 {

@@ -89,6 +89,12 @@ static uint32_t lcg(uint32_t *state)
     return *state;
 }
 
+static int32_t ref_add_sat32(int32_t a, int32_t b)
+{
+    int64_t r = (int64_t)a + (int64_t)b;
+    return r > INT32_MAX ? INT32_MAX : (r < INT32_MIN ? INT32_MIN : (int32_t)r);
+}
+
 static int32_t ref_mac_sat(int32_t acc, int16_t a, int16_t b)
 {
     int64_t r = (int64_t)acc + (int64_t)a * (int64_t)b;
@@ -124,6 +130,16 @@ static void check_products(void)
                     ref_mac_sat(accs[k], edge[i], edge[j])) {
                     bad |= 2;
                 }
+                /* omb_add_sat32_v (assembly on the AVR): any acc and p, here the products
+                 * and the accumulators themselves at the edges */
+                if (omb_add_sat32_v(accs[k], omb_mul16(edge[i], edge[j])) !=
+                    ref_mac_sat(accs[k], edge[i], edge[j])) {
+                    bad |= 8;
+                }
+                if (omb_add_sat32_v(accs[k], accs[(k + i) % (sizeof(accs) / sizeof(accs[0]))]) !=
+                    ref_add_sat32(accs[k], accs[(k + i) % (sizeof(accs) / sizeof(accs[0]))])) {
+                    bad |= 8;
+                }
                 n++;
             }
         }
@@ -139,6 +155,8 @@ static void check_products(void)
         if (omb_sub_sat16(a, b) != ref_sat16((int32_t)a - b)) bad |= 4;
         /* omb_add_sat32_small: any acc, |p| <= 2^30 */
         if (omb_add_sat32_small(acc, omb_mul16(a, b)) != ref_mac_sat(acc, a, b)) bad |= 8;
+        if (omb_add_sat32_v(acc, omb_mul16(a, b)) != ref_mac_sat(acc, a, b)) bad |= 8;
+        if (omb_add_sat32_v(acc, to_s32(r)) != ref_add_sat32(acc, to_s32(r))) bad |= 8;
         n++;
     }
     /* omb_dot8_sat (assembly on the AVR) against the chain of ref_mac_sat: rows of edge

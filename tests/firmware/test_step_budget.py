@@ -20,8 +20,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from omburo.host.firmware.facts import ACTUATION_WHEEL
-
 ROOT = Path(__file__).resolve().parents[2]
 
 pytestmark = pytest.mark.skipif(shutil.which("avr-gcc") is None, reason="needs avr-gcc")
@@ -55,29 +53,13 @@ def test_every_case_ran_one_kind_the_parameters_can_select(
     assert {k for ran in kinds.values() for k in ran} == set(PARAMETER_KINDS)
 
 
-@pytest.mark.parametrize(
-    "kind",
-    [
-        "constant",
-        "gains",
-        pytest.param(
-            "bounded",
-            marks=pytest.mark.xfail(
-                not ACTUATION_WHEEL,
-                strict=True,
-                reason="issue 29, open in torque mode: the bounded step (any limit, direction "
-                "or speed source set as a parameter; coupled gains are refused) takes up to "
-                "2,010 cycles there, 1,995 in wheel mode (docs/avr.md)",
-            ),
-        ),
-    ],
-)
+@pytest.mark.parametrize("kind", PARAMETER_KINDS)
 def test_the_worst_step_of_each_kind_is_within_the_budget(
     measured: tuple[dict[str, np.ndarray], dict[str, set[str]]], kind: str
 ) -> None:
-    """The largest step of every case that ran `kind` is at most BUDGET cycles. The bounded
-    kind is within it in wheel mode and over it in torque mode (there an expected failure,
-    strict: when a change brings it within, this test says so and the mark must go)."""
+    """The largest step of every case that ran `kind` is at most BUDGET cycles, in either
+    actuation mode (the bounded step, the kind with the least margin: 1,991 at worst in
+    torque mode, 1,977 in wheel mode; docs/avr.md)."""
     cycles, kinds = measured
     worst = {case: int(cycles[case].max()) for case, ran in kinds.items() if ran == {kind}}
     assert worst, f"no case ran the {kind} step"
