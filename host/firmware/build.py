@@ -184,7 +184,14 @@ def make_ffi(
     return ffi
 
 
-ffibuilder = make_ffi("omburo.host._firmware", sanitize=False)
+# setup.py's cffi_modules takes ``ffibuilder`` from this script, which cffi's setuptools hook
+# runs as ``__cffi__``: only there is the package's FFI built. An import of the module (the
+# stamp check of sim_hw/ffi/extensions.py, in every process that loads the firmware) must
+# not build it: make_ffi compiles every source for its warnings, and controller.c's tables
+# are expanded by the preprocessor (`gcc -E -Ifirmware firmware/core/controller.c | wc -c`:
+# 29 MB), so that check alone took 3 to 4 s of CPU in every such process.
+if __name__ == "__cffi__":
+    ffibuilder = make_ffi("omburo.host._firmware", sanitize=False)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -86,7 +86,10 @@ def make_builder(
     )
 
 
-ffibuilder = make_builder()
+# setup.py's cffi_modules takes ``ffibuilder`` from this script, run by cffi's setuptools
+# hook as ``__cffi__``; an import (the stamp check of extensions.py) does not need it.
+if __name__ == "__cffi__":
+    ffibuilder = make_builder()
 
 if __name__ == "__main__":
     raise SystemExit(ext.out_of_tree_main(sys.modules[__name__], "omburo.sim_hw._plant"))

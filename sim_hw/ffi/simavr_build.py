@@ -2,10 +2,10 @@
 
 Sources: sim_hw/simavr/harness.c on Debian's libsimavr (libsimavr-dev 1.6: headers in
 /usr/include/simavr) and libelf. Declarations: harness.h between the cffi markers.
-Out of tree: ``ffibuilder.compile(tmpdir=...)`` (sim_hw/avr/chip.py does this when the module
-is not installed); ``python sim_hw/ffi/simavr_build.py --outdir DIR [--sanitize]`` builds
-``DIR/_simavr*.so`` (``--sanitize``: harness.c with ASan and UBSan, extensions.SANITIZE;
-libsimavr itself stays as Debian built it), which the import uses when
+Out of tree: ``make_builder(absolute=True).compile(tmpdir=...)`` (sim_hw/avr/chip.py does
+this when the module is not installed); ``python sim_hw/ffi/simavr_build.py --outdir DIR
+[--sanitize]`` builds ``DIR/_simavr*.so`` (``--sanitize``: harness.c with ASan and UBSan,
+extensions.SANITIZE; libsimavr itself stays as Debian built it), which the import uses when
 ``OMBURO_FFI_DIR=DIR`` (``make test-sanitized``).
 """
 
@@ -63,7 +63,10 @@ def make_builder(
     )
 
 
-ffibuilder = make_builder()
+# setup.py's cffi_modules takes ``ffibuilder`` from this script, run by cffi's setuptools
+# hook as ``__cffi__``; an import (the stamp check of extensions.py) does not need it.
+if __name__ == "__cffi__":
+    ffibuilder = make_builder()
 
 if __name__ == "__main__":
     raise SystemExit(ext.out_of_tree_main(sys.modules[__name__], "omburo.sim_hw._simavr"))

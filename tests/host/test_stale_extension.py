@@ -129,3 +129,28 @@ def test_stale_extension_that_cannot_be_rebuilt_is_refused(tmp_path: Path) -> No
     lines = done.stderr.strip().splitlines()
     assert len(lines) == 1 and "make setup" in lines[0] and "Traceback" not in done.stderr
     assert done.stdout == ""
+
+
+def test_the_stamp_check_compiles_nothing() -> None:
+    """Every process that loads the firmware imports host/firmware/build.py for its stamp
+    (sim_hw/ffi/extensions.py). That import built the package's FFI, which only the package
+    build uses: the headers parsed and every firmware source compiled for its warnings, 3 to
+    5 s of CPU in each such process, test subprocesses and workers included. The import and
+    the stamp must start no compiler (nor any other program)."""
+    probe = (
+        "import subprocess\n"
+        "calls = []\n"
+        "for name in ('run', 'Popen', 'check_output', 'call'):\n"
+        "    def spy(*a, _orig=getattr(subprocess, name), **k):\n"
+        "        calls.append(a[0] if a else k.get('args'))\n"
+        "        return _orig(*a, **k)\n"
+        "    setattr(subprocess, name, spy)\n"
+        "import omburo.host.firmware.build as b\n"
+        "assert b.sources_present()\n"
+        "b.source_stamp()\n"
+        "print(calls)\n"
+    )
+    done = subprocess.run(
+        [sys.executable, "-c", probe], capture_output=True, text=True, check=True, timeout=60
+    )
+    assert done.stdout.strip() == "[]", done.stdout
