@@ -10,7 +10,7 @@ from typing import Any
 import numpy as np
 
 from omburo.host.cli import UsageError, emit, existing_file, output_file
-from omburo.host.design import gains as _design
+from omburo.host.design.inputs import DEFAULT_TOML, HEADER_PATH
 
 
 def _text(result: dict[str, Any]) -> str:
@@ -39,6 +39,10 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError("--write and --check exclude each other")
     if not Path(args.config).is_file():
         raise UsageError(f"--config: no file {args.config}")
+    # the design imports python-control, scipy.signal and matplotlib (about 1 s of CPU):
+    # here, not at the top, since every omburo command registers this one
+    from omburo.host.design import gains as _design
+
     # a refused key: ValueError naming it, exit 2
     inputs = _design.load_inputs(args.config, mode=args.mode)
     d = _design.design(inputs)
@@ -92,9 +96,9 @@ def register(subparsers: Any) -> None:
         help="LQR + PI gain design; writes/checks firmware/core/gains_generated.h",
         description=__doc__,
     )
-    p.add_argument("--config", type=existing_file, default=_design.DEFAULT_TOML, help="design TOML")
+    p.add_argument("--config", type=existing_file, default=DEFAULT_TOML, help="design TOML")
     p.add_argument(
-        "--header", type=output_file, default=str(_design.HEADER_PATH), help="generated C header"
+        "--header", type=output_file, default=str(HEADER_PATH), help="generated C header"
     )
     p.add_argument("--mode", choices=("torque", "wheel"),
                    help="motor.mode in place of the file's (the other mode's variant: "

@@ -36,7 +36,7 @@ from omburo.host.design.checks import (
 from omburo.host.design.header import render_header, to_json
 from omburo.host.design.inputs import (
     DEFAULT_TOML,
-    HERE,
+    HEADER_PATH,
     DesignInputs,
     check_document,
     default_toml_dict,
@@ -108,8 +108,6 @@ __all__ = [
     "to_json",
     "zoh",
 ]
-
-HEADER_PATH = HERE.parent / "firmware" / "core" / "gains_generated.h"
 
 
 @dataclass

@@ -21,6 +21,8 @@ from omburo.sim_hw.plant.params import PlantParams
 
 HERE = Path(__file__).resolve().parent.parent  # host/: gains.toml sits there
 DEFAULT_TOML = HERE / "gains.toml"
+HEADER_PATH = HERE.parent / "firmware" / "core" / "gains_generated.h"
+"""The generated gains header the design writes (``omburo design --write``)."""
 
 Check = Callable[[str, Any], Any]
 

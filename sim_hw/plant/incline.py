@@ -13,7 +13,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.optimize import fsolve
 
 from .dynamics import Incline, Plant
 from .params import PlantParams
@@ -48,6 +47,10 @@ def static_balance(p: PlantParams, incline: Incline, friction_coefficient: float
 
     def theta_rows(theta: np.ndarray) -> np.ndarray:
         return plant.rhs([theta[0], theta[1], 0, 0, 0, 0, 0, 0], (0.0, 0.0))[:2]
+
+    # imported here: scipy.optimize is most of a second of CPU, which every omburo command
+    # (they all import this module) paid at its start
+    from scipy.optimize import fsolve
 
     guess = -(incline.gamma + eq13_lean(p, incline.gamma))
     theta, _, _, msg = fsolve(

@@ -8,6 +8,8 @@ while the arguments are parsed or checked, before any work starts, so the test i
 from __future__ import annotations
 
 import math
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -186,6 +188,20 @@ def test_every_command_is_in_the_table() -> None:
     listed = set(sub.choices)
     assert len(COMMAND_MODULES) == len(listed)
     assert {p[0] for p in OPTIONS} == listed
+
+
+def test_the_parser_imports_no_design_or_solver_library() -> None:
+    """Every omburo command builds the whole parser, so what a command module imports at its
+    top every command pays: python-control with scipy.signal (the design) and scipy.optimize
+    (the incline's static balance) cost about 1 s of CPU a process. They are imported where
+    used; a command module that imports them at its top again fails here."""
+    heavy = ["control", "scipy.signal", "scipy.optimize"]
+    loaded = subprocess.check_output(
+        [sys.executable, "-c", "import sys; from omburo.host.cli import build_parser; "
+         f"build_parser(); print(sorted(set(sys.modules) & set({heavy!r})))"],
+        text=True, timeout=120,
+    )  # fmt: skip
+    assert loaded.strip() == "[]", loaded
 
 
 CASES = [
