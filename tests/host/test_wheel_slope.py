@@ -13,8 +13,7 @@ from typing import Any
 
 import pytest
 
-from omburo.host.design.gains import design
-from omburo.host.design.inputs import inputs_from_dict, read_toml
+from omburo.host.design.tune_wheel import core_config, wheel_doc
 from omburo.host.experiments.scenarios import incline
 from omburo.host.firmware.app import FirmwareApp
 from omburo.host.firmware.core import configure
@@ -29,17 +28,9 @@ BEFORE = {"k_x": [-190.1, -0.0732, -0.4], "ki": [0.15, 0.3484]}
 
 
 def _core_config(**wheel: Any) -> dict[str, Any]:
-    """The core's run-time configuration for host/gains.toml with ``wheel`` changed."""
-    doc = read_toml()
-    doc["motor"]["mode"] = "wheel"  # the file's mode may be torque: this is the wheel build
-    doc["wheel"].update(wheel)
-    d = design(inputs_from_dict(doc))
-    return {
-        "gain": d.gain_int,
-        "pi_kp": d.pi_int["kp"],
-        "pi_ki": d.pi_int["ki"],
-        "corr_max": d.consts["CORR_MAX"],
-    }
+    """The core's run-time configuration for host/gains.toml with ``wheel`` changed (the
+    file's mode may be torque: this is the wheel build)."""
+    return core_config(wheel_doc(wheel))
 
 
 def _slope(seed: int) -> dict[str, Any]:
