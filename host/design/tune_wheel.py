@@ -19,8 +19,8 @@ searched on the simulation"):
 - station keeping's release on the default floor without sliding (the contact's slip time
   of a 4 s run, as tests/sim_hw/test_plant_slip.py judges it) and its 30 s circle;
 - the ideal robot in software-in-the-loop: the README's run (released at 3 deg, pushed at
-  1.5 s) recovered, and the eight 2 s Monte Carlo runs of tests/host/test_montecarlo.py
-  (campaign seed 21) within the paper's circle;
+  1.5 s) recovered, and the eight 20 s Monte Carlo runs of tests/host/test_montecarlo.py
+  (campaign seed 21) within the paper's circle over their last 10 s;
 - the first :data:`SOURCED_RUNS` runs of the Monte Carlo over the sourced ranges of the
   imperfections (``omburo montecarlo --target host``), each failed run :data:`FAIL`;
 - as a constraint, the unstable cases of host/design/robust.py's 415 (no more than
@@ -79,9 +79,10 @@ IDEAL_RHO = 0.995
 CIRCLE_MARGIN = 0.9
 TILT_WEIGHT = 5.0
 RELEASE_TILT_DEG = 4.5
-SIL_RECOVERY_S = 1.4  # the README's sil run ends 1.5 s after its push
+SIL_RECOVERY_S = 2.9  # the README's sil run ends 3 s after its push (the paper's 3 s, margin)
 SOURCED_RUNS = 20  # of the sourced Monte Carlo (the committed gains: 300 of 300 succeed)
-MC_SEED, MC_RUNS, MC_DURATION_S = 21, 8, 2.0  # tests/host/test_montecarlo.py's short campaign
+# tests/host/test_montecarlo.py's eight runs that must keep station: 20 s, the last 10 s judged
+MC_SEED, MC_RUNS, MC_DURATION_S, MC_WINDOW_S = 21, 8, 20.0, 10.0
 
 # The searched gains: (section key, index) in host/gains.toml's [wheel].
 X_GAINS = [("k_x", 0), ("k_x", 1), ("k_x", 2), ("kp", 0), ("ki", 0)]
@@ -234,8 +235,8 @@ def _sil_stage(cfg: dict[str, Any], score: Score) -> float:
         configure(core, **cfg)
 
     cost = 0.0
-    # the README's run, `omburo run custom --target sil --duration 3 --theta0-deg 3,-3
-    # --push 1.5,0.1,4,0,0`, run on to 6 s: its push must be recovered within the 1.5 s
+    # the README's run, `omburo run custom --target sil --duration 4.5 --theta0-deg 3,-3
+    # --push 1.5,0.1,4,0,0`, run on to 6 s: its push must be recovered within the 3 s
     # the README's run leaves (SIL_RECOVERY_S, with margin); graded by how much later
     sc = Scenario("custom", 6.0, (3.0, -3.0), pushes=(Push(1.5, 0.1, (4.0, 0.0, 0.0)),))
     try:
@@ -249,7 +250,7 @@ def _sil_stage(cfg: dict[str, Any], score: Score) -> float:
         cost += 2 * FAIL
     elif rec > SIL_RECOVERY_S:
         cost += FAIL + GRADE_WEIGHT * (rec - SIL_RECOVERY_S) / SIL_RECOVERY_S
-    crit, circles = Criterion(), []
+    crit, circles = Criterion(window_s=MC_WINDOW_S), []
     for i in range(MC_RUNS):
         spec = RunSpec(RunSeed(MC_SEED, i), Spread(duration_s=MC_DURATION_S), crit)
         d = draw(spec)
