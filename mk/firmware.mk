@@ -47,7 +47,12 @@ endif
 # cycles on the bounded step with its attributes retuned, controller.c OMB_OPT_BOUNDED).
 AVR_CORE_CFLAGS := -mstrict-X --param=gcse-cost-distance-ratio=40 --param=max-jump-thread-duplication-stmts=1
 AVR_CORE_SOURCE := firmware/core/controller.c
-avr_file_cflags = $(AVR_CFLAGS) $(if $(filter $(AVR_CORE_SOURCE),$(1)),$(AVR_CORE_CFLAGS))
+# The other sources' switches stay code: avr-gcc's switch conversion makes lookup tables
+# (CSWTCH.*) that live in .data, i.e. in RAM (52 B of the app's and the command parser's),
+# and static RAM plus the stack's high-water must stay under 2 KB (tests/bench/
+# bench_avr_experiment.py: 2,065 B with them, over). controller.c has no such switch.
+AVR_APP_CFLAGS := -fno-tree-switch-conversion
+avr_file_cflags = $(AVR_CFLAGS) $(if $(filter $(AVR_CORE_SOURCE),$(1)),$(AVR_CORE_CFLAGS),$(AVR_APP_CFLAGS))
 AVR_LDFLAGS := -mmcu=$(AVR_MCU) -Wl,--gc-sections
 # avrdude as the Arduino IDE runs it for the Mega 2560 (boards.txt: upload.protocol=wiring,
 # upload.speed=115200; platform.txt: -D, -Uflash:w:FILE:i); 7.1 spins forever on a port
@@ -79,7 +84,7 @@ avr-toolchain:
 # The flags go into a file that changes only when they do, so FLOAT_LAW=1 rebuilds everything.
 $(AVR_BUILD)/cflags: FORCE
 	@mkdir -p $(@D)
-	@echo '$(AVR_CFLAGS) $(AVR_CORE_CFLAGS)' | cmp -s - $@ || echo '$(AVR_CFLAGS) $(AVR_CORE_CFLAGS)' > $@
+	@echo '$(AVR_CFLAGS) $(AVR_CORE_CFLAGS) $(AVR_APP_CFLAGS)' | cmp -s - $@ || echo '$(AVR_CFLAGS) $(AVR_CORE_CFLAGS) $(AVR_APP_CFLAGS)' > $@
 
 ifdef ROBOT
 $(AVR_ROBOT_HEADER): $(ROBOT) sim_hw/robot_file.py | $(STAMP)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import shutil
+import subprocess
 
 import numpy as np
 import pytest
@@ -40,7 +41,15 @@ def test_the_avr_binary_balances_the_simulated_robot_and_repeats_bit_for_bit() -
     bus = np.array(a.extra["bus_time_per_period_s"])
     assert len(bus) > 0.9 * 125 * 4
     assert 0.5e-3 < bus.min() and bus.max() < 0.6e-3
-    assert 0 < a.extra["stack_high_water_bytes"] < 1024
+    # the chip's RAM budget (docs/benchmarks.md, "static RAM + stack": < 2 KB) over a run of
+    # the experiment itself, not only an idle or a parameter session: static RAM (.data,
+    # .bss, .noinit: up to _end, from the data space's 0x800200) plus the painted stack's
+    # high-water. It was 2,065 B before the app's switch tables left RAM (mk/firmware.mk).
+    stack = a.extra["stack_high_water_bytes"]
+    nm = subprocess.run(["avr-nm", str(elf)], capture_output=True, text=True, check=True)
+    end = next(int(w[0], 16) for w in map(str.split, nm.stdout.splitlines()) if w[-1] == "_end")
+    static = end - 0x800200
+    assert 0 < stack and static + stack < 2048, (static, stack)
 
 
 @needs_avr
