@@ -17,8 +17,11 @@ def main() -> None:
         result = summarize(run_campaign(run_cell, specs, ex, progress=False))
     wall = time.perf_counter() - start
     long_ = run_cell(CellSpec(Cell("byte_error", "both", rate=1e-4), run_seeds(1, 1)[0], 60.0))
+    # the telemetry frame's counters (docs/telemetry.md, COUNTER_NAMES): the corruption seen
+    # as bad checksums, statuses that never came and periods without an IMU packet
     c = long_["counters"]
-    seen = c["dxl_checksum"] + c["mip_checksum"] + sum(c["dxl_timeouts"]) + c["imu_missed"]
+    seen = sum(c[n] for n in ("dxl_checksum", "imu_checksum", "dxl_timeouts_1", "dxl_timeouts_2",
+                              "imu_missed"))  # fmt: skip
     print("### Fault campaign (omburo faults)")
     print()
     print("| metric | value | unit | target | note |")
