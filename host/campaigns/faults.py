@@ -26,6 +26,8 @@ from omburo.host.firmware.facts import CONTROL_PERIOD_S
 FAULT_AT = 2.0  # s: the robot has settled from its release by then
 PERIOD = CONTROL_PERIOD_S
 BYTE_RATES = (1e-5, 1e-4, 1e-3, 1e-2)
+# docs/safety.md, rule 4's bound: no fault at this rate of corrupt bytes (per byte) or below
+BYTE_RIDE_THROUGH_RATE = 1e-4
 
 
 @dataclass(frozen=True)
@@ -210,9 +212,12 @@ def run_cell(spec: CellSpec) -> dict[str, Any]:
     # a fall (core:fall_pitch, core:fall_roll) means the data were trusted too long
     stale = fault in ("servo_timeout", "core:imu_stale", "core:enc_stale")
     if spec.cell.fault == "byte_error":
-        # rule 4: bad packets are skipped; balance is kept, or the data went stale and the
-        # torque went off for that reason (never a fall with the torque on)
-        rule_met = (not m["fell"] and off is None) or (off is not None and stale)
+        # rule 4: bad packets are skipped; up to its bound's rate balance is kept with no
+        # fault; above it, balance is kept or the data went stale and the torque went off
+        # for that reason (never a fall with the torque on)
+        rode = not m["fell"] and off is None
+        rate = spec.cell.rate if spec.cell.rate is not None else 0.0
+        rule_met = rode or (rate > BYTE_RIDE_THROUGH_RATE and off is not None and stale)
     else:
         ride = spec.cell.ride_through()
         rode = not m["fell"] and off is None

@@ -10,6 +10,7 @@ import pytest
 
 from omburo.host.campaigns.executor import make_executor, run_campaign, run_seeds
 from omburo.host.campaigns.faults import (
+    BYTE_RIDE_THROUGH_RATE,
     PERIOD,
     Cell,
     CellSpec,
@@ -117,3 +118,15 @@ def test_the_campaign_meets_the_ride_through_thresholds() -> None:
         assert not c["ride_through_required"] and not c["torque_off_required"]
         assert c["torque_off_s"] is not None
     assert result["all_rules_met"]
+
+
+def test_rule_4_allows_no_fault_up_to_its_bound_rate() -> None:
+    """docs/safety.md, rule 4: no fault at 1e-4 corrupt bytes per byte; above it the torque
+    may go off for stale data. A cell at the bound is met only if it balanced with no fault.
+    The campaign's cell of `omburo faults` (seed 0, its second cell: the bus at 1e-4, 10 s)
+    turns the torque off for a servo timeout (docs/safety.md): the rule must call it unmet,
+    as it once did not (stale -> torque off was taken as allowed at every rate)."""
+    spec = CellSpec(Cell("byte_error", "dynamixel", rate=BYTE_RIDE_THROUGH_RATE),
+                    run_seeds(0, 2)[1], 10.0)  # fmt: skip
+    r = run_cell(spec)
+    assert r["rule_met"] == r["balanced"], r
