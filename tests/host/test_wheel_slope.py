@@ -13,10 +13,8 @@ from typing import Any
 
 import pytest
 
-from omburo.host.design.tune_wheel import core_config, wheel_doc
+from omburo.host.design.tune_wheel import configured_host, core_config, wheel_doc
 from omburo.host.experiments.scenarios import incline
-from omburo.host.firmware.app import FirmwareApp
-from omburo.host.firmware.core import configure
 from omburo.host.targets import fil
 from omburo.host.targets.metrics import LEAN_TOLERANCE_DEG
 
@@ -48,18 +46,11 @@ def test_the_committed_wheel_gains_hold_the_25_degree_slope(seed: int) -> None:
     assert abs(m["lean_deg"] - m["lean_eq13_deg"]) <= LEAN_TOLERANCE_DEG
 
 
-def test_the_gains_before_fall_on_it(monkeypatch: pytest.MonkeyPatch) -> None:
+def test_the_gains_before_fall_on_it() -> None:
     """The same run with the gains before, set in the core at boot (omb_core_configure, as
     a parameter change does): the release drives the wheel motor to its speed limit and the
     robot falls (docs/controller.md: core fault fall_pitch at 2.1 s). The check above would
     not catch a design that went back to them if this did not fall."""
-    cfg = _core_config(**BEFORE)
-
-    class Configured(FirmwareApp):
-        def __init__(self, *args: Any, **kwargs: Any) -> None:
-            super().__init__(*args, **kwargs)
-            configure(self.app.core, **cfg)
-
-    monkeypatch.setattr(fil, "FirmwareApp", Configured)
-    m = _slope(0)
+    with configured_host(_core_config(**BEFORE)):
+        m = _slope(0)
     assert m["fell"] and not m["held"]
